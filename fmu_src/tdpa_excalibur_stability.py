@@ -1,0 +1,121 @@
+"""Linear stability of the sampled virtual wall on the Excalibur plant (no PC).
+
+Not bundled into the FMU (it needs numpy); the tests, the readme and the parameter choice use it.
+
+The linearised plant is the rigid hand + device of :mod:`tdpa_excalibur_core` without Coulomb
+friction or quantisation::
+
+    m x'' + b x' + k_hand x = -u,   m = m_device + m_hand,  b = b_device + b_hand
+
+with ``u`` held over each sample (ZOH) and computed from the sampled position ``d`` samples
+earlier: ``u_k = K x_{k-d} + B (x_{k-d} - x_{k-d-1}) / T`` (a *bilateral* spring-damper wall,
+the linearisation of the unilateral wall in sustained contact). The wall is stable when every
+eigenvalue of the closed-loop sampled system lies inside the unit circle. For small ``k_hand``
+the limit tends to Colgate & Schenkel's ``K_max = 2 (b - |B|) / T`` at ``d = 0``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .tdpa_excalibur_core import ExcaliburParams
+
+__all__ = ["expm", "closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m",
+           "damping_for_limit_N_s_per_m"]
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (small, well-scaled matrices)."""
+    norm = np.linalg.norm(a, 1)
+    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    a = a / (2.0 ** s)
+    result = np.eye(a.shape[0])
+    term = np.eye(a.shape[0])
+    for k in range(1, 25):
+        term = term @ a / k
+        result = result + term
+    for _ in range(s):
+        result = result @ result
+    return result
+
+
+def closed_loop_matrix(*, mass_kg: float, damping_N_s_per_m: float, hand_stiffness_N_per_m: float,
+                       wall_stiffness_N_per_m: float, wall_damping_N_s_per_m: float = 0.0,
+                       sample_time_s: float = 1e-3, delay_samples: int = 0) -> np.ndarray:
+    """State-transition matrix of the sampled loop; state ``[x_k, v_k, x_{k-1}, ..., x_{k-d-1}]``."""
+    m, b, kh, K, B, T = (mass_kg, damping_N_s_per_m, hand_stiffness_N_per_m,
+                         wall_stiffness_N_per_m, wall_damping_N_s_per_m, sample_time_s)
+    if m <= 0 or T <= 0:
+        raise ValueError(f"mass_kg = {m!r} and sample_time_s = {T!r} must be > 0")
+    a = np.array([[0.0, 1.0, 0.0], [-kh / m, -b / m, -1.0 / m], [0.0, 0.0, 0.0]])
+    e = expm(a * T)
+    phi, gam = e[:2, :2], e[:2, 2]
+    d = int(delay_samples)
+    n = 2 + d + 1  # x, v, then x_{k-1} ... x_{k-d-1}
+    M = np.zeros((n, n))
+    M[:2, :2] = phi
+    # u_k from x_{k-d} and x_{k-d-1}; index of x_{k-j} is 0 for j = 0, else 1 + j
+    idx = lambda j: 0 if j == 0 else 1 + j
+    # x_{k+1} = phi z_k + gam u_k (gam carries the -1/m), u_k = (K + B/T) x_{k-d} - (B/T) x_{k-d-1}
+    M[:2, idx(d)] += gam * (K + B / T)
+    M[:2, idx(d + 1)] -= gam * (B / T)
+    # shift register of past positions
+    M[2, 0] = 1.0
+    for j in range(2, d + 2):
+        M[1 + j, j] = 1.0
+    return M
+
+
+def spectral_radius(**kw) -> float:
+    return float(max(abs(np.linalg.eigvals(closed_loop_matrix(**kw)))))
+
+
+def _linear_kw(p: ExcaliburParams, sample_time_s: float) -> dict:
+    return dict(mass_kg=p.total_mass_kg, damping_N_s_per_m=p.total_damping_N_s_per_m,
+                hand_stiffness_N_per_m=p.hand_stiffness_N_per_m,
+                wall_damping_N_s_per_m=p.wall_damping_N_s_per_m, sample_time_s=sample_time_s,
+                delay_samples=p.computation_delay_samples)
+
+
+def stability_limit_N_per_m(p: ExcaliburParams | None = None, *, sample_time_s: float = 1e-3,
+                            upper_N_per_m: float = 1e8, rel_tol: float = 1e-9) -> float:
+    """Largest wall stiffness for which the linearised sampled loop is stable (bisection).
+
+    Args:
+        p: plant parameters (defaults: the paper's setup); only mass, damping, hand stiffness,
+           wall damping and computational delay matter.
+        sample_time_s: the sample time T.
+        upper_N_per_m: upper end of the search.
+        rel_tol: relative tolerance of the bisection.
+    """
+    p = p or ExcaliburParams()
+    kw = _linear_kw(p, sample_time_s)
+    lo, hi = 0.0, float(upper_N_per_m)
+    if spectral_radius(wall_stiffness_N_per_m=1e-6 * hi, **kw) >= 1.0:
+        return 0.0  # unstable even with a negligible wall (e.g. negative damping)
+    while hi - lo > rel_tol * hi:
+        mid = 0.5 * (lo + hi)
+        if spectral_radius(wall_stiffness_N_per_m=mid, **kw) < 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def damping_for_limit_N_s_per_m(limit_N_per_m: float, p: ExcaliburParams | None = None, *,
+                                sample_time_s: float = 1e-3) -> float:
+    """Device damping b_device that puts the linear stability limit at ``limit_N_per_m``."""
+    from dataclasses import replace
+    p = p or ExcaliburParams()
+    lo, hi = 0.0, 1e4
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        k = stability_limit_N_per_m(replace(p, device_damping_N_s_per_m=mid), sample_time_s=sample_time_s)
+        if k < limit_N_per_m:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-9:
+            break
+    return 0.5 * (lo + hi)
