@@ -57,10 +57,10 @@ class PlantParameterError(ValueError):
 class PlantInputError(ValueError):
     """An input is not a finite number (or the step size is not positive)."""
 
-    def __init__(self, name: str, value):
+    def __init__(self, name: str, value, requirement: str = "is not a finite number"):
         self.name = name
         self.value = value
-        super().__init__(f"input {name} = {value!r} is not a finite number; the plant state was left unchanged")
+        super().__init__(f"input {name} = {value!r} {requirement}; the plant state was left unchanged")
 
 
 @dataclass(frozen=True)
@@ -118,8 +118,8 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("v_approach", "approach_speed_m_per_s", "m/s", 0.2, "Real",
               "Initial velocity of hand + device toward the wall",
               "paper Sec. IV: about 200 mm/s"),
-    ParamSpec("gap", "start_gap_m", "m", 0.005, "Real",
-              "Start distance in front of the wall surface", "a short free approach (about 25 ms)", 0.0),
+    ParamSpec("gap", "start_gap_m", "m", 0.003, "Real",
+              "Start distance in front of the wall surface", "a short free approach (about 15 ms)", 0.0),
     ParamSpec("fc_gain", "friction_compensation_N", "N", 1.0, "Real",
               "Feed-forward Coulomb friction compensation of the HC",
               "matches f_coulomb (paper Sec. IV: HC has friction compensation)", 0.0),
@@ -168,7 +168,7 @@ class ExcaliburParams:
     hand_stiffness_N_per_m: float = 200.0
     push_depth_m: float = 0.025
     approach_speed_m_per_s: float = 0.2
-    start_gap_m: float = 0.005
+    start_gap_m: float = 0.003
     friction_compensation_N: float = 1.0
     friction_compensation_deadband_m_per_s: float = 0.005
     gravity_compensation_N: float = 0.0
@@ -357,7 +357,7 @@ def plant_step(p: ExcaliburParams, s: PlantState, *, f_cmd: float, h: float) -> 
     f_cmd = _finite("f_cmd", f_cmd)
     h = _finite("step_size", h)
     if h <= 0.0:
-        raise PlantInputError("step_size", h)
+        raise PlantInputError("step_size", h, "must be > 0 s")
 
     # computational delay: a FIFO of whole samples
     if s.f_pending:

@@ -70,10 +70,10 @@ class PassivityParameterError(ValueError):
 class PassivityInputError(ValueError):
     """An input sample is not a finite number (or the step size is not positive)."""
 
-    def __init__(self, name: str, value):
+    def __init__(self, name: str, value, requirement: str = "is not a finite number"):
         self.name = name
         self.value = value
-        super().__init__(f"input {name} = {value!r} is not a finite number; the PO state was left unchanged")
+        super().__init__(f"input {name} = {value!r} {requirement}; the PO state was left unchanged")
 
 
 @dataclass(frozen=True)
@@ -124,7 +124,8 @@ class PassivityState:
     reset_active: bool = False  # the reset fired in the last sample
     reset_count: int = 0  # number of reset episodes (rising edges of reset_active)
     E_pc: float = 0.0  # J, total dissipation the PC delivered
-    E_undelivered: float = 0.0  # J, total PC dissipation the actuator limit ate (still owed in the PO)
+    E_undelivered: float = 0.0  # J, sum over samples of the PC dissipation the actuator limit ate
+                                # (each shortfall stays in the PO and is asked for again next sample)
     n: int = 0  # samples taken
 
     def to_dict(self) -> dict:
@@ -146,7 +147,7 @@ class PassivityOutputs:
     E_pc: float  # J, total dissipation delivered by the PC
     reset_count: int
     reset_active: bool
-    E_undelivered: float  # J, total dissipation the clipping ate
+    E_undelivered: float  # J, sum of per-sample PC shortfalls caused by the actuator limit
 
 
 def initial_state() -> PassivityState:
@@ -192,7 +193,7 @@ def passivity_step(
     f_hc = _finite("f_hc", f_hc)
     dt = _finite("dt", dt)
     if dt <= 0.0:
-        raise PassivityInputError("dt", dt)
+        raise PassivityInputError("dt", dt, "must be > 0 s")
 
     f2 = f_ve + f_hc
     # 2. PO update
@@ -221,7 +222,8 @@ def passivity_step(
     # 4. PC damping
     a = 0.0
     if params.pc_enabled and E < 0.0 and v != 0.0 and abs(v) > params.v_min:
-        a = -E / (dt * v * v)
+        den = dt * v * v  # underflows to 0 for |v| below ~1e-160: a is then beyond any cap
+        a = -E / den if den > 0.0 else params.a_max
         if a > params.a_max:
             a = params.a_max
 

@@ -1,0 +1,89 @@
+"""The closed loop run on the physics cores directly, with no FMI in between.
+
+This is the reference the FMU path is checked against (tests) and the "no FMI" row of the
+benchmark. It reproduces the master's sequence exactly: row 0 holds the plant's initial outputs
+and the controller's start values; in Gauss-Seidel order each step k runs the plant over
+[t_k, t_k+1] holding the controller's row-k force, then the controller samples the plant's fresh
+outputs at t_k+1; in Jacobi order the controller samples the plant's row-k outputs instead.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from fmu_src import tdpa_excalibur_core as plant_core
+from fmu_src import tdpa_passivity_core as pc_core
+
+__all__ = ["REFERENCE_COLUMNS", "split_start_values", "run_reference"]
+
+REFERENCE_COLUMNS = (
+    "plant.x", "plant.v", "plant.f_ve", "plant.f_hc", "plant.x_true", "plant.v_true",
+    "plant.f_applied", "plant.E_actuator", "plant.in_contact",
+    "controller.f_out", "controller.E_obs", "controller.alpha", "controller.f_pc",
+    "controller.E_pc", "controller.reset_count", "controller.reset_active",
+)
+
+
+def split_start_values(start_values: Mapping[str, object]) -> tuple[plant_core.ExcaliburParams, pc_core.PassivityParams]:
+    """``{"plant.k_wall": .., "controller.eps": ..}`` -> validated core parameter objects."""
+    plant_vals, ctrl_vals = {}, {}
+    for key, value in start_values.items():
+        inst, var = key.split(".", 1)
+        if inst == "plant":
+            plant_vals[var] = value
+        elif inst == "controller":
+            ctrl_vals[var] = value
+        else:
+            raise KeyError(f"unknown instance {inst!r} in {key!r}; expected plant or controller")
+    known = {s.fmu_name for s in plant_core.PARAMETER_SPECS}
+    for var in plant_vals:
+        if var not in known:
+            raise KeyError(f"plant has no parameter {var!r}")
+    ctrl_fields = set(pc_core.PassivityParams.__dataclass_fields__)
+    for var in ctrl_vals:
+        if var not in ctrl_fields:
+            raise KeyError(f"controller has no parameter {var!r}")
+    p = plant_core.ExcaliburParams.from_fmu_values(plant_vals).validate()
+    c = pc_core.PassivityParams(**ctrl_vals).validate()
+    return p, c
+
+
+def run_reference(start_values: Mapping[str, object] | None = None, *, stop_time: float = 3.0,
+                  step_size: float = 1e-3, coupling: str = "gauss-seidel") -> np.ndarray:
+    """Run the closed loop on the cores; returns a structured array with ``time`` and
+    :data:`REFERENCE_COLUMNS` (the same names and row convention as the master's result)."""
+    if coupling not in ("gauss-seidel", "jacobi"):
+        raise ValueError(f"coupling = {coupling!r}: expected 'gauss-seidel' or 'jacobi'")
+    p, c = split_start_values(start_values or {})
+    n_steps = int(round(stop_time / step_size))
+    dtype = [("time", "f8")] + [(n, "?" if n.endswith(("in_contact", "reset_active")) else "f8")
+                                for n in REFERENCE_COLUMNS]
+    out = np.zeros(n_steps + 1, dtype=dtype)
+    ps = plant_core.initial_state(p, step_size)
+    po = plant_core.outputs_of(p, ps)
+    cs = pc_core.initial_state()
+    co = None
+    f_out = 0.0
+
+    def record(k):
+        row = out[k]
+        row["time"] = k * step_size
+        for name in ("x", "v", "f_ve", "f_hc", "x_true", "v_true", "f_applied", "E_actuator", "in_contact"):
+            row["plant." + name] = getattr(po, name)
+        if co is not None:
+            for name in ("f_out", "E_obs", "alpha", "f_pc", "E_pc", "reset_count", "reset_active"):
+                row["controller." + name] = getattr(co, name)
+
+    record(0)
+    for k in range(n_steps):
+        if coupling == "gauss-seidel":
+            ps, po = plant_core.plant_step(p, ps, f_cmd=f_out, h=step_size)
+            cs, co = pc_core.passivity_step(c, cs, v=po.v, f_ve=po.f_ve, f_hc=po.f_hc, dt=step_size)
+        else:
+            cs, co_new = pc_core.passivity_step(c, cs, v=po.v, f_ve=po.f_ve, f_hc=po.f_hc, dt=step_size)
+            ps, po = plant_core.plant_step(p, ps, f_cmd=f_out, h=step_size)
+            co = co_new
+        f_out = co.f_out
+        record(k + 1)
+    return out

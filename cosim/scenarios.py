@@ -1,0 +1,166 @@
+"""The paper's experiments as data: named scenarios over one shared default closed loop.
+
+A scenario is a set of start values keyed ``"instance.variable"`` (instances are named
+``controller`` and ``plant``) applied over the FMUs' own defaults, plus the run length and the
+coupling. The FMUs' defaults already are the paper's setup (90 kN/m wall, 200 mm/s approach,
+PC on, reset off), so each scenario states only what differs. Nothing here runs anything.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Mapping
+
+__all__ = [
+    "Scenario",
+    "CONNECTIONS",
+    "ORDER",
+    "F_MAX_N",
+    "SAMPLE_TIME_S",
+    "SCENARIOS",
+    "TABLE1_CELLS",
+    "get_scenario",
+    "parse_set",
+    "scenario_names",
+]
+
+SAMPLE_TIME_S = 1e-3  # the paper's 1 kHz loop
+F_MAX_N = 200.0  # Excalibur peak force; Table 1 expresses eps as a fraction of it
+
+# The closed loop of Fig. 2 / Section IV: the PO observes VE + HC + PC.
+CONNECTIONS: tuple[str, ...] = (
+    "plant.v -> controller.v",
+    "plant.f_ve -> controller.f_ve",
+    "plant.f_hc -> controller.f_hc",
+    "controller.f_out -> plant.f_cmd",
+)
+# Gauss-Seidel order: the plant steps, then the controller samples its fresh outputs and its
+# force is held by the plant over the next step (the real read-compute-write 1 kHz loop).
+ORDER: tuple[str, ...] = ("plant", "controller")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experiment.
+
+    Attributes:
+        name: identifier used on the command line.
+        description: one line for listings and reports.
+        start_values: ``{"instance.variable": value}`` over the FMUs' defaults.
+        stop_time_s: run length.
+        step_size_s: communication step.
+        coupling: ``"gauss-seidel"`` (default) or ``"jacobi"`` (one extra sample of loop delay).
+        paper: what the paper reports for this experiment, ``{metric: text}``, for the report.
+    """
+
+    name: str
+    description: str
+    start_values: Mapping[str, float | int | bool] = field(default_factory=dict)
+    stop_time_s: float = 3.0
+    step_size_s: float = SAMPLE_TIME_S
+    coupling: str = "gauss-seidel"
+    paper: Mapping[str, str] = field(default_factory=dict)
+
+    def with_values(self, overrides: Mapping[str, float | int | bool], **changes) -> "Scenario":
+        """A copy with more start values (overrides win) and other fields changed."""
+        return replace(self, start_values={**self.start_values, **overrides}, **changes)
+
+
+PAPER_RESET = {"controller.reset_enabled": True, "controller.eps": 0.2, "controller.tau": 0.01}
+
+# Table 1 of the paper: eps as a fraction of F_MAX, tau as multiples of T; "..." cells not run.
+TABLE1_CELLS: tuple[tuple[str, float, int, str], ...] = (
+    ("case1", 1e-7, 1, "viscous feeling and PC on in free motion"),
+    ("case2", 1e-7, 100, "viscous feeling and PC on in free motion"),
+    ("good", 1e-3, 10, "good performance"),
+    ("case3", 1e-1, 100, "too much resetting (no resetting even during contact; PC could not operate)"),
+    ("case4", 1e-1, 1, "too much resetting (resets on single noisy samples; no faster stable contact)"),
+)
+
+
+def _table1() -> dict[str, Scenario]:
+    out = {}
+    for case, eps_frac, tau_samples, outcome in TABLE1_CELLS:
+        name = f"table1-{case}"
+        out[name] = Scenario(
+            name=name,
+            description=f"PC + reset, eps = {eps_frac:g} x Fmax, tau = {tau_samples} x T (Table 1)",
+            start_values={"controller.reset_enabled": True,
+                          "controller.eps": eps_frac * F_MAX_N,
+                          "controller.tau": tau_samples * SAMPLE_TIME_S},
+            paper={"outcome": outcome},
+        )
+    return out
+
+
+# Build-up experiment (Section III.1, first case): the operator starts inside a heavily damped
+# virtual object 50 mm in front of the wall, pushes through it (the PO banks b v^2 credit),
+# leaves it 10 mm before the wall and hits the wall.
+BUILDUP_PLANT = {"plant.obj_enabled": True, "plant.gap": 0.05, "plant.v_approach": 0.05}
+
+SCENARIOS: dict[str, Scenario] = {
+    "fig4": Scenario(
+        "fig4", "No PC, k = 90 kN/m: unstable contact, PO grows more negative (Fig. 4)",
+        {"controller.pc_enabled": False},
+        paper={"settled": "no (oscillation, force pulses)",
+               "passive_bounces": "2 (the system gets active after the third bounce)",
+               "po_trend": "PO initially positive, then more negative with each contact"}),
+    "fig5": Scenario(
+        "fig5", "PC on, no reset: stable after the PO build-up is spent (Fig. 5)",
+        {},
+        paper={"settled": "yes", "bounces": "about 13", "pc_onset_bounce": "after about 8 bounces"}),
+    "fig6": Scenario(
+        "fig6", "PC + reset (eps = 0.2 N, tau = 10 ms): shorter transient (Fig. 6)",
+        dict(PAPER_RESET),
+        paper={"settled": "yes", "bounces": "about 8",
+               "pc_onset_advance_s": "about 0.2 s sooner than Fig. 5"}),
+    **_table1(),
+    "buildup-noreset": Scenario(
+        "buildup-noreset", "Damped object worked first, then the wall; PC without reset (Sec. III.1)",
+        dict(BUILDUP_PLANT), stop_time_s=4.0,
+        paper={"pc_onset": "delayed until the banked dissipation is spent"}),
+    "buildup-reset": Scenario(
+        "buildup-reset", "Damped object worked first, then the wall; PC + reset (Sec. III.1)",
+        {**BUILDUP_PLANT, **PAPER_RESET}, stop_time_s=4.0,
+        paper={"pc_onset": "PC operates as soon as the wall contact becomes active"}),
+}
+
+
+def scenario_names() -> list[str]:
+    return list(SCENARIOS)
+
+
+def get_scenario(name: str) -> Scenario:
+    """The named scenario; a clear error lists the known names."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise KeyError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
+
+
+def parse_value(text: str) -> float | int | bool:
+    """``true``/``false`` -> bool, an integer literal -> int, else float (``70e3`` works)."""
+    low = text.strip().lower()
+    if low in ("true", "false"):
+        return low == "true"
+    try:
+        return int(low)
+    except ValueError:
+        pass
+    try:
+        return float(low)
+    except ValueError:
+        raise ValueError(f"value {text!r} is not a number or true/false") from None
+
+
+def parse_set(items) -> dict[str, float | int | bool]:
+    """Parse ``["controller.eps=0.1", "plant.k_wall=70e3"]`` into start values."""
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise ValueError(f"--set {item!r}: expected instance.variable=value")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        if key.count(".") != 1 or not all(key.split(".")):
+            raise ValueError(f"--set {item!r}: the name must be instance.variable, e.g. plant.k_wall")
+        out[key] = parse_value(value)
+    return out
