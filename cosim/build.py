@@ -1,0 +1,540 @@
+"""Build the project's FMUs, their readmes and their reference results.
+
+``build_fmus`` packs each adapter in ``fmu_src/`` with its core using pythonfmu, then completes the
+``modelDescription.xml`` pythonfmu cannot write (``UnitDefinitions`` and ``unit=`` on every Real
+variable; the unit table is the adapter's ``UNITS``), stores a hash of the sources in
+``resources/build_hash.txt`` so an up-to-date FMU is not rebuilt, and refuses an FMU that
+``fmpy.validation.validate_fmu`` finds fault with.
+
+``write_reference_results`` runs each core alone on a fixed input sequence and writes
+``<model>/reference.csv`` (fmpy CSV format, row 0 = outputs after initialisation, row k = outputs
+after sample k at time k*dT). The FMU tests check both the built FMU and the core against them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import importlib.util
+import math
+import os
+import sys
+import tempfile
+import zipfile
+from contextlib import contextmanager
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import fmu_src
+from fmu_src import tdpa_excalibur_core as plant_core
+from fmu_src import tdpa_passivity_core as pc_core
+
+__all__ = [
+    "FMU_NAMES",
+    "FmuBuildError",
+    "fmu_paths",
+    "source_hash",
+    "is_stale",
+    "build_fmus",
+    "controller_readme_text",
+    "plant_readme_text",
+    "write_readmes",
+    "controller_reference_case",
+    "plant_reference_case",
+    "reference_columns",
+    "controller_reference_rows",
+    "plant_outputs",
+    "plant_reference_rows",
+    "write_reference_results",
+]
+
+FMU_NAMES = ("PassivityController", "ExcaliburWall")
+SRC_DIR = Path(fmu_src.__file__).resolve().parent
+_CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
+HASH_ENTRY = "resources/build_hash.txt"
+
+# FMI 2.0 base-unit exponents of every unit the adapters use
+UNIT_DEFINITIONS = {
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2},
+    "J": {"kg": 1, "m": 2, "s": -2},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "Hz": {"s": -1},
+}
+
+_BUILD_OPTIONS = dict(
+    # the FMU runs Python code: it needs a Python interpreter with pythonfmu where it is loaded
+    needsExecutionTool=True,
+    canHandleVariableCommunicationStepSize=True,
+    canGetAndSetFMUstate=True,
+    canSerializeFMUstate=True,
+)
+
+
+class FmuBuildError(RuntimeError):
+    """A built FMU failed validation or its sources are inconsistent."""
+
+
+def _check_name(name: str) -> None:
+    if name not in FMU_NAMES:
+        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
+
+
+def fmu_paths(out_dir: Path | str = "models") -> dict[str, Path]:
+    """Where each FMU lives (or will) in ``out_dir``."""
+    return {name: Path(out_dir) / f"{name}.fmu" for name in FMU_NAMES}
+
+
+def _source_files(name: str) -> list[Path]:
+    return [SRC_DIR / f"{name}.py", SRC_DIR / _CORE_FILES[name]]
+
+
+def source_hash(name: str) -> str:
+    """SHA-256 over what determines the FMU: adapter, core, this build script, pythonfmu version."""
+    _check_name(name)
+    import pythonfmu
+
+    h = hashlib.sha256()
+    h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    for path in _source_files(name) + [Path(__file__).resolve()]:
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _stored_hash(fmu: Path) -> str | None:
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            return zf.read(HASH_ENTRY).decode().strip()
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return None
+
+
+def is_stale(out_dir: Path | str, name: str) -> bool:
+    """True when ``out_dir/<name>.fmu`` is missing or was built from other sources."""
+    _check_name(name)
+    return _stored_hash(fmu_paths(out_dir)[name]) != source_hash(name)
+
+
+@contextmanager
+def _isolated_imports(*module_names: str):
+    """Leave ``sys.path`` and the named ``sys.modules`` entries as they were.
+
+    pythonfmu's builder inserts the script's folder into ``sys.path`` and imports the adapter by
+    its module name; the pythonfmu wrapper later instantiates whatever module of that name is in
+    ``sys.modules``. Without this, an FMU loaded in the building process would run the source
+    tree's adapter instead of its bundled copy, and a second build would reuse a stale module.
+    """
+    saved_path = list(sys.path)
+    saved = {n: sys.modules.pop(n) for n in module_names if n in sys.modules}
+    importlib.invalidate_caches()
+    try:
+        yield
+    finally:
+        sys.path[:] = saved_path
+        for n in module_names:
+            sys.modules.pop(n, None)
+        sys.modules.update(saved)
+
+
+def _adapter_names(name: str) -> tuple[str, ...]:
+    return (name, f"_{name}_core", f"_tdpa_build_{name}")
+
+
+def _load_adapter(name: str):
+    """The adapter module (for its UNITS and VARIABLES tables), without leaving it imported."""
+    _check_name(name)
+    with _isolated_imports(*_adapter_names(name)):
+        mod_name = f"_tdpa_build_{name}"
+        spec = importlib.util.spec_from_file_location(mod_name, SRC_DIR / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[mod_name] = module
+        spec.loader.exec_module(module)
+        return module
+
+
+def _add_units(xml_bytes: bytes, units: dict[str, str]) -> bytes:
+    """modelDescription.xml with UnitDefinitions and ``unit=`` on each Real variable."""
+    root = ET.fromstring(xml_bytes)
+    missing = []
+    used = set()
+    for sv in root.iter("ScalarVariable"):
+        real = sv.find("Real")
+        if real is None:
+            continue
+        unit = units.get(sv.get("name"))
+        if unit is None:
+            missing.append(sv.get("name"))
+        elif unit != "1":  # dimensionless Reals are left without a unit
+            real.set("unit", unit)
+            used.add(unit)
+    if missing:
+        raise FmuBuildError(f"no unit for Real variable(s) {', '.join(missing)} in the adapter's UNITS")
+    unknown = used - UNIT_DEFINITIONS.keys()
+    if unknown:
+        raise FmuBuildError(f"unit(s) {', '.join(sorted(unknown))} missing from UNIT_DEFINITIONS")
+    defs = ET.Element("UnitDefinitions")
+    for unit in sorted(used):
+        u = ET.SubElement(defs, "Unit", name=unit)
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNIT_DEFINITIONS[unit].items()})
+    # FMI 2.0 schema order: ModelExchange?, CoSimulation?, UnitDefinitions?, ...
+    children = list(root)
+    pos = max((i + 1 for i, c in enumerate(children) if c.tag in ("ModelExchange", "CoSimulation")), default=0)
+    root.insert(pos, defs)
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode("utf-8") + b"\n"
+
+
+def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str) -> None:
+    with zipfile.ZipFile(raw_fmu) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = _add_units(data, units)
+            zout.writestr(item, data)
+        zout.writestr(HASH_ENTRY, digest + "\n")
+
+
+def _build_one(name: str, dest: Path) -> None:
+    from fmpy.validation import validate_fmu
+    from pythonfmu.builder import FmuBuilder
+
+    units = _load_adapter(name).UNITS
+    digest = source_hash(name)
+    script, core = _source_files(name)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f"tdpa_build_{name}_") as tmp:
+        with _isolated_imports(*_adapter_names(name)):
+            raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / "raw", project_files=[core], **_BUILD_OPTIONS)
+        # write next to the destination and rename, so a reader never sees a half-written FMU
+        fd, partial = tempfile.mkstemp(prefix=f".{name}.", suffix=".fmu.partial", dir=dest.parent)
+        os.close(fd)
+        try:
+            _postprocess(Path(raw), Path(partial), units, digest)
+            problems = validate_fmu(str(partial))
+            if problems:
+                raise FmuBuildError(f"{name}.fmu failed validation:\n  " + "\n  ".join(problems))
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(partial, 0o666 & ~umask)  # mkstemp made it private
+            os.replace(partial, dest)
+        finally:
+            if os.path.exists(partial):
+                os.remove(partial)
+
+
+def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:
+    """Build the FMUs (all, or ``names``) into ``out_dir``; returns ``{name: path}``.
+
+    An FMU whose stored source hash matches is kept unless ``force``. The readmes in
+    ``out_dir/<name>/readme.md`` are (re)written as well.
+    """
+    out_dir = Path(out_dir)
+    names = FMU_NAMES if names is None else tuple(names)
+    for name in names:
+        _check_name(name)
+    paths = fmu_paths(out_dir)
+    for name in names:
+        if force or is_stale(out_dir, name):
+            _build_one(name, paths[name])
+    write_readmes(out_dir, names=names)
+    return {name: paths[name] for name in names}
+
+
+# ---------------------------------------------------------------------------------------------
+# readmes
+
+def _cell(text) -> str:
+    return str(text).replace("|", "\\|")
+
+
+def _unit_cell(kind: str, unit: str) -> str:
+    return unit if kind == "Real" else ""
+
+
+def _variable_table(variables) -> list[str]:
+    lines = ["| Variable | Causality | Type | Unit | Start | Description |", "|---|---|---|---|---|---|"]
+    for name, kind, causality, unit, description, start in variables:
+        lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {start} | {_cell(description)} |")
+    return lines
+
+
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def controller_readme_text() -> str:
+    """models/PassivityController/readme.md: equations and the variable table (from the adapter)."""
+    adapter = _load_adapter("PassivityController")
+    defaults = pc_core.PassivityParams()
+    rows = []
+    for name, kind, causality, unit, description in adapter.VARIABLES:
+        start = _fmt(getattr(defaults, name)) if causality == "parameter" else ("0" if causality == "input" else "")
+        rows.append((name, kind, causality, unit, description, start))
+    case = controller_reference_case()
+    text = [
+        "# PassivityController",
+        "",
+        "Time domain passivity observer (PO) and series passivity controller (PC) with impedance",
+        "causality and the Kim & Hannaford (2001) reset heuristic, as an FMI 2.0 co-simulation FMU",
+        "(pythonfmu). Each `fmi2DoStep` takes one sample with the inputs currently set and",
+        "`dT` = the communication step size.",
+        "",
+        "Forces are those the computer side produces, positive when they push the device toward",
+        "negative x (out of a wall at positive x); `f v > 0` is energy flowing into the observed network.",
+        "",
+        "## Equations (sample n)",
+        "",
+        "```",
+        "f2(n)    = f_ve(n) + f_hc(n)",
+        "E(n)     = E(n-1) + v(n) f2(n) dT + f_pc(n-1) v(n-1) dT      pairing = 0 (paper)",
+        "E(n)     = E(n-1) + f_out(n-1) v(n) dT                        pairing = 1 (held)",
+        "reset    : if reset_enabled and |f_ve| < eps for the last round(tau/dT) samples including n:",
+        "           E(n) = 0 (reset_mode = 0)   or   E(n) = min(E(n), 0) (reset_mode = 1)",
+        "alpha(n) = min(a_max, -E(n) / (dT v(n)^2))   if pc_enabled, E(n) < 0 and |v(n)| > v_min, else 0",
+        "f_out(n) = clip(f2(n) + alpha(n) v(n), -f_max, f_max)",
+        "f_pc(n)  = f_out(n) - clip(f2(n), -f_max, f_max)              (PC force actually delivered)",
+        "E_obs    = E(n);  E_pc = sum f_pc v dT;  E_undelivered = sum (alpha v^2 - f_pc v) dT",
+        "```",
+        "",
+        "Only the delivered dissipation is credited to the PO, so what the actuator limit eats stays owed.",
+        "Before the first sample all outputs are 0 / false.",
+        "",
+        "## Variables",
+        "",
+        *_variable_table(rows),
+        "",
+        "## Behaviour",
+        "",
+        "- A NaN or infinite input: the step returns `fmi2Discard`, logs an error naming the input and",
+        "  its value (with logging on) and leaves the state unchanged.",
+        "- Invalid parameters (`eps < 0`, `tau < 0`, `f_max <= 0`, `v_min < 0`, `a_max < 0`, unknown",
+        "  `pairing` or `reset_mode`): `fmi2ExitInitializationMode` logs the parameter and value and",
+        "  fails (`fmi2Fatal`: pythonfmu 0.7.0 maps every Python exception to fatal).",
+        "- FMU state get/set/serialise covers all variables and the whole PO/PC state.",
+        "- `fmi2Reset` returns to the state after instantiation (parameters at their start values);",
+        "  the host reapplies its parameters before `fmi2ExitInitializationMode`.",
+        "",
+        "## Reference result",
+        "",
+        f"`reference.csv`: the core alone, {len(case['v'])} samples at dT = {case['dt']:g} s, parameters",
+        f"{', '.join(f'{k} = {_fmt(v)}' for k, v in case['parameters'].items())} (others default),",
+        "inputs from `cosim.build.controller_reference_case()`: a free-space approach with friction",
+        "compensation (the PC fires, then the reset), a contact whose force lags the position (energy",
+        "generated, the PC force clipped at f_max, a stop with v = 0 and a debt) and a release.",
+        "",
+    ]
+    return "\n".join(text)
+
+
+def _plant_equations() -> str:
+    doc = plant_core.__doc__ or ""
+    start = doc.find("Continuous model")
+    return (doc[start:] if start >= 0 else doc).strip()
+
+
+def plant_readme_text() -> str:
+    """models/ExcaliburWall/readme.md: equations (core docstring) and tables from PARAMETER_SPECS."""
+    adapter = _load_adapter("ExcaliburWall")
+    case = plant_reference_case()
+    lines = [
+        "# ExcaliburWall",
+        "",
+        "One axis of the Excalibur haptic device (Kim & Hannaford 2001, Sec. IV) along the wall normal:",
+        "device and hand mass-spring-damper, actuator saturation, encoder quantisation, the sampled",
+        "virtual wall and the haptic controller's compensation, as an FMI 2.0 co-simulation FMU",
+        "(pythonfmu). `x` is positive into the wall; computer-side forces (`f_cmd`, `f_ve`, `f_hc`)",
+        "are positive when they push the device out of the wall. Each `fmi2DoStep` integrates over the",
+        "given communication step with `f_cmd` held (zero-order hold).",
+        "",
+        "## Equations",
+        "",
+        "```",
+        _plant_equations(),
+        "```",
+        "",
+        "## Inputs and outputs",
+        "",
+        "| Variable | Causality | Type | Unit | Description |",
+        "|---|---|---|---|---|",
+    ]
+    for name, kind, causality, unit, description in adapter.VARIABLES:
+        if causality != "parameter":
+            lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {_cell(description)} |")
+    lines += [
+        "",
+        "Outputs after initialisation are those of the initial state, with the previous encoder sample",
+        f"taken one default step ({adapter.DEFAULT_STEP:g} s) earlier.",
+        "",
+        "## Parameters",
+        "",
+        "| Name | Unit | Default | Description | Source / reason |",
+        "|---|---|---|---|---|",
+    ]
+    for s in plant_core.PARAMETER_SPECS:
+        lines.append(f"| `{s.fmu_name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} | {_cell(s.description)} "
+                     f"| {_cell(s.source)} |")
+    lines += [
+        "",
+        "## Behaviour",
+        "",
+        "- A NaN or infinite `f_cmd`: the step returns `fmi2Discard`, logs an error naming `f_cmd` and",
+        "  its value (with logging on) and leaves the state unchanged.",
+        "- Invalid parameters: `fmi2ExitInitializationMode` logs the parameter, its value and the",
+        "  requirement, and fails (`fmi2Fatal`).",
+        "- FMU state get/set/serialise covers all variables and the whole plant state; `fmi2Reset`",
+        "  returns to the state after instantiation (the host reapplies its parameters).",
+        "",
+        "## Reference result",
+        "",
+        f"`reference.csv`: the core alone with default parameters, {len(case['f_cmd'])} steps of {case['h']:g} s,",
+        "`f_cmd` from `cosim.build.plant_reference_case()` (a sine, a burst beyond the actuator",
+        "limit, a negative hold, then zero).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _write_if_changed(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.exists() or path.read_text() != text:
+        path.write_text(text)
+    return path
+
+
+def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Path]:
+    """Write ``out_dir/<name>/readme.md`` for each FMU (or ``names``)."""
+    makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text}
+    names = FMU_NAMES if names is None else tuple(names)
+    return {n: _write_if_changed(Path(out_dir) / n / "readme.md", makers[n]()) for n in names}
+
+
+# ---------------------------------------------------------------------------------------------
+# reference results
+
+def reference_columns(name: str) -> tuple[str, ...]:
+    """Columns of ``<name>/reference.csv``: ``time`` and the FMU's outputs in registration order."""
+    return ("time", *_load_adapter(name).OUTPUT_NAMES)
+
+
+def controller_reference_case() -> dict:
+    """The fixed controller test sequence: 200 samples at 1 kHz, reset on, f_max = 30 N.
+
+    - n = 0..29, free-space approach: v = 0.2 m/s, f_ve = 0, f_hc = -1 N (friction compensation
+      opposes v, so the network generates energy): the PC fires until the reset rule (10 quiet
+      samples) zeroes the PO.
+    - n = 30..129, contact: position x = 1.5 mm + 1 mm sin(2 pi 20 t'), v by backward difference,
+      f_ve = 20 kN/m x two samples late (a delayed spring generates energy; f_ve >= 10 N, so no
+      reset). The PC fires; where f_ve > f_max its force is clipped (n = 55, 56) and the debt left
+      is still there while the device stops (t' frozen, v = 0 for n = 57..59).
+    - n = 130..199, release: f_ve = 0, v = -0.1 m/s with f_hc = +1 N until n = 179, then v = 0,
+      f_hc = 0; the reset fires again.
+    """
+    dt = 1e-3
+    k_wall = 20e3
+    hold = (56, 59)  # t' frozen over [56, 59): v = 0 for n = 57..59
+    v, f_ve, f_hc = [], [], []
+
+    def x_contact(n):
+        m = n - 30
+        h0, h1 = hold[0] - 30, hold[1] - 30
+        m = m if m < h0 else (h0 if m < h1 else m - (h1 - h0))
+        return 1.5e-3 + 1e-3 * math.sin(2.0 * math.pi * 20.0 * m * dt)
+
+    for n in range(200):
+        if n < 30:
+            v.append(0.2)
+            f_ve.append(0.0)
+            f_hc.append(-1.0)
+        elif n < 130:
+            v.append((x_contact(n) - x_contact(n - 1)) / dt)
+            f_ve.append(k_wall * x_contact(n - 2))
+            f_hc.append(0.0)
+        else:
+            moving = n < 180
+            v.append(-0.1 if moving else 0.0)
+            f_ve.append(0.0)
+            f_hc.append(1.0 if moving else 0.0)
+    return {"parameters": {"reset_enabled": True, "f_max": 30.0}, "dt": dt, "v": v, "f_ve": f_ve, "f_hc": f_hc}
+
+
+def plant_reference_case() -> dict:
+    """The fixed plant test sequence: default parameters, 300 steps of 1 ms.
+
+    f_cmd = 30 N sin(2 pi 8 t) for k < 150, 250 N (beyond the 200 N limit) for 150 <= k < 170,
+    -40 N for 170 <= k < 220, then 0.
+    """
+    h = 1e-3
+    f_cmd = []
+    for k in range(300):
+        if k < 150:
+            f_cmd.append(30.0 * math.sin(2.0 * math.pi * 8.0 * k * h))
+        elif k < 170:
+            f_cmd.append(250.0)
+        elif k < 220:
+            f_cmd.append(-40.0)
+        else:
+            f_cmd.append(0.0)
+    return {"parameters": {}, "h": h, "f_cmd": f_cmd}
+
+
+def controller_reference_rows(case: dict | None = None) -> list[dict]:
+    """``{time, output: value}`` rows of the core on ``case`` (default: the reference case)."""
+    case = controller_reference_case() if case is None else case
+    params = pc_core.PassivityParams(**case["parameters"]).validate()
+    dt = case["dt"]
+    state = pc_core.initial_state()
+    # before the first sample: no PC force yet, the initial state's sums (as the FMU publishes)
+    rows = [dict(time=0.0, f_out=0.0, E_obs=state.E_obs, alpha=0.0, f_pc=0.0, E_pc=state.E_pc,
+                 E_undelivered=state.E_undelivered, reset_count=state.reset_count, reset_active=state.reset_active)]
+    for k, (v, f_ve, f_hc) in enumerate(zip(case["v"], case["f_ve"], case["f_hc"]), start=1):
+        state, out = pc_core.passivity_step(params, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt)
+        rows.append(dict(time=k * dt, **dataclasses.asdict(out)))
+    return rows
+
+
+def plant_outputs(p, s) -> dict:
+    """The ExcaliburWall FMU's outputs for parameters ``p`` and plant state ``s``."""
+    return dict(**dataclasses.asdict(plant_core.outputs_of(p, s)), W_hand=s.W_hand, D_damping=s.D_damping,
+                D_friction=s.D_friction, E_kinetic=s.kinetic_energy(p))
+
+
+def plant_reference_rows(case: dict | None = None, initial_step: float = 1e-3) -> list[dict]:
+    """``{time, output: value}`` rows of the core on ``case`` (default: the reference case)."""
+    case = plant_reference_case() if case is None else case
+    p = plant_core.ExcaliburParams.from_fmu_values(case["parameters"]).validate()
+    h = case["h"]
+    s = plant_core.initial_state(p, initial_step)
+    rows = [dict(time=0.0, **plant_outputs(p, s))]
+    for k, f in enumerate(case["f_cmd"], start=1):
+        s, _ = plant_core.plant_step(p, s, f_cmd=f, h=h)
+        rows.append(dict(time=k * h, **plant_outputs(p, s)))
+    return rows
+
+
+def _literal(value) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+def _write_csv(path: Path, columns, rows) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="\n") as f:
+        f.write(",".join(f'"{c}"' for c in columns) + "\n")
+        for row in rows:
+            f.write(",".join(_literal(row[c]) for c in columns) + "\n")
+    return path
+
+
+def write_reference_results(out_dir: Path | str = "models") -> dict[str, Path]:
+    """Write ``out_dir/<name>/reference.csv`` from the cores alone; returns ``{name: path}``."""
+    out_dir = Path(out_dir)
+    rows = {"PassivityController": controller_reference_rows(), "ExcaliburWall": plant_reference_rows()}
+    return {name: _write_csv(out_dir / name / "reference.csv", reference_columns(name), rows[name])
+            for name in FMU_NAMES}

@@ -1,0 +1,133 @@
+"""Shared fixtures: the FMUs built once per session into a temporary folder, and an fmpy driver."""
+from __future__ import annotations
+
+from ctypes import byref
+from pathlib import Path
+
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException, calloc, free
+from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2OK,
+)
+
+from cosim.build import build_fmus
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory) -> dict[str, Path]:
+    """``{name: path}`` of both FMUs, freshly built from the working tree for this session."""
+    return build_fmus(tmp_path_factory.mktemp("fmus"), force=True)
+
+
+class FmuInstance:
+    """One co-simulation instance driven through ``fmpy.fmi2.FMU2Slave``, variables by name.
+
+    Log messages the FMU sends (logging is on) are collected in ``messages`` as
+    ``(status, category, text)``.
+    """
+
+    _unzipped: dict[Path, str] = {}
+
+    def __init__(self, fmu_path: Path, instance_name: str = "instance", logging_on: bool = True):
+        fmu_path = Path(fmu_path)
+        self.md = read_model_description(str(fmu_path))
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        if fmu_path not in self._unzipped:
+            self._unzipped[fmu_path] = extract(str(fmu_path))
+        self.unzip_dir = self._unzipped[fmu_path]
+        self.messages: list[tuple[int, str | None, str]] = []
+
+        def on_log(env, name, status, category, message):
+            self.messages.append((status, category.decode() if category else None, message.decode()))
+
+        self._logger = fmi2CallbackLoggerTYPE(on_log)  # kept alive as long as the instance
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(self._callbacks))  # formats the variadic message, as fmpy does
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        self._freed = False
+
+    def vr(self, name: str) -> int:
+        return self.variables[name].valueReference
+
+    def set(self, values: dict) -> None:
+        for name, value in values.items():
+            kind = self.variables[name].type
+            if kind == "Real":
+                self.fmu.setReal([self.vr(name)], [float(value)])
+            elif kind == "Integer":
+                self.fmu.setInteger([self.vr(name)], [int(value)])
+            elif kind == "Boolean":
+                self.fmu.setBoolean([self.vr(name)], [bool(value)])
+            else:
+                raise TypeError(f"{name}: {kind}")
+
+    def get(self, names) -> dict:
+        out = {}
+        for name in names:
+            kind = self.variables[name].type
+            if kind == "Real":
+                out[name] = self.fmu.getReal([self.vr(name)])[0]
+            elif kind == "Integer":
+                out[name] = self.fmu.getInteger([self.vr(name)])[0]
+            elif kind == "Boolean":
+                out[name] = bool(self.fmu.getBoolean([self.vr(name)])[0])
+        return out
+
+    def initialize(self, parameters: dict | None = None, start_time: float = 0.0) -> int:
+        """setupExperiment, enterInitializationMode, set ``parameters``, exitInitializationMode.
+
+        Returns the status of exitInitializationMode (an FMICallException is caught).
+        """
+        self.fmu.setupExperiment(startTime=start_time)
+        self.fmu.enterInitializationMode()
+        self.set(parameters or {})
+        return self.call(self.fmu.exitInitializationMode)
+
+    def step(self, t: float, h: float) -> int:
+        return self.call(self.fmu.doStep, currentCommunicationPoint=t, communicationStepSize=h)
+
+    @staticmethod
+    def call(f, *args, **kwargs) -> int:
+        try:
+            f(*args, **kwargs)
+        except FMICallException as err:
+            return err.status
+        return fmi2OK
+
+    def error_messages(self) -> list[str]:
+        return [text for status, _, text in self.messages if status >= 3]
+
+    def free(self) -> None:
+        if not self._freed:
+            # fmi2FreeInstance only: unloading the pythonfmu library under a live interpreter is
+            # not something the tests need to exercise
+            self.fmu.fmi2FreeInstance(self.fmu.component)
+            self._freed = True
+
+
+@pytest.fixture
+def open_fmu():
+    """Factory ``open_fmu(path, instance_name="instance", logging_on=True) -> FmuInstance``;
+    every instance is freed after the test."""
+    instances: list[FmuInstance] = []
+
+    def _open(path, instance_name: str = "instance", logging_on: bool = True) -> FmuInstance:
+        inst = FmuInstance(path, instance_name, logging_on)
+        instances.append(inst)
+        return inst
+
+    yield _open
+    for inst in instances:
+        inst.free()
