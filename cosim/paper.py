@@ -168,7 +168,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         run = run_scenario(SCENARIOS[name], models_dir=models_dir)
         done[name] = run
         csv_path = out_dir / f"{name}.csv"
-        write_csv(run.result, csv_path)
+        write_csv(csv_path, run.result)
         paths.append(csv_path)
         if figures and name in FIGURES:
             paths += four_panel_figure(run.result, out_dir / name, title=FIGURES[name])

@@ -1,0 +1,1 @@
+"""Co-simulation of FMI 2.0 co-simulation FMUs (generic master in :mod:`cosim.master`)."""

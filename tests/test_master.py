@@ -1,0 +1,499 @@
+"""The generic co-simulation master (cosim.master) on tiny toy FMUs with closed-form answers.
+
+The toy FMUs (tests/toy_fmus/, unique module names) are built once per module with pythonfmu:
+
+- MasterToyIntegrator: x_{k+1} = x_k + h u_k, x_0 = parameter x0, plus an Integer step count;
+- MasterToyGain: u = -g x, x sampled in do_step (and in exit_initialization_mode);
+- MasterToyCounter: Integer/Boolean outputs and echoes, the current_time it saw, a failure on
+  request.
+"""
+from __future__ import annotations
+
+import functools
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.fmi2 import FMU2Slave
+from pythonfmu.builder import FmuBuilder
+
+from cosim.master import (
+    Connection,
+    CoSimulationError,
+    FmuSpec,
+    Master,
+    System,
+    SystemDefinitionError,
+    connect,
+    read_csv,
+    simulate_system,
+    write_csv,
+)
+
+TOYS = Path(__file__).resolve().parent / "toy_fmus"
+G, H, X0 = 2.0, 0.01, 2.0  # g*h = 0.02
+
+
+@pytest.fixture(scope="module")
+def toys(tmp_path_factory) -> dict[str, Path]:
+    dest = tmp_path_factory.mktemp("master_toys")
+    return {
+        name: FmuBuilder.build_FMU(TOYS / f"MasterToy{name.capitalize()}.py", dest=dest,
+                                   needsExecutionTool="false")
+        for name in ("integrator", "gain", "counter")
+    }
+
+
+def loop_system(toys, *extra, start_values=None) -> System:
+    sv = start_values or {}
+    fmus = [FmuSpec(toys["integrator"], "integrator", {"x0": X0, **sv.get("integrator", {})}),
+            FmuSpec(toys["gain"], "gain", {"g": G, **sv.get("gain", {})}), *extra]
+    return System(fmus, [connect("integrator.x -> gain.x"), connect("gain.u -> integrator.u")])
+
+
+@pytest.fixture
+def spy(monkeypatch):
+    """Counts FMU2Slave.instantiate / fmi2FreeInstance / terminate / reset calls by instance."""
+    calls: dict[str, list[str]] = {"instantiate": [], "fmi2FreeInstance": [], "terminate": [],
+                                   "reset": []}
+    def make_wrapper(method):
+        original = getattr(FMU2Slave, method)
+
+        # functools.wraps: fmpy derives the ctypes argtypes of fmi2* methods from their signature
+        @functools.wraps(original)
+        def wrapper(self, *args, **kwargs):
+            calls[method].append(self.instanceName)
+            return original(self, *args, **kwargs)
+
+        return wrapper
+
+    for method in calls:
+        monkeypatch.setattr(FMU2Slave, method, make_wrapper(method))
+    return calls
+
+
+# ------------------------------------------------------------------------------ closed forms
+
+
+def test_gauss_seidel_loop_matches_closed_form(toys):
+    n = 300
+    k = np.arange(n + 1)
+    expected_x = X0 * (1.0 - G * H) ** k
+
+    # integrator first: the gain computes u(t_{k+1}) from the integrator's fresh x(t_{k+1})
+    res = simulate_system(loop_system(toys), stop_time=n * H, step_size=H)
+    assert len(res) == n + 1
+    np.testing.assert_allclose(res["integrator.x"], expected_x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res["gain.u"], -G * expected_x, rtol=0, atol=1e-12)
+    assert np.array_equal(res["integrator.steps"], k)
+
+    # gain first: same x (the integrator now gets the gain's fresh u = -g x_k), u lags by one
+    res2 = simulate_system(loop_system(toys), stop_time=n * H, step_size=H,
+                           order=["gain", "integrator"])
+    np.testing.assert_allclose(res2["integrator.x"], expected_x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res2["gain.u"][1:], -G * expected_x[:-1], rtol=0, atol=1e-12)
+    assert res2["gain.u"][0] == -G * X0
+
+
+def test_jacobi_loop_is_one_extra_delay(toys):
+    # Jacobi: x_{k+1} = x_k + h u_k with u_k = -g x_{k-1} (k >= 1), u_0 = -g x_0, so
+    # x_{k+1} = x_k - g h x_{k-1}, x_0 = X0, x_1 = X0 (1 - g h).
+    # Closed form: x_k = A r1^k + B r2^k with r^2 - r + g h = 0.
+    n = 300
+    gh = G * H
+    r1, r2 = (1 + math.sqrt(1 - 4 * gh)) / 2, (1 - math.sqrt(1 - 4 * gh)) / 2
+    x1 = X0 * (1 - gh)
+    b = (x1 - r1 * X0) / (r2 - r1)
+    a = X0 - b
+    k = np.arange(n + 1)
+    expected_x = a * r1**k + b * r2**k
+
+    res = simulate_system(loop_system(toys), stop_time=n * H, step_size=H, coupling="jacobi")
+    np.testing.assert_allclose(res["integrator.x"], expected_x, rtol=0, atol=1e-12)
+    # the gain's output is one sample behind the integrator: u_k = -g x_{k-1}
+    np.testing.assert_allclose(res["gain.u"][1:], -G * expected_x[:-1], rtol=0, atol=1e-12)
+    assert res["gain.u"][0] == -G * X0
+    # and it really differs from Gauss-Seidel
+    gs = simulate_system(loop_system(toys), stop_time=n * H, step_size=H)
+    assert np.max(np.abs(gs["integrator.x"] - res["integrator.x"])) > 1e-3
+
+
+# ------------------------------------------------------------------------------ the grid
+
+
+def test_grid_is_start_plus_k_times_h(toys):
+    h, n = 0.1, 1000
+    system = System([FmuSpec(toys["counter"], "counter")])
+    res = simulate_system(system, stop_time=n * h, step_size=h)
+    k = np.arange(n + 1)
+    expected = np.array([kk * h for kk in range(n + 1)])  # multiplication, never t += h
+    assert np.array_equal(res["time"], expected)
+    # the FMU saw exactly those communication points: t_seen at row k is t_{k-1}
+    assert res["counter.t_seen"][0] == 0.0  # setupExperiment's start time
+    assert np.array_equal(res["counter.t_seen"][1:], expected[:-1])
+    assert np.array_equal(res["counter.n"], k)
+    # (an accumulated t += h would have drifted off this grid)
+    acc, drifted = 0.0, False
+    for kk in range(1, n + 1):
+        acc += h
+        drifted |= acc != kk * h
+    assert drifted
+
+    t0 = 0.3
+    res = simulate_system(system, start_time=t0, stop_time=t0 + 50 * h, step_size=h)
+    assert np.array_equal(res["time"], np.array([t0 + kk * h for kk in range(51)]))
+    assert res["counter.t_seen"][0] == t0
+    assert np.array_equal(res["counter.t_seen"][1:], res["time"][:-1])
+
+
+def test_grid_ratio_must_be_an_integer(toys, spy):
+    system = System([FmuSpec(toys["counter"], "counter")])
+    with pytest.raises(SystemDefinitionError) as err:
+        simulate_system(system, stop_time=1.05, step_size=0.1)
+    msg = str(err.value)
+    assert "1.05" in msg and "0.1" in msg and "10.5" in msg
+    with pytest.raises(SystemDefinitionError, match="step_size must be positive"):
+        simulate_system(system, stop_time=1.0, step_size=0.0)
+    with pytest.raises(SystemDefinitionError, match="before start_time"):
+        simulate_system(system, stop_time=0.5, start_time=1.0)
+    with pytest.raises(SystemDefinitionError, match="finite"):
+        simulate_system(system, stop_time=math.inf)
+    assert spy["instantiate"] == []
+    # within tolerance: 0.3 / 0.1 = 2.9999999999999996 is 3 steps
+    res = simulate_system(system, stop_time=0.3, step_size=0.1)
+    assert len(res) == 4
+    # zero steps: only the state after initialisation
+    res = simulate_system(system, stop_time=0.0, step_size=0.1)
+    assert len(res) == 1 and res["time"][0] == 0.0
+
+
+# ------------------------------------------------------------------------------ validation
+
+
+def _three(toys, connections, integrator_sv=None, gain_sv=None, counter_sv=None):
+    return System(
+        [FmuSpec(toys["integrator"], "integrator", integrator_sv or {}),
+         FmuSpec(toys["gain"], "gain", gain_sv or {}),
+         FmuSpec(toys["counter"], "counter", counter_sv or {})],
+        [connect(c) for c in connections])
+
+
+@pytest.mark.parametrize("connections, start_values, fragments", [
+    (["integrtor.x -> gain.x"], {}, ["unknown instance 'integrtor'", "'integrator'"]),
+    (["integrator.xx -> gain.x"], {},
+     ["MasterToyIntegrator.fmu", "instance 'integrator'", "'xx'", "close matches", "'x'"]),
+    (["integrator.u -> gain.x"], {}, ["'integrator.u' is not an output", "'input'"]),
+    (["integrator.x -> gain.u"], {}, ["'gain.u' is not an input", "'output'", "'x'"]),
+    (["counter.n -> integrator.u"], {},
+     ["type mismatch", "'counter.n' is Integer", "'integrator.u' is Real"]),
+    (["counter.even -> counter.n_in"], {}, ["type mismatch", "Boolean", "Integer"]),
+    (["counter.tag -> gain.x"], {}, ["'counter.tag' is of type String"]),
+    (["integrator.x -> gain.x", "counter.t_seen -> gain.x"], {},
+     ["'gain.x' is driven by 2 connections", "integrator.x -> gain.x",
+      "counter.t_seen -> gain.x"]),
+    ([], {"gain": {"gg": 1.0}}, ["start value 'gain.gg'", "MasterToyGain.fmu", "'g'"]),
+    ([], {"integrator": {"x": 1.0}},
+     ["start value 'integrator.x'", "causality 'output'", "cannot be given a start value"]),
+    ([], {"counter": {"acc": 1.0}}, ["start value 'counter.acc'", "initial 'calculated'"]),
+    ([], {"counter": {"offset": 1.5}}, ["start value 'counter.offset'", "1.5",
+                                        "not a valid Integer"]),
+    ([], {"counter": {"b_in": 2}}, ["'counter.b_in'", "not a valid Boolean"]),
+    ([], {"integrator": {"x0": "1"}}, ["'integrator.x0'", "not a valid Real"]),
+    (["integrator.x -> gain.x"], {"gain": {"x": 1.0}},
+     ["start value 'gain.x'", "driven by connection 'integrator.x -> gain.x'"]),
+])
+def test_validation_errors(toys, spy, connections, start_values, fragments):
+    with pytest.raises(SystemDefinitionError) as err:
+        Master(_three(toys, connections, integrator_sv=start_values.get("integrator"),
+                      gain_sv=start_values.get("gain"), counter_sv=start_values.get("counter")))
+    msg = str(err.value)
+    for fragment in fragments:
+        assert fragment in msg, msg
+    assert spy["instantiate"] == []  # nothing was instantiated
+
+
+def test_validation_collects_every_problem_and_more_errors(toys, spy, tmp_path):
+    with pytest.raises(SystemDefinitionError) as err:
+        Master(_three(toys, ["integrator.xx -> gain.x", "integrator.x -> gain.u"]))
+    assert len(err.value.problems) == 2
+    # duplicate instance names, a missing file, a bad instance name
+    with pytest.raises(SystemDefinitionError, match="duplicate instance name 'gain'"):
+        Master(System([FmuSpec(toys["gain"], "gain"), FmuSpec(toys["gain"], "gain")]))
+    with pytest.raises(SystemDefinitionError, match="instance 'nope': FMU file not found"):
+        Master(System([FmuSpec(tmp_path / "Nope.fmu", "nope")]))
+    with pytest.raises(SystemDefinitionError, match="invalid instance name 'a.b'"):
+        Master(System([FmuSpec(toys["gain"], "a.b")]))
+    with pytest.raises(SystemDefinitionError, match="no FMUs"):
+        Master(System([]))
+    # run-time selections
+    with Master(loop_system(toys)) as m:
+        with pytest.raises(SystemDefinitionError, match="unknown instance 'gian'.*'gain'"):
+            m.run(stop_time=0.1, order=["integrator", "gian"])
+        with pytest.raises(SystemDefinitionError, match="missing: 'gain'"):
+            m.run(stop_time=0.1, order=["integrator"])
+        with pytest.raises(SystemDefinitionError, match="coupling"):
+            m.run(stop_time=0.1, coupling="newton")
+        with pytest.raises(SystemDefinitionError, match="'gain.uu'.*close matches: 'u'"):
+            m.run(stop_time=0.1, record=["gain.uu"])
+        with pytest.raises(SystemDefinitionError, match="listed twice"):
+            m.run(stop_time=0.1, record=["gain.u", "gain.u"])
+        with pytest.raises(SystemDefinitionError, match="needs an output_file"):
+            m.run(stop_time=0.1, keep_in_memory=False)
+        with pytest.raises(SystemDefinitionError, match="start value 'gain.q'"):
+            m.run(stop_time=0.1, start_values={"gain.q": 1.0})
+        with pytest.raises(SystemDefinitionError, match="start value 'gain.q'"):
+            m.setup({"gain.q": 1.0})
+    with pytest.raises(SystemDefinitionError, match="String"):
+        Master(_three(toys, [])).run(stop_time=0.1, record=["counter.tag"])
+    assert spy["instantiate"] == []
+
+
+def test_connect_parsing():
+    assert connect(" plant.x ->controller.x ") == Connection("plant.x", "controller.x")
+    assert connect("a.b.c -> d.e") == Connection("a.b.c", "d.e")  # variable names may have dots
+    for bad in ["plant.x > controller.x", "plantx -> controller.x", "a.x -> b.y -> c.z",
+                "a. -> b.y"]:
+        with pytest.raises(SystemDefinitionError, match="cannot parse connection"):
+            connect(bad)
+    assert str(Connection("a.y", "b.u")) == "a.y -> b.u"
+
+
+def test_connections_given_as_strings(toys):
+    system = System(loop_system(toys).fmus, ["integrator.x -> gain.x", "gain.u -> integrator.u"])
+    res = simulate_system(system, stop_time=10 * H, step_size=H)
+    np.testing.assert_allclose(res["integrator.x"], X0 * (1 - G * H) ** np.arange(11), atol=1e-12)
+
+
+# ------------------------------------------------------------------------------ failures
+
+
+def test_failure_mid_run_names_instance_and_time_and_frees_everything(toys, spy):
+    # counter raises in do_step at t = 0.5: fmi2DoStep returns fatal
+    system = loop_system(toys, FmuSpec(toys["counter"], "counter", {"fail_at": 0.5}),
+                         FmuSpec(toys["counter"], "sibling"))
+    master = Master(system)
+    with pytest.raises(CoSimulationError) as err:
+        master.run(stop_time=1.0, step_size=0.1)
+    e = err.value
+    assert "instance 'counter'" in str(e) and "fmi2DoStep" in str(e) and "t=0.5" in str(e)
+    assert (e.instance, e.function, e.status, e.time, e.step) == ("counter", "fmi2DoStep", 4,
+                                                                   0.5, 5)
+    assert sorted(spy["instantiate"]) == ["counter", "gain", "integrator", "sibling"]
+    # every other FMU is terminated and freed; after fmi2Fatal, FMI 2.0 forbids any further
+    # call to that FMU's instances (and freeing a pythonfmu instance whose Python code raised
+    # crashes the interpreter later), so "counter" and "sibling" are left alone
+    assert sorted(spy["terminate"]) == ["gain", "integrator"]
+    assert sorted(spy["fmi2FreeInstance"]) == ["gain", "integrator"]
+    assert master.closed
+    with pytest.raises(RuntimeError, match="closed"):
+        master.run(stop_time=1.0, step_size=0.1)
+    master.close()  # idempotent
+    assert len(spy["fmi2FreeInstance"]) == 2
+
+
+def test_discard_mid_run_frees_every_instance(toys, spy):
+    # do_step returning False: fmi2DoStep returns discard; the instance can still be freed
+    system = loop_system(toys, FmuSpec(toys["counter"], "counter", {"discard_at": 0.3}),
+                         FmuSpec(toys["counter"], "sibling"))
+    with pytest.raises(CoSimulationError) as err:
+        simulate_system(system, stop_time=1.0, step_size=0.1, coupling="jacobi")
+    e = err.value
+    assert (e.instance, e.function, e.status, e.step) == ("counter", "fmi2DoStep", 2, 3)
+    assert "status 2 (discard)" in str(e) and "t=0.30000000000000004" in str(e)  # 0.0 + 3*0.1
+    assert sorted(spy["fmi2FreeInstance"]) == ["counter", "gain", "integrator", "sibling"]
+    assert sorted(spy["terminate"]) == ["gain", "integrator", "sibling"]  # not the failed one
+
+
+def test_failure_during_initialisation(toys, spy):
+    system = System([FmuSpec(toys["integrator"], "integrator"),
+                     FmuSpec(toys["counter"], "counter", {"fail_in_init": True})])
+    master = Master(system)
+    with pytest.raises(CoSimulationError) as err:
+        master.run(stop_time=1.25, step_size=0.1, start_time=0.25)
+    e = err.value
+    assert (e.instance, e.function, e.time, e.step) == ("counter", "fmi2ExitInitializationMode",
+                                                        0.25, None)
+    assert "during initialisation at t=0.25" in str(e)
+    assert spy["fmi2FreeInstance"] == ["integrator"] and spy["terminate"] == ["integrator"]
+    assert master.closed
+
+
+def test_failure_message_carries_the_fmu_log_with_debug_logging(toys, spy):
+    system = System([FmuSpec(toys["counter"], "counter", {"fail_at": 0.2})])
+    messages = []
+    with pytest.raises(CoSimulationError) as err:
+        simulate_system(system, stop_time=1.0, step_size=0.1, debug_logging=True,
+                        logger=lambda *m: messages.append(m))
+    assert "MasterToyCounter failure requested at t=0.2" in str(err.value)
+    assert any(m[0] == "counter" and m[1] == 4 for m in messages)
+    assert spy["fmi2FreeInstance"] == []  # fatal: never called again
+    # without logging the text is lost, and the error says how to get it
+    with pytest.raises(CoSimulationError, match="debug_logging=True"):
+        simulate_system(system, stop_time=1.0, step_size=0.1)
+
+
+def test_failure_during_instantiation_frees_the_earlier_instances(toys, spy, monkeypatch):
+    original = FMU2Slave.instantiate
+    count = {"n": 0}
+
+    def failing(self, *args, **kwargs):
+        count["n"] += 1
+        if count["n"] == 2:
+            raise Exception("Failed to instantiate model")
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(FMU2Slave, "instantiate", failing)
+    with pytest.raises(CoSimulationError, match="instance 'gain'.*fmi2Instantiate"):
+        simulate_system(loop_system(toys), stop_time=0.1)
+    assert spy["fmi2FreeInstance"] == ["integrator"]
+
+
+def test_close_terminates_and_frees(toys, spy):
+    with Master(loop_system(toys)) as m:
+        m.run(stop_time=5 * H, step_size=H)
+        assert m.instance_names == ["integrator", "gain"]
+        assert m.outputs("integrator") == ["x", "steps"]
+    assert sorted(spy["terminate"]) == ["gain", "integrator"]
+    assert sorted(spy["fmi2FreeInstance"]) == ["gain", "integrator"]
+    assert m.closed
+
+
+# ------------------------------------------------------------------------------ recording, CSV
+
+
+def test_recording_selection_and_dtypes(toys):
+    system = loop_system(toys, FmuSpec(toys["counter"], "counter"))
+    res = simulate_system(system, stop_time=3 * H, step_size=H)
+    assert res.dtype.names == ("time", "integrator.x", "integrator.steps", "gain.u",
+                               "counter.t_seen", "counter.n", "counter.n_echo", "counter.even",
+                               "counter.b_echo")
+    assert res.dtype["counter.n"] == np.float64 and res.dtype["counter.even"] == np.bool_
+    # a selection, in the given order, may include non-outputs (parameters, inputs)
+    record = ["gain.u", "counter.even", "integrator.x", "gain.g", "integrator.u"]
+    sel = simulate_system(system, stop_time=3 * H, step_size=H, record=record)
+    assert sel.dtype.names == ("time", *record)
+    for name in ("gain.u", "counter.even", "integrator.x"):
+        assert np.array_equal(sel[name], res[name])
+    assert np.all(sel["gain.g"] == G)
+    # the integrator's input after step k is what it integrated over step k: u_{k-1}
+    assert np.array_equal(sel["integrator.u"][1:], res["gain.u"][:-1])
+    only_time = simulate_system(system, stop_time=3 * H, step_size=H, record=[])
+    assert only_time.dtype.names == ("time",) and len(only_time) == 4
+
+
+def test_csv_round_trip_and_chunked_streaming(toys, tmp_path):
+    system = loop_system(toys, FmuSpec(toys["counter"], "counter", {"offset": 1}))
+    n = 100
+    path = tmp_path / "run.csv"
+    res = simulate_system(system, stop_time=n * H, step_size=H, output_file=path, chunk_rows=16)
+    lines = path.read_text().splitlines()
+    assert lines[0] == ('"time","integrator.x","integrator.steps","gain.u","counter.t_seen",'
+                        '"counter.n","counter.n_echo","counter.even","counter.b_echo"')
+    assert len(lines) == n + 2
+    back = read_csv(path, dtype=res.dtype)
+    assert back.dtype == res.dtype
+    for name in res.dtype.names:
+        assert np.array_equal(back[name], res[name]), name  # bit-exact (%.17g)
+    # every column float64 without a dtype; fmpy's reader reads it too
+    assert read_csv(path).dtype["counter.even"] == np.float64
+    from fmpy.util import read_csv as fmpy_read_csv
+    assert np.array_equal(fmpy_read_csv(str(path))["integrator.x"], res["integrator.x"])
+
+    # streaming only (flat memory): tiny chunks, same file content
+    path2 = tmp_path / "streamed.csv"
+    for chunk_rows in (1, 7, n + 1, 10 * n):
+        out = simulate_system(system, stop_time=n * H, step_size=H, output_file=path2,
+                              keep_in_memory=False, chunk_rows=chunk_rows)
+        assert out is None
+        assert path2.read_text() == path.read_text(), chunk_rows
+
+    path3 = tmp_path / "written.csv"
+    write_csv(path3, res)
+    assert path3.read_text() == path.read_text()
+
+
+# ------------------------------------------------------------------------------ reuse
+
+
+def test_reuse_with_reset_gives_identical_results(toys, spy):
+    n = 50
+    with Master(loop_system(toys)) as m:
+        first = m.run(stop_time=n * H, step_size=H)
+        second = m.run(stop_time=n * H, step_size=H)
+        assert np.array_equal(first, second)
+        assert sorted(spy["reset"]) == ["gain", "integrator"]
+        # a per-run override, then back: the spec start values are re-applied after fmi2Reset
+        # (pythonfmu's reset re-runs __init__, which would restore x0 = 1, g = 1)
+        other = m.run(stop_time=n * H, step_size=H, start_values={"gain": {"g": 3.0}})
+        np.testing.assert_allclose(other["integrator.x"], X0 * (1 - 3.0 * H) ** np.arange(n + 1),
+                                   rtol=0, atol=1e-12)
+        third = m.run(stop_time=n * H, step_size=H)
+        assert np.array_equal(first, third)
+        # setup() overrides persist over runs
+        m.setup({"integrator.x0": 5.0})
+        a = m.run(stop_time=n * H, step_size=H)
+        b = m.run(stop_time=n * H, step_size=H, coupling="jacobi")
+        c = m.run(stop_time=n * H, step_size=H)
+        assert a["integrator.x"][0] == 5.0 and b["integrator.x"][0] == 5.0
+        assert np.array_equal(a, c)
+        assert len(spy["instantiate"]) == 2  # extracted and instantiated once
+    assert len(spy["fmi2FreeInstance"]) == 2
+
+
+# ------------------------------------------------------------------------------ Integer, Boolean
+
+
+def test_integer_and_boolean_connections(toys):
+    system = System(
+        [FmuSpec(toys["counter"], "a", {"offset": 3}), FmuSpec(toys["counter"], "b")],
+        [connect("a.n -> b.n_in"), connect("a.even -> b.b_in")])
+    n = 20
+    k = np.arange(n + 1)
+    res = simulate_system(system, stop_time=n * 0.1, step_size=0.1)
+    assert np.array_equal(res["a.n"], 3 + k)
+    assert np.array_equal(res["b.n"], k)  # two instances of one FMU are independent
+    # Gauss-Seidel a-first: b samples a's fresh outputs
+    assert np.array_equal(res["b.n_echo"], 3 + k)
+    assert np.array_equal(res["b.b_echo"], (3 + k) % 2 == 0)
+    assert res["b.b_echo"].dtype == np.bool_
+    # Jacobi: one sample behind
+    jac = simulate_system(system, stop_time=n * 0.1, step_size=0.1, coupling="jacobi")
+    assert np.array_equal(jac["b.n_echo"][1:], 3 + k[:-1])
+    assert np.array_equal(jac["b.b_echo"][1:], (3 + k[:-1]) % 2 == 0)
+
+
+def test_logging_logger_receives_fmu_messages(toys, caplog):
+    system = System([FmuSpec(toys["counter"], "counter", {"fail_at": 0.1})])
+    log = logging.getLogger("test_master.fmu")
+    with caplog.at_level(logging.INFO, logger="test_master.fmu"):
+        with pytest.raises(CoSimulationError):
+            simulate_system(system, stop_time=1.0, step_size=0.1, logger=log, debug_logging=True)
+    assert any(r.levelno == logging.CRITICAL and "[counter]" in r.getMessage()
+               for r in caplog.records)
+
+
+def test_fmi_call_logger_sees_the_documented_sequence(toys):
+    calls = []
+    simulate_system(loop_system(toys), stop_time=2 * H, step_size=H,
+                    fmi_call_logger=calls.append)
+    names = [c.split("(")[0] for c in calls]
+    integrator_reads = ["fmi2GetReal", "fmi2GetInteger"]  # x, steps
+    step = (["fmi2SetReal", "fmi2DoStep", *integrator_reads]  # integrator, first in order
+            + ["fmi2SetReal", "fmi2DoStep", "fmi2GetReal"])  # gain, from the fresh x
+    assert names == (
+        ["fmi2Instantiate"] * 2
+        + ["fmi2SetupExperiment", "fmi2SetReal"] * 2  # start values x0, g
+        + ["fmi2EnterInitializationMode"] * 2
+        + integrator_reads + ["fmi2GetReal"]  # initial outputs
+        + ["fmi2SetReal", *integrator_reads, "fmi2SetReal", "fmi2GetReal"]  # propagation
+        + ["fmi2ExitInitializationMode"] * 2
+        + integrator_reads + ["fmi2GetReal"]  # row 0
+        + step * 2
+        + ["fmi2Terminate"] * 2
+        + ["fmi2FreeInstance"] * 2)
+    assert "doStep" not in " ".join(calls[:names.index("fmi2DoStep")])
+    do_steps = [c for c in calls if c.startswith("fmi2DoStep")]
+    assert "currentCommunicationPoint=0.0," in do_steps[0]
+    assert f"currentCommunicationPoint={H}," in do_steps[2]
