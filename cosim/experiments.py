@@ -75,5 +75,8 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         order=list(ORDER),
         record=list(record) if record is not None else None,
         output_file=output_file,
+        # the FMUs log only refusals (bad parameter or input), so logging costs nothing per
+        # step and a refusal's reason reaches the user in the error message
+        debug_logging=True,
     )
     return ScenarioRun(sc, result, run_metrics(result, x_wall_m=x_wall_of(sc.start_values)))

@@ -1,0 +1,68 @@
+"""The README's main job, run as a user runs it: ``tdpa paper`` in an empty folder.
+
+It must build the FMUs it is missing, and its comparison table and figures must exist and agree
+with the metrics it wrote.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def _tdpa() -> list[str]:
+    exe = shutil.which("tdpa")
+    return [exe] if exe else [sys.executable, "-m", "cosim.cli"]
+
+
+@pytest.fixture(scope="module")
+def main_job(tmp_path_factory):
+    work = tmp_path_factory.mktemp("main_job")
+    proc = subprocess.run(_tdpa() + ["paper"], cwd=work, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return work, proc.stdout
+
+
+def test_builds_missing_fmus_and_writes_figures(main_job):
+    work, _ = main_job
+    for name in ("PassivityController", "ExcaliburWall"):
+        assert (work / "models" / f"{name}.fmu").stat().st_size > 10_000
+    for fig in ("fig4", "fig5", "fig6"):
+        for ext in ("png", "svg"):
+            p = work / "results" / f"{fig}.{ext}"
+            assert p.stat().st_size > 10_000, p
+        assert (work / "results" / f"{fig}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_table_agrees_with_metrics_and_is_printed(main_job):
+    work, stdout = main_job
+    metrics = json.loads((work / "results" / "metrics.json").read_text())
+    with (work / "results" / "comparison.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    by_key = {(r["experiment"], r["quantity"]): r for r in rows}
+    assert by_key[("fig5", "bounces")]["measured"] == str(metrics["fig5"]["bounces"])
+    assert by_key[("fig6", "bounces")]["measured"] == str(metrics["fig6"]["bounces"])
+    assert by_key[("fig4", "contact settles")]["measured"] == ("yes" if metrics["fig4"]["settled"] else "no")
+    adv = metrics["fig5"]["pc_onset_s"] - metrics["fig6"]["pc_onset_s"]
+    assert by_key[("fig6 vs fig5", "PC onset advance by the reset")]["measured"] == f"{adv:.3f} s"
+    assert all(r["verdict"] in ("matches", "same trend", "differs", "n/a") for r in rows)
+    # the Markdown table is what the job printed
+    md = (work / "results" / "comparison.md").read_text()
+    assert md.strip() in stdout
+    # the per-run CSVs hold the runs the metrics came from
+    for name in metrics:
+        assert (work / "results" / f"{name}.csv").exists()
+
+
+def test_second_run_does_not_rebuild(main_job):
+    work, _ = main_job
+    fmu = work / "models" / "PassivityController.fmu"
+    before = fmu.stat().st_mtime_ns
+    proc = subprocess.run(_tdpa() + ["build"], cwd=work, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert fmu.stat().st_mtime_ns == before
