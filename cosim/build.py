@@ -36,6 +36,7 @@ __all__ = [
     "source_hash",
     "is_stale",
     "build_fmus",
+    "build_loop_packages",
     "controller_readme_text",
     "plant_readme_text",
     "write_readmes",
@@ -230,7 +231,10 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     """Build the FMUs (all, or ``names``) into ``out_dir``; returns ``{name: path}``.
 
     An FMU whose stored source hash matches is kept unless ``force``. The readmes in
-    ``out_dir/<name>/readme.md`` are (re)written as well.
+    ``out_dir/<name>/readme.md`` are (re)written as well. When both FMUs are built, the closed
+    loop is also packed as ``out_dir/HapticLoop.ssp`` (:func:`cosim.ssp.write_ssp`) and
+    ``out_dir/HapticLoop.fmu`` (:func:`cosim.container.build_container`), each rewritten only
+    when missing, built from other FMU files, or ``force``.
     """
     out_dir = Path(out_dir)
     names = FMU_NAMES if names is None else tuple(names)
@@ -241,7 +245,23 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
         if force or is_stale(out_dir, name):
             _build_one(name, paths[name])
     write_readmes(out_dir, names=names)
+    if set(FMU_NAMES) <= set(names):
+        build_loop_packages(out_dir, force=force)
     return {name: paths[name] for name in names}
+
+
+def build_loop_packages(out_dir: Path | str = "models", *, force: bool = False) -> dict[str, Path]:
+    """Write ``HapticLoop.ssp`` and ``HapticLoop.fmu`` from the FMUs in ``out_dir`` (when stale
+    or ``force``); returns ``{file name: path}``."""
+    from . import container, ssp
+
+    out_dir = Path(out_dir)
+    ssp_path, container_path = out_dir / ssp.SSP_NAME, out_dir / container.CONTAINER_NAME
+    if force or ssp.is_stale(ssp_path, models_dir=out_dir):
+        ssp.write_ssp(ssp_path, models_dir=out_dir)
+    if force or container.is_stale(container_path, models_dir=out_dir):
+        container.build_container(container_path, models_dir=out_dir)
+    return {ssp.SSP_NAME: ssp_path, container.CONTAINER_NAME: container_path}
 
 
 # ---------------------------------------------------------------------------------------------
