@@ -1,6 +1,7 @@
 """Build the project's FMUs, their readmes and their reference results.
 
-``build_fmus`` packs each adapter in ``fmu_src/`` with its core using pythonfmu, then completes the
+``build_fmus`` packs each adapter in ``fmu_src/`` with its core and the FMI glue the adapters share
+(``tdpa_fmi_glue.py``, a copy in each FMU) using pythonfmu, then completes the
 ``modelDescription.xml`` pythonfmu cannot write (``UnitDefinitions`` and ``unit=`` on every Real
 variable; the unit table is the adapter's ``UNITS``), stores a hash of the sources in
 ``resources/build_hash.txt`` so an up-to-date FMU is not rebuilt, and refuses an FMU that
@@ -52,6 +53,7 @@ __all__ = [
 FMU_NAMES = ("PassivityController", "ExcaliburWall")
 SRC_DIR = Path(fmu_src.__file__).resolve().parent
 _CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
+_GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
 HASH_ENTRY = "resources/build_hash.txt"
 
 # FMI 2.0 base-unit exponents of every unit the adapters use
@@ -91,11 +93,12 @@ def fmu_paths(out_dir: Path | str = "models") -> dict[str, Path]:
 
 
 def _source_files(name: str) -> list[Path]:
-    return [SRC_DIR / f"{name}.py", SRC_DIR / _CORE_FILES[name]]
+    """Adapter, core and glue: the script and the project files of the FMU."""
+    return [SRC_DIR / f"{name}.py", SRC_DIR / _CORE_FILES[name], SRC_DIR / _GLUE_FILE]
 
 
 def source_hash(name: str) -> str:
-    """SHA-256 over what determines the FMU: adapter, core, this build script, pythonfmu version."""
+    """SHA-256 over what determines the FMU: adapter, core, glue, this build script, pythonfmu version."""
     _check_name(name)
     import pythonfmu
 
@@ -142,7 +145,7 @@ def _isolated_imports(*module_names: str):
 
 
 def _adapter_names(name: str) -> tuple[str, ...]:
-    return (name, f"_{name}_core", f"_tdpa_build_{name}")
+    return (name, f"_{name}_core", f"_{name}_glue", f"_tdpa_build_{name}")
 
 
 def _load_adapter(name: str):
@@ -205,11 +208,11 @@ def _build_one(name: str, dest: Path) -> None:
 
     units = _load_adapter(name).UNITS
     digest = source_hash(name)
-    script, core = _source_files(name)
+    script, *project_files = _source_files(name)
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"tdpa_build_{name}_") as tmp:
         with _isolated_imports(*_adapter_names(name)):
-            raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / "raw", project_files=[core], **_BUILD_OPTIONS)
+            raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / "raw", project_files=project_files, **_BUILD_OPTIONS)
         # write next to the destination and rename, so a reader never sees a half-written FMU
         fd, partial = tempfile.mkstemp(prefix=f".{name}.", suffix=".fmu.partial", dir=dest.parent)
         os.close(fd)

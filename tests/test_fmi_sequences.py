@@ -344,7 +344,7 @@ EXIT_RUN = """
 import sys
 from fmpy.ssp.simulation import simulate_ssp
 result = simulate_ssp(sys.argv[1], stop_time=0.02, step_size=1e-3)
-print(len(result), *(len(sys.modules[n]._FINALIZED_BINARIES) for n in ("ExcaliburWall", "PassivityController")))
+print(len(result), *(len(sys.modules[f"_{n}_glue"]._FINALIZED_BINARIES) for n in ("ExcaliburWall", "PassivityController")))
 """
 
 
@@ -352,8 +352,9 @@ def test_processes_using_the_fmus_exit_cleanly(built_fmus, tmp_path):
     """pythonfmu 0.7.0 frees its interpreter handle twice at process exit (a C++ static
     destructor, then an ELF destructor writing to the freed block), which corrupted the heap
     and aborted about one exit in five of this fmpy SSP run, after its work was done ("corrupted
-    double-linked list"). The adapters release the handle from a Python exit handler first
-    (one per loaded FMU binary). A statistical check: 16 exits, all clean."""
+    double-linked list"). The FMUs release the handle from a Python exit handler first (one
+    per loaded FMU binary, registered by each FMU's own copy of the glue). A statistical check:
+    16 exits, all clean."""
     package = built_fmus["ExcaliburWall"].parent / "HapticLoop.ssp"
     procs = [subprocess.Popen([sys.executable, "-c", EXIT_RUN, str(package)], cwd=tmp_path, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(16)]

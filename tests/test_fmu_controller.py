@@ -6,8 +6,11 @@ import ast
 import csv
 import dataclasses
 import gc
+import inspect
 import json
 import math
+import re
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -16,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import pythonfmu
 from fmpy import read_model_description
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.util import read_csv
@@ -147,7 +151,8 @@ def test_interface_matches_the_issue(fmu):
 
 def test_fmu_code_imports_only_stdlib_and_its_core():
     allowed = set(sys.stdlib_module_names)
-    for path, extra in ((SRC / f"{NAME}.py", {"pythonfmu"}), (SRC / "tdpa_passivity_core.py", set())):
+    for path, extra in ((SRC / f"{NAME}.py", {"pythonfmu"}), (SRC / "tdpa_fmi_glue.py", {"pythonfmu"}),
+                        (SRC / "tdpa_passivity_core.py", set())):
         tree = ast.parse(path.read_text())
         imported = set()
         for node in ast.walk(tree):
@@ -162,9 +167,12 @@ def test_fmu_runs_its_bundled_core(fmu, open_fmu):
     inst = open_fmu(fmu)
     assert inst.initialize() == fmi2OK
     adapter = Path(sys.modules[NAME].__file__)
-    bundled = Path(sys.modules["_PassivityController_core"].__file__)
-    assert adapter.parent.name == "resources" and bundled.parent == adapter.parent
-    assert bundled.resolve() != (SRC / "tdpa_passivity_core.py").resolve()
+    assert adapter.parent.name == "resources"
+    for module, source in (("_PassivityController_core", "tdpa_passivity_core.py"),
+                           ("_PassivityController_glue", "tdpa_fmi_glue.py")):
+        bundled = Path(sys.modules[module].__file__)
+        assert bundled.parent == adapter.parent and bundled.name == source
+        assert bundled.resolve() != (SRC / source).resolve()
 
 
 # --- equality with the core -----------------------------------------------------------------
@@ -346,14 +354,15 @@ def test_fresh_process_needs_no_project_module(fmu):
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName="i")
         f.instantiate(); f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
         f.setReal([vr["v"], vr["f_ve"], vr["f_hc"]], [0.2, 0.0, -1.0]); f.doStep(0.0, 0.001)
-        print(f.getReal([vr["alpha"]])[0], "fmu_src" in sys.modules, sys.modules["_PassivityController_core"].__file__)
+        print(f.getReal([vr["alpha"]])[0], "fmu_src" in sys.modules, sys.modules["_PassivityController_core"].__file__,
+              sys.modules["_PassivityController_glue"].__file__)
     """)
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd="/")
     assert done.returncode == 0, done.stderr
-    alpha, imported_project, core_file = done.stdout.split()
+    alpha, imported_project, core_file, glue_file = done.stdout.split()
     assert float(alpha) == 5.0  # -(0.2 * -1 * 1e-3) / (1e-3 * 0.2**2)
     assert imported_project == "False"
-    assert Path(core_file).parent.name == "resources"
+    assert Path(core_file).parent.name == "resources" and Path(glue_file).parent.name == "resources"
 
 
 # --- reference result -----------------------------------------------------------------------
@@ -422,13 +431,40 @@ def test_rebuilding_in_one_process_leaves_imports_clean(tmp_path, open_fmu):
         built = build.build_fmus(tmp_path, names=[NAME], force=True)
         assert validate_fmu(str(built[NAME])) == []
     assert sys.path == path_before
-    for mod in (NAME, "_PassivityController_core"):
+    for mod in (NAME, "_PassivityController_core", "_PassivityController_glue"):
         if mod in sys.modules:  # left by an FMU instance of this session, never by the build
             assert Path(sys.modules[mod].__file__).parent.name == "resources", mod
     inst = open_fmu(built[NAME])
     assert inst.initialize() == fmi2OK
     inst.set({"v": 0.2, "f_ve": 0.0, "f_hc": -1.0})
     assert inst.step(0.0, 0.001) == fmi2OK and inst.get(["alpha"]) == {"alpha": 5.0}
+
+
+def test_the_glue_is_bundled_into_both_fmus_and_part_of_their_hash(built_fmus, tmp_path, monkeypatch):
+    for name in build.FMU_NAMES:
+        with zipfile.ZipFile(built_fmus[name]) as zf:
+            assert zf.read("resources/tdpa_fmi_glue.py") == (SRC / "tdpa_fmi_glue.py").read_bytes(), name
+    src = tmp_path / "fmu_src"
+    shutil.copytree(SRC, src, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(build, "SRC_DIR", src)
+    before = {name: build.source_hash(name) for name in build.FMU_NAMES}
+    with open(src / "tdpa_fmi_glue.py", "a") as f:
+        f.write("# a change to the glue\n")
+    assert all(build.source_hash(name) != before[name] for name in build.FMU_NAMES)
+
+
+@pytest.mark.parametrize("name", build.FMU_NAMES)
+def test_pythonfmu_finds_the_adapter_class(name):
+    """pythonfmu's C++ wrapper takes the first match of this regex in the script's source as the
+    model class; its builder takes the non-abstract Fmi2Slave subclass with the longest MRO, so
+    the glue's CheckedSlave (bound to the name Fmi2Slave, abstract) must not compete."""
+    source = (SRC / f"{name}.py").read_text()
+    assert re.findall(r"^class (\w+)\(\s*Fmi2Slave\s*\)\s*:", source, re.MULTILINE) == [name]
+    adapter = build._load_adapter(name)
+    candidates = [c for _, c in inspect.getmembers(adapter, inspect.isclass)
+                  if issubclass(c, pythonfmu.Fmi2Slave) and not inspect.isabstract(c)]
+    assert [c.__name__ for c in candidates] == [name]
+    assert inspect.isabstract(adapter.Fmi2Slave)
 
 
 def test_readmes_are_generated_from_the_sources():

@@ -135,9 +135,13 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
 def test_fmu_runs_its_bundled_core(fmu, open_fmu):
     inst = open_fmu(fmu)
     assert inst.initialize() == fmi2OK
-    bundled = Path(sys.modules["_ExcaliburWall_core"].__file__)
-    assert bundled.parent == Path(sys.modules[NAME].__file__).parent and bundled.parent.name == "resources"
-    assert bundled.resolve() != Path(core.__file__).resolve()
+    adapter = Path(sys.modules[NAME].__file__)
+    assert adapter.parent.name == "resources"
+    for module, source in (("_ExcaliburWall_core", Path(core.__file__)),
+                           ("_ExcaliburWall_glue", Path(core.__file__).with_name("tdpa_fmi_glue.py"))):
+        bundled = Path(sys.modules[module].__file__)
+        assert bundled.parent == adapter.parent and bundled.name == source.name
+        assert bundled.resolve() != source.resolve()
 
 
 # --- equality with the core -----------------------------------------------------------------
