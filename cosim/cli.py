@@ -14,6 +14,7 @@ EPILOG = """examples:
   tdpa run fig6 --plot                one scenario, its metrics, CSV and four-panel figure
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
   tdpa run fig4 --coupling jacobi --stop-time 5
+  tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
 """
 
 
@@ -81,6 +82,73 @@ def cmd_run(args) -> int:
     return 0
 
 
+SWEEP_EPILOG = """examples:
+  tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
+  tdpa sweep fig6 --grid controller.eps=log:2e-5:20:7 --grid controller.tau=0.001,0.01,0.1 --workers 2
+  tdpa sweep fig5 --grid plant.v_approach=lin:0.15:0.25:11 --grid scenario=fig5,fig6 --stop-time 2
+  tdpa sweep fig6 --list points.csv --out results/points.csv      (CSV header: parameter names)
+  tdpa sweep fig6 --point controller.eps=0.1,controller.tau=0.02 --point controller.eps=1,controller.tau=0.05
+  tdpa sweep fig6 --grid plant.k_wall=50e3,70e3,90e3 --scheduler tcp://HOST:8786
+  tdpa sweep fig6 --grid controller.eps=0.02,0.2 --workers 0     (serial, in this process)
+
+Rerunning the same command resumes: rows already in the output table are skipped (--no-resume
+starts over). Ctrl-C stops the sweep and keeps the finished rows.
+"""
+
+
+def cmd_sweep(args) -> int:
+    from .scenarios import get_scenario, parse_set
+    from .sweep import (SweepDefinitionError, grid_points, heat_maps, parse_grid, parse_point,
+                        read_points_csv, run_sweep)
+
+    sc = get_scenario(args.scenario)
+    modes = sum(bool(x) for x in (args.grid, args.list, args.point))
+    if modes != 1:
+        raise ValueError("give exactly one of --grid (repeatable), --list FILE or --point (repeatable)")
+    if args.grid:
+        axes = parse_grid(args.grid)
+        points = grid_points(axes)
+    elif args.list:
+        points = read_points_csv(args.list)
+    else:
+        points = [parse_point(p) for p in args.point]
+    fixed = parse_set(args.set)
+    if fixed:
+        clash = sorted(set(fixed) & {n for p in points for n in p})
+        if clash:
+            raise SweepDefinitionError(f"--set {', '.join(clash)}: also swept")
+        points = [{**p, **fixed} for p in points]
+    if args.workers is not None and args.workers < 0:
+        raise ValueError("--workers must be >= 0")
+    _ensure_built(_models_dir(args))
+    out = Path(args.out) if args.out else Path("results") / f"sweep-{sc.name}.csv"
+    res = run_sweep(points, out=out, scenario=sc, models_dir=_models_dir(args), workers=args.workers,
+                    scheduler=args.scheduler, stop_time=args.stop_time, coupling=args.coupling,
+                    resume=not args.no_resume, retry_failed=args.retry_failed, progress=not args.quiet)
+    where = f" {res.executor}" if res.ran else ""
+    print(f"{res.total} runs: {res.ran} run now{where}, {res.skipped} already in the table, "
+          f"{res.failed} failed; {res.wall_s:.1f} s")
+    print(f"wrote {res.table_path}" + (f" and {res.parquet_path}" if res.parquet_path else
+                                       " (install pyarrow for Parquet too)"))
+    if res.failed:
+        for r in res.rows:
+            if r.get("error"):
+                print(f"  failed: {', '.join(f'{n}={r.get(n)}' for n in res.param_names)}: {r['error'][:300]}")
+    if res.interrupted:
+        print(f"interrupted: {len(res.rows)} of {res.total} rows are in {res.table_path}; rerun the same "
+              "command to resume", file=sys.stderr)
+        return 130
+    if args.plot:
+        swept = [n for n in res.param_names if len(res.axes[n]) > 1]
+        if len(swept) < 2:
+            print("--plot: heat maps need two swept parameters; skipped", file=sys.stderr)
+        else:
+            x, y = swept[0], swept[1]
+            for p in heat_maps(res.rows, x, y, out.with_suffix(""), title=sc.name):
+                print(f"wrote {p}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tdpa", description="Time domain passivity control (Kim & Hannaford 2001) as FMI co-simulation.",
@@ -113,6 +181,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--plot", action="store_true", help="also write the four-panel figure")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("sweep", help="run a scenario over a grid or list of parameter values (Dask)",
+                       epilog=SWEEP_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", help="scenario name (see tdpa list); points may also sweep 'scenario'")
+    p.add_argument("--grid", action="append", default=[], metavar="INSTANCE.VAR=V1,V2,...",
+                   help="one axis of a cartesian grid (repeatable); values as a list, lin:START:STOP:N "
+                        "or log:START:STOP:N")
+    p.add_argument("--list", metavar="CSV", help="a CSV of points: header of parameter names, one point a row")
+    p.add_argument("--point", action="append", default=[], metavar="A=1,B=2",
+                   help="one point (repeatable)")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
+                   help="a start value applied to every point (repeatable; a column of the table)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local Dask worker processes (default: one per core; 0: serial, in this process)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
+                   help="run on an existing Dask cluster instead of local workers")
+    p.add_argument("--out", default=None, help="output table (CSV; default results/sweep-SCENARIO.csv)")
+    p.add_argument("--stop-time", type=float, default=None, help="run length in s (default: the scenario's)")
+    p.add_argument("--coupling", choices=("gauss-seidel", "jacobi"), default=None,
+                   help="coupling order (default: the scenario's)")
+    p.add_argument("--no-resume", action="store_true", help="start a new table instead of resuming")
+    p.add_argument("--retry-failed", action="store_true", help="rerun points whose row has an error")
+    p.add_argument("--plot", action="store_true",
+                   help="heat maps (bounces, PC onset, free-motion PC dissipation, settled) over the first two swept axes")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
     return parser
 
 

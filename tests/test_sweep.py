@@ -1,0 +1,176 @@
+"""Parameter sweeps (issue 6): the Dask path gives the metrics of one-by-one runs, resume skips
+finished rows, bad parameter names fail before any run, and ``tdpa sweep --scheduler`` works
+against a Dask cluster started here."""
+from __future__ import annotations
+
+import csv
+import os
+import socket
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("dask.distributed")
+
+from cosim.cli import main as tdpa_main
+from cosim.experiments import run_scenario
+from cosim.sweep import (METRIC_COLUMNS, SerialExecutor, SweepDefinitionError, grid_points,
+                         parse_grid, read_table, run_job, run_sweep)
+
+STOP = 1.2  # s: long enough to reach the wall, bounce and (with reset) see the PC start
+
+
+@pytest.fixture(scope="module")
+def models_dir(built_fmus) -> Path:
+    return Path(built_fmus["PassivityController"]).parent
+
+
+def _one_by_one(models_dir, point, stop=STOP, scenario="fig6") -> dict:
+    return run_scenario(scenario, models_dir=models_dir, overrides=point, stop_time=stop).metrics.scalars()
+
+
+def _metrics(row) -> dict:
+    return {k: row[k] for k in METRIC_COLUMNS}
+
+
+class CountingRunner:
+    """Wraps run_job; records the parameters of every run it is asked to do."""
+
+    def __init__(self, interrupt_after: int | None = None):
+        self.calls: list[dict] = []
+        self.interrupt_after = interrupt_after
+
+    def __call__(self, job, blobs):
+        if self.interrupt_after is not None and len(self.calls) == self.interrupt_after:
+            raise KeyboardInterrupt  # what Ctrl-C does in the middle of a serial sweep
+        self.calls.append(dict(job.start_values))
+        return run_job(job, blobs)
+
+
+def test_dask_sweep_equals_one_by_one_runs_and_reuses_each_workers_fmus(models_dir, tmp_path):
+    points = grid_points(parse_grid(["controller.eps=0.2,20", "controller.tau=0.001,0.01"]))
+    out = tmp_path / "grid.csv"
+    res = run_sweep(points, out=out, scenario="fig6", models_dir=models_dir, workers=2, stop_time=STOP,
+                    progress=False)
+    assert res.executor == "on 2 local Dask worker processes"
+    assert (res.total, res.ran, res.skipped, res.failed, res.interrupted) == (4, 4, 0, 0, False)
+    for point, row in zip(points, res.rows):
+        assert {k: row[k] for k in point} == point
+        assert row["error"] is None
+        assert _metrics(row) == _one_by_one(models_dir, point), point
+    # the four cells are not all alike (so the comparison above can tell runs apart)
+    assert len({(r["bounces"], r["pc_onset_s"], r["resets"]) for r in res.rows}) >= 3
+    # the runs ran in worker processes, each of which loaded the FMUs exactly once
+    me = f"{socket.gethostname()}:{os.getpid()}"
+    assert me not in res.runs_per_worker and sum(res.runs_per_worker.values()) == 4
+    assert res.fresh_masters == {w: 1 for w in res.runs_per_worker}
+    # the table on disk holds the same rows
+    header, rows = read_table(out)
+    assert header[:5] == ["scenario", "stop_time_s", "coupling", "controller.eps", "controller.tau"]
+    assert [_metrics(r) for r in rows] == [_metrics(r) for r in res.rows]
+    # same command again: everything is resumed from the table, no cluster work
+    again = run_sweep(points, out=out, scenario="fig6", models_dir=models_dir, workers=2, stop_time=STOP,
+                      progress=False)
+    assert (again.ran, again.skipped) == (0, 4)
+    assert [_metrics(r) for r in again.rows] == [_metrics(r) for r in res.rows]
+
+
+def test_reused_master_does_not_leak_parameters_between_runs(models_dir, tmp_path):
+    # one in-process Master runs both points: the second must see the default k_wall again
+    points = [{"plant.k_wall": 40e3}, {"controller.tau": 0.001}]
+    runner = CountingRunner()
+    res = run_sweep(points, out=tmp_path / "leak.csv", scenario="fig6", models_dir=models_dir,
+                    executor=SerialExecutor(runner), stop_time=STOP, progress=False)
+    assert len(runner.calls) == 2
+    soft, tau = res.rows
+    assert tau["plant.k_wall"] is None and soft["controller.tau"] is None
+    assert _metrics(soft) == _one_by_one(models_dir, {"plant.k_wall": 40e3})
+    assert _metrics(tau) == _one_by_one(models_dir, {"controller.tau": 0.001})
+    assert _metrics(soft) != _metrics(tau)
+
+
+def test_resume_skips_finished_rows_also_after_an_interrupt(models_dir, tmp_path):
+    out = tmp_path / "resume.csv"
+    points = grid_points(parse_grid(["controller.eps=0.2,2", "controller.tau=0.001,0.01,0.1"]))
+    # Ctrl-C after two runs: the two finished rows are kept
+    first = CountingRunner(interrupt_after=2)
+    res = run_sweep(points, out=out, scenario="fig6", models_dir=models_dir, executor=SerialExecutor(first),
+                    stop_time=STOP, progress=False)
+    assert res.interrupted and res.ran == 2 and len(first.calls) == 2
+    _, kept = read_table(out)
+    assert [(r["controller.eps"], r["controller.tau"]) for r in kept] == [(0.2, 0.001), (0.2, 0.01)]
+    # rerun: only the four missing points run, the kept rows are not recomputed
+    second = CountingRunner()
+    res = run_sweep(points, out=out, scenario="fig6", models_dir=models_dir, executor=SerialExecutor(second),
+                    stop_time=STOP, progress=False)
+    assert not res.interrupted and (res.ran, res.skipped) == (4, 2)
+    ran = [(c["controller.eps"], c["controller.tau"]) for c in second.calls]
+    assert sorted(ran) == [(0.2, 0.1), (2, 0.001), (2, 0.01), (2, 0.1)]
+    _, rows = read_table(out)
+    assert [(r["controller.eps"], r["controller.tau"]) for r in rows] == [
+        (p["controller.eps"], p["controller.tau"]) for p in points]
+    assert rows[:2] == kept  # byte-for-byte the same values, run_s included
+    # a third run does nothing
+    third = CountingRunner()
+    res = run_sweep(points, out=out, scenario="fig6", models_dir=models_dir, executor=SerialExecutor(third),
+                    stop_time=STOP, progress=False)
+    assert third.calls == [] and res.skipped == 6
+    # another stop time is another row key: nothing is skipped
+    fourth = CountingRunner()
+    res = run_sweep(points[:1], out=out, scenario="fig6", models_dir=models_dir,
+                    executor=SerialExecutor(fourth), stop_time=1.0, progress=False)
+    assert len(fourth.calls) == 1 and res.skipped == 0
+    assert len(read_table(out)[1]) == 7
+
+
+def test_invalid_parameter_name_fails_before_any_run(models_dir, tmp_path, capsys):
+    runner = CountingRunner()
+    out = tmp_path / "bad.csv"
+    points = [{"controller.eps": 0.2}, {"controller.epsilon": 0.2}]
+    with pytest.raises(SweepDefinitionError, match="controller.epsilon") as err:
+        run_sweep(points, out=out, scenario="fig6", models_dir=models_dir, executor=SerialExecutor(runner),
+                  progress=False)
+    assert "'eps'" in str(err.value)  # the close match is offered
+    assert runner.calls == [] and not out.exists()
+    # an output is not settable, an input is driven by the loop: both refused up front
+    for name in ("controller.E_obs", "plant.f_cmd"):
+        with pytest.raises(SweepDefinitionError, match=name):
+            run_sweep([{name: 1.0}], out=out, scenario="fig6", models_dir=models_dir,
+                      executor=SerialExecutor(runner), progress=False)
+    assert runner.calls == [] and not out.exists()
+    # the command line: exit status 2, the name in the message, no table written
+    rc = tdpa_main(["--models", str(models_dir), "sweep", "fig6", "--grid", "plant.k_wal=5e4,9e4",
+                    "--grid", "controller.tau=0.001,0.01", "--out", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "'plant.k_wal'" in err and "'k_wall'" in err  # names it and suggests the right one
+    assert not out.exists()
+
+
+def test_cli_sweep_on_an_external_dask_scheduler(models_dir, tmp_path, capsys):
+    from dask.distributed import Client, LocalCluster
+
+    out = tmp_path / "remote.csv"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cluster:
+        rc = tdpa_main(["--models", str(models_dir), "sweep", "fig6",
+                        "--grid", "controller.eps=0.2,20", "--grid", "controller.tau=0.001,0.01",
+                        "--stop-time", str(STOP), "--scheduler", cluster.scheduler_address,
+                        "--out", str(out), "--plot", "--quiet"])
+        printed = capsys.readouterr().out
+        assert rc == 0, printed
+        with Client(cluster) as client:
+            worker_pids = set(client.run(os.getpid).values())
+    assert f"on the Dask cluster at {cluster.scheduler_address} (2 workers)" in printed
+    with out.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 4 and all(r["error"] == "" for r in rows)
+    pids = {int(r["worker"].rsplit(":", 1)[1]) for r in rows}
+    assert len(worker_pids) == 2 and pids <= worker_pids  # run by the cluster's own workers
+    _, parsed = read_table(out)
+    for r in parsed:
+        point = {"controller.eps": r["controller.eps"], "controller.tau": r["controller.tau"]}
+        assert _metrics(r) == _one_by_one(models_dir, point), point
+    for stem in ("bounces", "pc_onset", "free_motion_pc", "settled"):
+        png = tmp_path / f"remote-{stem}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
