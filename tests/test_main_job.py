@@ -66,3 +66,40 @@ def test_second_run_does_not_rebuild(main_job):
     proc = subprocess.run(_tdpa() + ["build"], cwd=work, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert fmu.stat().st_mtime_ns == before
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_readme_table_is_the_one_the_main_job_writes(main_job):
+    """Every number in README's comparison table comes from `tdpa paper` (no hand edits)."""
+    work, _ = main_job
+    readme = (REPO / "README.md").read_text()
+    table = (work / "results" / "comparison.md").read_text().strip()
+    assert table in readme
+
+
+def test_readme_commands_are_the_tested_ones():
+    """The other-tools commands in README are, block for block, those tests/test_interop.py runs
+    from docs/using-in-other-tools.md."""
+    import re
+
+    pattern = r"<!-- tested: (\S+) -->\n(```\w+\n.*?\n```)"
+    readme = dict(re.findall(pattern, (REPO / "README.md").read_text(), re.S))
+    docs = dict(re.findall(pattern, (REPO / "docs" / "using-in-other-tools.md").read_text(), re.S))
+    assert {"fmpy-one-fmu", "container", "fmpy-ssp", "libcosim", "c-host-run"} <= set(readme)
+    for name, block in readme.items():
+        assert block == docs[name], name
+
+
+def test_readme_documents_every_fmu_variable_with_its_unit(built_fmus):
+    from fmpy import read_model_description
+
+    readme = (REPO / "README.md").read_text()
+    for name, path in built_fmus.items():
+        md = read_model_description(str(path))
+        declared = {u.name for u in md.unitDefinitions}
+        for v in md.modelVariables:
+            assert f"`{v.name}`" in readme, (name, v.name)
+            if v.type == "Real" and v.unit:
+                assert v.unit in declared and v.unit in readme, (name, v.name, v.unit)
