@@ -68,11 +68,13 @@ start value (pythonfmu's ``fmi2Reset`` re-runs the model's ``__init__``, so tune
 return to their defaults until they are set again). :meth:`Master.close`: ``fmi2Terminate`` for
 instances still initialised, then ``fmi2FreeInstance`` for every instance.
 
-The shared libraries are not unloaded (no ``dlclose``, unlike FMPy's ``freeInstance``): a
-pythonfmu binary leaves Python objects behind whose types live in the library, and unloading it
-makes a later garbage collection crash the interpreter. Each FMU file is therefore extracted
-once per process (cached by path, size and modification time, removed at exit), so later
-masters load the same library file instead of a new copy.
+The shared libraries are not unloaded (no ``dlclose``, unlike FMPy's ``freeInstance``). For
+pythonfmu binaries ``dlclose`` is a no-op anyway (their C++ unique symbols keep them mapped);
+the crashes once blamed on unloading came from two pythonfmu 0.7.0 bugs the FMUs now work
+around (a double free of refused instances, an interpreter handle freed twice at exit). Not
+unloading keeps the master safe with FMUs that have such bugs. Each FMU file is extracted once
+per process (cached by path, size and modification time, removed at exit), so later masters
+load the same library file instead of a new copy.
 
 Inputs and outputs are moved in *connection groups*: all connections with the same (source
 instance, target instance, type) form one group, i.e. one ``fmi2Set<T>`` call on the target per
@@ -1293,9 +1295,7 @@ _EXTRACTED: dict[tuple[str, int, int], str] = {}
 def _extracted_fmu(path: str) -> str:
     """The folder ``path`` is extracted to, extracting it on first use in this process.
 
-    Shared libraries are never unloaded: a pythonfmu binary leaves Python objects behind whose
-    types live in the library, so unloading it (FMPy's ``freeInstance`` calls ``dlclose``) makes
-    a later garbage collection crash the interpreter. Reusing one extraction per FMU file makes
+    Shared libraries are never unloaded (see the module docstring). Reusing one extraction per FMU file makes
     later masters load the same library file again (``dlopen`` returns the loaded handle)
     instead of mapping a new copy per master. The folders are removed at interpreter exit.
     """
