@@ -77,8 +77,9 @@ def heat_map(values: np.ndarray, x_ticks: Sequence[float], y_ticks: Sequence[flo
     for iy in range(vals.shape[0]):
         for ix in range(vals.shape[1]):
             v = vals[iy, ix]
-            ax.text(ix, iy, "-" if not np.isfinite(v) else fmt.format(v), ha="center", va="center",
-                    fontsize=7, color="w")
+            finite = np.isfinite(v)  # NaN cells are left blank (white): mark them in grey
+            ax.text(ix, iy, fmt.format(v) if finite else "-", ha="center", va="center",
+                    fontsize=7, color="w" if finite else "0.4")
     xs, ys = list(x_ticks), list(y_ticks)
     for mx, my, label in marks:
         ix = int(np.argmin([abs(np.log(x / mx)) if log_x else abs(x - mx) for x in xs]))
