@@ -18,7 +18,6 @@ import hashlib
 import importlib
 import importlib.util
 import math
-import os
 import sys
 import tempfile
 import zipfile
@@ -29,6 +28,8 @@ from xml.etree import ElementTree as ET
 import fmu_src
 from fmu_src import tdpa_excalibur_core as plant_core
 from fmu_src import tdpa_passivity_core as pc_core
+
+from .files import atomic_output
 
 __all__ = [
     "FMU_NAMES",
@@ -214,20 +215,11 @@ def _build_one(name: str, dest: Path) -> None:
         with _isolated_imports(*_adapter_names(name)):
             raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / "raw", project_files=project_files, **_BUILD_OPTIONS)
         # write next to the destination and rename, so a reader never sees a half-written FMU
-        fd, partial = tempfile.mkstemp(prefix=f".{name}.", suffix=".fmu.partial", dir=dest.parent)
-        os.close(fd)
-        try:
+        with atomic_output(dest) as partial:
             _postprocess(Path(raw), Path(partial), units, digest)
             problems = validate_fmu(str(partial))
             if problems:
                 raise FmuBuildError(f"{name}.fmu failed validation:\n  " + "\n  ".join(problems))
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(partial, 0o666 & ~umask)  # mkstemp made it private
-            os.replace(partial, dest)
-        finally:
-            if os.path.exists(partial):
-                os.remove(partial)
 
 
 def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:

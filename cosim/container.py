@@ -45,6 +45,7 @@ import uuid
 import zipfile
 from pathlib import Path
 
+from .files import atomic_output
 from .scenarios import CONNECTIONS, ORDER
 from .ssp import FMU_FILES, fig6_parameters
 
@@ -217,9 +218,7 @@ def build_container(path: Path | str = Path("models") / CONTAINER_NAME, *,
         work.mkdir()
         raw = Path(tmp) / "raw.fmu"
         create_container_fmu(config, work, raw)
-        fd, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-        os.close(fd)
-        try:
+        with atomic_output(path) as partial:
             # repack: fixed time stamps, no stray archive, the build hash
             with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
                 for item in sorted(zin.infolist(), key=lambda i: i.filename):
@@ -233,11 +232,4 @@ def build_container(path: Path | str = Path("models") / CONTAINER_NAME, *,
             problems = validate_fmu(partial)
             if problems:
                 raise FmuBuildError(f"{path.name} failed validation:\n  " + "\n  ".join(problems))
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(partial, 0o666 & ~umask)
-            os.replace(partial, path)
-        finally:
-            if os.path.exists(partial):
-                os.remove(partial)
     return path

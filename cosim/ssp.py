@@ -26,13 +26,12 @@ Running it elsewhere (see ``docs/using-in-other-tools.md``)::
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Mapping
 from xml.etree import ElementTree as ET
 
+from .files import atomic_output
 from .scenarios import CONNECTIONS, ORDER, get_scenario
 
 __all__ = [
@@ -264,9 +263,7 @@ def write_ssp(path: Path | str = Path("models") / SSP_NAME, *, models_dir: Path 
     fmus = _fmu_paths(models_dir)
     digest = _digest(ssd, fmus)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, partial = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_output(path) as partial:
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr(zipfile.ZipInfo(SSD_ENTRY, _ZIP_DATE), ssd, compress_type=zipfile.ZIP_DEFLATED)
             for fmu in fmus:
@@ -275,13 +272,6 @@ def write_ssp(path: Path | str = Path("models") / SSP_NAME, *, models_dir: Path 
                             compress_type=zipfile.ZIP_STORED)
             zf.writestr(zipfile.ZipInfo(HASH_ENTRY, _ZIP_DATE), digest + "\n",
                         compress_type=zipfile.ZIP_DEFLATED)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(partial, 0o666 & ~umask)
-        os.replace(partial, path)
-    finally:
-        if os.path.exists(partial):
-            os.remove(partial)
     return path
 
 
