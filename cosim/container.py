@@ -39,7 +39,6 @@ The FMU carries ``resources/build_hash.txt`` (a hash of this module and of both 
 from __future__ import annotations
 
 import hashlib
-import os
 import tempfile
 import uuid
 import zipfile
