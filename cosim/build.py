@@ -504,9 +504,7 @@ def controller_reference_rows(case: dict | None = None) -> list[dict]:
     params = pc_core.PassivityParams(**case["parameters"]).validate()
     dt = case["dt"]
     state = pc_core.initial_state()
-    # before the first sample: no PC force yet, the initial state's sums (as the FMU publishes)
-    rows = [dict(time=0.0, f_out=0.0, E_obs=state.E_obs, alpha=0.0, f_pc=0.0, E_pc=state.E_pc,
-                 E_undelivered=state.E_undelivered, reset_count=state.reset_count, reset_active=state.reset_active)]
+    rows = [dict(time=0.0, **dataclasses.asdict(pc_core.initial_outputs(state)))]
     for k, (v, f_ve, f_hc) in enumerate(zip(case["v"], case["f_ve"], case["f_hc"]), start=1):
         state, out = pc_core.passivity_step(params, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt)
         rows.append(dict(time=k * dt, **dataclasses.asdict(out)))
@@ -515,8 +513,7 @@ def controller_reference_rows(case: dict | None = None) -> list[dict]:
 
 def plant_outputs(p, s) -> dict:
     """The ExcaliburWall FMU's outputs for parameters ``p`` and plant state ``s``."""
-    return dict(**dataclasses.asdict(plant_core.outputs_of(p, s)), W_hand=s.W_hand, D_damping=s.D_damping,
-                D_friction=s.D_friction, E_kinetic=s.kinetic_energy(p))
+    return dataclasses.asdict(plant_core.outputs_of(p, s))
 
 
 def plant_reference_rows(case: dict | None = None, initial_step: float = 1e-3) -> list[dict]:

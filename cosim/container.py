@@ -46,7 +46,8 @@ from pathlib import Path
 
 from .files import atomic_output
 from .scenarios import CONNECTIONS, ORDER
-from .ssp import FMU_FILES, fig6_parameters
+from .experiments import FMU_FILES
+from .ssp import fig6_parameters
 
 __all__ = [
     "CONTAINER_NAME",

@@ -63,27 +63,25 @@ def run_reference(start_values: Mapping[str, object] | None = None, *, stop_time
     ps = plant_core.initial_state(p, step_size)
     po = plant_core.outputs_of(p, ps)
     cs = pc_core.initial_state()
-    co = None
+    co = pc_core.initial_outputs(cs)
     f_out = 0.0
+
+    columns = [(col, col.partition(".")[0] == "plant", col.partition(".")[2]) for col in REFERENCE_COLUMNS]
 
     def record(k):
         row = out[k]
         row["time"] = k * step_size
-        for name in ("x", "v", "f_ve", "f_hc", "x_true", "v_true", "f_applied", "E_actuator", "in_contact"):
-            row["plant." + name] = getattr(po, name)
-        if co is not None:
-            for name in ("f_out", "E_obs", "alpha", "f_pc", "E_pc", "reset_count", "reset_active"):
-                row["controller." + name] = getattr(co, name)
+        for col, of_plant, name in columns:
+            row[col] = getattr(po if of_plant else co, name)
 
     record(0)
     for k in range(n_steps):
         if coupling == "gauss-seidel":
             ps, po = plant_core.plant_step(p, ps, f_cmd=f_out, h=step_size)
             cs, co = pc_core.passivity_step(c, cs, v=po.v, f_ve=po.f_ve, f_hc=po.f_hc, dt=step_size)
-        else:
-            cs, co_new = pc_core.passivity_step(c, cs, v=po.v, f_ve=po.f_ve, f_hc=po.f_hc, dt=step_size)
+        else:  # the controller samples the row-k outputs, the plant holds the row-k force
+            cs, co = pc_core.passivity_step(c, cs, v=po.v, f_ve=po.f_ve, f_hc=po.f_hc, dt=step_size)
             ps, po = plant_core.plant_step(p, ps, f_cmd=f_out, h=step_size)
-            co = co_new
         f_out = co.f_out
         record(k + 1)
     return out

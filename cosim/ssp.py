@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Mapping
 from xml.etree import ElementTree as ET
 
+from .experiments import FMU_FILES
 from .files import atomic_output
 from .scenarios import CONNECTIONS, ORDER, get_scenario
 
@@ -38,7 +39,6 @@ __all__ = [
     "SSP_NAME",
     "SSD_ENTRY",
     "HASH_ENTRY",
-    "FMU_FILES",
     "NS",
     "fig6_parameters",
     "ssd_text",
@@ -55,7 +55,6 @@ HASH_ENTRY = "resources/build_hash.txt"
 SYSTEM_NAME = "HapticLoop"
 STOP_TIME_S = 3.0
 # instance name -> FMU file (in the models folder and under resources/ in the package)
-FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

@@ -10,7 +10,6 @@ lists the pythonfmu 0.7.0 behaviour it relies on; the loading below is as in
 """
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
 import sys
 from pathlib import Path
@@ -60,7 +59,6 @@ VARIABLES = tuple((n, k, "input", u, d) for n, k, u, d in INPUTS) \
     + tuple((n, k, "output", u, d) for n, k, u, d in OUTPUTS) \
     + tuple((n, k, "parameter", u, d) for n, k, u, d in PARAMETERS)
 UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIABLES)
-_CORE_OUTPUTS = tuple(f.name for f in dataclasses.fields(_core.PlantOutputs))
 
 # pythonfmu's wrapper finds the model class by the text "class X(Fmi2Slave):" in this file
 Fmi2Slave = _glue.CheckedSlave
@@ -79,17 +77,12 @@ class ExcaliburWall(Fmi2Slave):
             setattr(self, spec.fmu_name, spec.default)
         self._params = self._params_from_variables()
         self._state = _core.initial_state(self._params, DEFAULT_STEP)
-        self._publish(self._state)
+        self._publish(_core.outputs_of(self._params, self._state))
         self._register_variables(VARIABLES)
 
-    def _publish(self, state):
-        out = _core.outputs_of(self._params, state)
-        for name in _CORE_OUTPUTS:
+    def _publish(self, out):
+        for name in OUTPUT_NAMES:
             setattr(self, name, getattr(out, name))
-        self.W_hand = state.W_hand
-        self.D_damping = state.D_damping
-        self.D_friction = state.D_friction
-        self.E_kinetic = state.kinetic_energy(self._params)
 
     def _params_from_variables(self):
         return _core.ExcaliburParams.from_fmu_values({name: getattr(self, name) for name in PARAMETER_NAMES})
@@ -101,19 +94,19 @@ class ExcaliburWall(Fmi2Slave):
             # raising is the only way to fail this call (pythonfmu ignores the return value): fmi2Fatal
             self._refuse(f"ExcaliburWall refused its parameters: {err}", err)
         self._state = _core.initial_state(self._params, DEFAULT_STEP)
-        self._publish(self._state)
+        self._publish(_core.outputs_of(self._params, self._state))
         super().exit_initialization_mode()
 
     def do_step(self, current_time, step_size):
         if not self._may_step(current_time):
             return False
         try:
-            state, _ = _core.plant_step(self._params, self._state, f_cmd=self.f_cmd, h=step_size)
+            state, out = _core.plant_step(self._params, self._state, f_cmd=self.f_cmd, h=step_size)
         except _core.PlantInputError as err:
             # fmi2Discard: the state is untouched and the host may retry with good inputs
             return self._discard(f"ExcaliburWall step at t = {current_time!r} s refused: {err}")
         self._state = state
-        self._publish(state)
+        self._publish(out)
         return True
 
     def _save_core(self):

@@ -82,19 +82,12 @@ class PassivityController(Fmi2Slave):
             setattr(self, name, getattr(_DEFAULTS, name))
         self._params = _DEFAULTS
         self._state = _core.initial_state()
-        self._publish_state(self._state)
+        self._publish(_core.initial_outputs(self._state))
         self._register_variables(VARIABLES)
 
-    def _publish_state(self, state):
-        """Outputs before the first sample: what the initial state holds, no PC force yet."""
-        self.f_out = 0.0
-        self.E_obs = state.E_obs
-        self.alpha = 0.0
-        self.f_pc = 0.0
-        self.E_pc = state.E_pc
-        self.E_undelivered = state.E_undelivered
-        self.reset_count = state.reset_count
-        self.reset_active = state.reset_active
+    def _publish(self, out):
+        for name in OUTPUT_NAMES:
+            setattr(self, name, getattr(out, name))
 
     def _params_from_variables(self):
         return _core.PassivityParams(**{name: getattr(self, name) for name in PARAMETER_NAMES})
@@ -106,7 +99,7 @@ class PassivityController(Fmi2Slave):
             # raising is the only way to fail this call (pythonfmu ignores the return value): fmi2Fatal
             self._refuse(f"PassivityController refused its parameters: {err}", err)
         self._state = _core.initial_state()
-        self._publish_state(self._state)
+        self._publish(_core.initial_outputs(self._state))
         super().exit_initialization_mode()
 
     def do_step(self, current_time, step_size):
@@ -119,8 +112,7 @@ class PassivityController(Fmi2Slave):
             # fmi2Discard: the state is untouched and the host may retry with good inputs
             return self._discard(f"PassivityController step at t = {current_time!r} s refused: {err}")
         self._state = state
-        for name in OUTPUT_NAMES:
-            setattr(self, name, getattr(out, name))
+        self._publish(out)
         return True
 
     def _save_core(self):

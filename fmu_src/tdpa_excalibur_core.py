@@ -268,6 +268,10 @@ class PlantOutputs:
     f_applied: float  # N
     E_actuator: float  # J
     in_contact: bool
+    W_hand: float  # J, work of the hand on the device
+    D_damping: float  # J, dissipated by device viscous damping
+    D_friction: float  # J, dissipated by Coulomb friction
+    E_kinetic: float  # J, kinetic energy of device + hand
 
 
 def quantise(x: float, resolution: float) -> float:
@@ -326,6 +330,10 @@ def outputs_of(p: ExcaliburParams, s: PlantState) -> PlantOutputs:
         f_applied=s.f_applied,
         E_actuator=s.E_actuator,
         in_contact=s.x_meas > p.wall_position_m,
+        W_hand=s.W_hand,
+        D_damping=s.D_damping,
+        D_friction=s.D_friction,
+        E_kinetic=s.kinetic_energy(p),
     )
 
 

@@ -44,6 +44,7 @@ __all__ = [
     "PassivityState",
     "PassivityOutputs",
     "initial_state",
+    "initial_outputs",
     "passivity_step",
     "run_sequence",
 ]
@@ -152,6 +153,13 @@ class PassivityOutputs:
 
 def initial_state() -> PassivityState:
     return PassivityState()
+
+
+def initial_outputs(state: PassivityState) -> PassivityOutputs:
+    """The outputs before the first sample: no force yet, the sums the state holds."""
+    return PassivityOutputs(f_out=0.0, E_obs=state.E_obs, alpha=0.0, f_pc=0.0, E_pc=state.E_pc,
+                            reset_count=state.reset_count, reset_active=state.reset_active,
+                            E_undelivered=state.E_undelivered)
 
 
 def _finite(name: str, value) -> float:

@@ -49,7 +49,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from cosim import build, container, ssp
-from cosim.experiments import closed_loop_system
+from cosim.experiments import FMU_FILES, closed_loop_system
 from cosim.master import simulate_system
 from cosim.metrics import run_metrics
 from cosim.scenarios import CONNECTIONS, ORDER
@@ -108,7 +108,8 @@ else:
     from pathlib import Path
     from libcosimpy.CosimSlave import CosimLocalSlave
     from cosim.scenarios import CONNECTIONS
-    from cosim.ssp import FMU_FILES, fig6_parameters
+    from cosim.experiments import FMU_FILES
+    from cosim.ssp import fig6_parameters
     execution = CosimExecution.from_step_size(step_size=1_000_000)
     for name, fmu in FMU_FILES.items():
         assert execution.add_local_slave(CosimLocalSlave(fmu_path=str(Path(path) / fmu), instance_name=name)) >= 0
@@ -274,7 +275,7 @@ def test_ssp_package_holds_the_loop_and_validates(loop_dir):
         "controller.eps": 0.2, "controller.tau": 0.01}
     # every input and output of both FMUs is a connector of the right type
     for comp in doc.system.elements:
-        md = read_model_description(str(loop_dir / ssp.FMU_FILES[comp.name]))
+        md = read_model_description(str(loop_dir / FMU_FILES[comp.name]))
         expected = [(v.name, v.causality) for v in md.modelVariables if v.causality in ("input", "output")]
         assert [(c.name, c.kind) for c in comp.connectors] == expected
 
@@ -412,7 +413,7 @@ def test_libcosim_equals_a_jacobi_loop_with_its_step_sizes(peers, loop_dir, open
     """Bit for bit: the only difference from our master is the step size libcosim passes."""
     peer = peers["libcosim"]
     params = ssp.fig6_parameters()
-    inst = {name: open_fmu(loop_dir / ssp.FMU_FILES[name], name, logging_on=False) for name in ORDER}
+    inst = {name: open_fmu(loop_dir / FMU_FILES[name], name, logging_on=False) for name in ORDER}
     conns = [tuple(tuple(e.strip().split(".")) for e in c.split("->")) for c in CONNECTIONS]
     for name, fi in inst.items():
         fi.fmu.setupExperiment(startTime=0.0)
