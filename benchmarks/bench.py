@@ -8,15 +8,15 @@ scenario, 3 s at 1 ms (3000 communication steps), the median of several repetiti
 rounds (rows 1, 1b, 2 and 5 alternate run by run in one process per round; rows 3 and 4 run
 once a round, one process each), so a slow phase of a shared machine hits every row alike:
 
-1. our master (:class:`cosim.master.Master`, Gauss-Seidel) recording every output of both FMUs;
+1. our master (:class:`tdpa.master.Master`, Gauss-Seidel) recording every output of both FMUs;
 2. the FMI call floor: a hand-written loop making only the calls one Gauss-Seidel step needs
    (``fmi2SetReal``, ``fmi2DoStep``, ``fmi2GetReal`` per FMU, the raw ctypes functions on
    pre-computed value-reference arrays, status checked), no recording;
-3. ``fmpy.ssp.simulation.simulate_ssp`` on the SSP package (``cosim.ssp.write_ssp``); fmpy has
+3. ``fmpy.ssp.simulation.simulate_ssp`` on the SSP package (``tdpa.ssp.write_ssp``); fmpy has
    no set-up/loop split, so its loop rate is taken from the difference of a 3 s and a 0.3 s run;
 4. libcosim via libcosimpy on the same FMUs (fixed-step, Jacobi in libcosim), ``step(3000)``
    timed after set-up;
-5. the pure-Python cores called directly (``cosim.reference.run_reference``), no FMI.
+5. the pure-Python cores called directly (``tdpa.reference.run_reference``), no FMI.
 
 The peers run in fresh interpreters: fmpy's ``simulate_ssp`` and libcosim unload the FMU
 libraries when done, which a pythonfmu FMU does not survive within one process. The lines
@@ -57,15 +57,15 @@ MARK = "BENCH-RESULT "
 
 
 def _fig6_values() -> dict:
-    from cosim.scenarios import get_scenario
+    from tdpa.scenarios import get_scenario
 
     return dict(get_scenario("fig6").start_values)
 
 
 def child_master(models: Path, reps: int, record: list | None = None) -> dict:
-    from cosim.experiments import closed_loop_system
-    from cosim.master import Master
-    from cosim.scenarios import ORDER
+    from tdpa.experiments import closed_loop_system
+    from tdpa.master import Master
+    from tdpa.scenarios import ORDER
 
     sv = _fig6_values()
     times = []
@@ -90,8 +90,8 @@ class _RawLoop:
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
 
-        from cosim.experiments import FMU_FILES
-        from cosim.master import _extracted_fmu
+        from tdpa.experiments import FMU_FILES
+        from tdpa.master import _extracted_fmu
 
         self.ctypes = ctypes
         self.fmus, self.vars = {}, {}
@@ -229,7 +229,7 @@ def child_latency(models: Path, steps: int) -> dict:
 
 
 def child_reference(models: Path, reps: int) -> dict:
-    from cosim.reference import run_reference
+    from tdpa.reference import run_reference
 
     sv = _fig6_values()
     run_reference(sv, stop_time=0.2, step_size=STEP)
@@ -244,10 +244,10 @@ def child_reference(models: Path, reps: int) -> dict:
 def child_core(models: Path, reps: int) -> dict:
     """Rows 1, 1b, 2 and 5 in one process, alternating run by run, so that the machine's
     slow and fast phases (and the process's placement) hit every row alike."""
-    from cosim.experiments import closed_loop_system
-    from cosim.master import Master
-    from cosim.reference import run_reference
-    from cosim.scenarios import ORDER
+    from tdpa.experiments import closed_loop_system
+    from tdpa.master import Master
+    from tdpa.reference import run_reference
+    from tdpa.scenarios import ORDER
 
     sv = _fig6_values()
     n = int(round(STOP / STEP))
@@ -290,7 +290,7 @@ def child_core(models: Path, reps: int) -> dict:
 def child_ssp(models: Path, ssp: Path, stop: float) -> dict:
     from fmpy.ssp.simulation import simulate_ssp
 
-    from cosim.ssp import fmpy_parameter_set
+    from tdpa.ssp import fmpy_parameter_set
 
     pset = fmpy_parameter_set()
     t0 = time.perf_counter()
@@ -310,8 +310,8 @@ def child_libcosim(models: Path) -> dict:
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    from cosim.experiments import FMU_FILES
-    from cosim.scenarios import CONNECTIONS
+    from tdpa.experiments import FMU_FILES
+    from tdpa.scenarios import CONNECTIONS
 
     log_output_level(CosimLogLevel.ERROR)
     paths = {inst: str((models / f).resolve()) for inst, f in FMU_FILES.items()}
@@ -353,9 +353,9 @@ def child_memory(models: Path, steps: int, out_csv: Path) -> dict:
 
     import psutil
 
-    from cosim.experiments import closed_loop_system
-    from cosim.master import Master
-    from cosim.scenarios import ORDER
+    from tdpa.experiments import closed_loop_system
+    from tdpa.master import Master
+    from tdpa.scenarios import ORDER
 
     proc = psutil.Process()
     with Master(closed_loop_system(models)) as master:
@@ -471,7 +471,7 @@ def bench_rows(models: Path, rounds: int, reps: int, notes: list[str]) -> list[d
     phase of a shared machine spreads over all rows instead of hitting one."""
     n = int(round(STOP / STEP))
     try:
-        from cosim import ssp as ssp_mod  # the SSP package of issue 5
+        from tdpa import ssp as ssp_mod  # the SSP package of issue 5
         has_ssp = hasattr(ssp_mod, "write_ssp") and hasattr(ssp_mod, "fmpy_parameter_set")
         ssp_why = "" if has_ssp else "cosim/ssp.py has no write_ssp / fmpy_parameter_set"
     except ImportError as e:
@@ -629,7 +629,7 @@ def bench_memory(models: Path, steps: int) -> dict:
 
 
 def bench_parallel(models: Path, points: list[dict], stop: float) -> dict:
-    from cosim.sweep import DaskExecutor, run_sweep
+    from tdpa.sweep import DaskExecutor, run_sweep
 
     out = {}
     tmp = Path(tempfile.mkdtemp(prefix="tdpa-bench-sweep-"))
@@ -691,7 +691,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     quick = a.quick
     models = a.models.resolve()
-    from cosim.build import build_fmus
+    from tdpa.build import build_fmus
 
     build_fmus(models)
     rounds, reps = (2, 2) if quick else (6, 3)  # in-process reps per round; 1 per round for ssp/libcosim

@@ -25,9 +25,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-import fmu_src
-from fmu_src import tdpa_excalibur_core as plant_core
-from fmu_src import tdpa_passivity_core as pc_core
+from tdpa import fmu_src
+from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 from .files import atomic_output
 
@@ -227,8 +227,8 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
 
     An FMU whose stored source hash matches is kept unless ``force``. The readmes in
     ``out_dir/<name>/readme.md`` are (re)written as well. When both FMUs are built, the closed
-    loop is also packed as ``out_dir/HapticLoop.ssp`` (:func:`cosim.ssp.write_ssp`) and
-    ``out_dir/HapticLoop.fmu`` (:func:`cosim.container.build_container`), each rewritten only
+    loop is also packed as ``out_dir/HapticLoop.ssp`` (:func:`tdpa.ssp.write_ssp`) and
+    ``out_dir/HapticLoop.fmu`` (:func:`tdpa.container.build_container`), each rewritten only
     when missing, built from other FMU files, or ``force``.
     """
     out_dir = Path(out_dir)
@@ -339,7 +339,7 @@ def controller_readme_text() -> str:
         "",
         f"`reference.csv`: the core alone, {len(case['v'])} samples at dT = {case['dt']:g} s, parameters",
         f"{', '.join(f'{k} = {_fmt(v)}' for k, v in case['parameters'].items())} (others default),",
-        "inputs from `cosim.build.controller_reference_case()`: a free-space approach with friction",
+        "inputs from `tdpa.build.controller_reference_case()`: a free-space approach with friction",
         "compensation (the PC fires, then the reset), a contact whose force lags the position (energy",
         "generated, the PC force clipped at f_max, a stop with v = 0 and a debt) and a release.",
         "",
@@ -408,7 +408,7 @@ def plant_readme_text() -> str:
         "## Reference result",
         "",
         f"`reference.csv`: the core alone with default parameters, {len(case['f_cmd'])} steps of {case['h']:g} s,",
-        "`f_cmd` from `cosim.build.plant_reference_case()` (a sine, a burst beyond the actuator",
+        "`f_cmd` from `tdpa.build.plant_reference_case()` (a sine, a burst beyond the actuator",
         "limit, a negative hold, then zero).",
         "",
     ]

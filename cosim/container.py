@@ -1,7 +1,7 @@
 """The closed loop as one FMU: ``models/HapticLoop.fmu``, an FMI 3.0 co-simulation container
 made with ``fmpy.container_fmu`` from ``ExcaliburWall.fmu`` (instance ``plant``) and
 ``PassivityController.fmu`` (instance ``controller``) with the four connections of
-:data:`cosim.scenarios.CONNECTIONS`.
+:data:`tdpa.scenarios.CONNECTIONS`.
 
 Run it like any FMU (always pass the output interval, see ``docs/using-in-other-tools.md``)::
 
@@ -10,7 +10,7 @@ Run it like any FMU (always pass the output interval, see ``docs/using-in-other-
 
 Interface (start values are the fig6 experiment): parameters ``k_wall`` (plant), ``pc_enabled``,
 ``reset_enabled``, ``eps``, ``tau`` (controller); outputs ``x``, ``f_out``, ``E_obs``, ``f_pc``
-and, so a result can go straight into :func:`cosim.metrics.run_metrics`, ``x_true``, ``f_ve``,
+and, so a result can go straight into :func:`tdpa.metrics.run_metrics`, ``x_true``, ``f_ve``,
 ``f_applied``, ``in_contact`` (plant) and ``E_pc``, ``reset_count`` (controller).
 
 Coupling semantics of fmpy's container (0.3.32, Rust ``container_fmu`` binary), as checked by
@@ -19,7 +19,7 @@ Coupling semantics of fmpy's container (0.3.32, Rust ``container_fmu`` binary), 
 *all* components with the inputs they hold, *then* copies every connection (output -> input):
 a Jacobi master, one sample of delay on every connection. ``fmi3ExitInitializationMode``
 copies the connections once (the components' initial outputs reach the inputs) before the
-components leave initialisation, which is what :mod:`cosim.master` does in Jacobi mode, so the
+components leave initialisation, which is what :mod:`tdpa.master` does in Jacobi mode, so the
 container reproduces ``simulate_system(..., coupling="jacobi")`` exactly. Its own time is
 accumulated (``time += h``), but the FMUs only use the step size, which is always exactly h.
 
@@ -180,7 +180,7 @@ def _configuration(models_dir: Path):
         description="Haptic wall contact with time domain passivity control (Kim & Hannaford 2001): "
                     "ExcaliburWall + PassivityController in an fmpy container (Jacobi coupling, "
                     "1 ms internal step); start values = the fig6 experiment",
-        generationTool="tdpa-fmu cosim.container (fmpy.container_fmu)",
+        generationTool="tdpa-fmu tdpa.container (fmpy.container_fmu)",
         unitDefinitions=[Unit(name=u, baseUnit=BaseUnit(**{k: getattr(units[u].baseUnit, k)
                                                             for k in ("kg", "m", "s", "A", "K", "mol", "cd")}))
                          for u in sorted(used_units)],
@@ -200,7 +200,7 @@ def build_container(path: Path | str = Path("models") / CONTAINER_NAME, *,
                     models_dir: Path | str = "models") -> Path:
     """Build the container FMU at ``path`` from the FMUs in ``models_dir``; returns ``path``.
 
-    Raises :class:`cosim.build.FmuBuildError` when ``fmpy.validation.validate_fmu`` finds a
+    Raises :class:`tdpa.build.FmuBuildError` when ``fmpy.validation.validate_fmu`` finds a
     problem (the file is then not written).
     """
     from fmpy.container_fmu.cli import create_container_fmu

@@ -1,4 +1,4 @@
-"""Run scenarios of :mod:`cosim.scenarios` through the generic FMPy master on the built FMUs."""
+"""Run scenarios of :mod:`tdpa.scenarios` through the generic FMPy master on the built FMUs."""
 from __future__ import annotations
 
 from dataclasses import dataclass

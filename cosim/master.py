@@ -10,7 +10,7 @@ FMPy-style CSV file.
 
 Quick use::
 
-    from cosim.master import FmuSpec, System, connect, simulate_system
+    from tdpa.master import FmuSpec, System, connect, simulate_system
 
     system = System(
         fmus=[FmuSpec("Plant.fmu", "plant", {"k_wall": 9e4}),
@@ -1399,7 +1399,7 @@ def simulate_system(system: System, *, stop_time: float, step_size: float = 1e-3
     """Co-simulate a system of FMI 2.0 co-simulation FMUs on a fixed communication grid.
 
     Everything is validated before any FMU is instantiated; every instance is freed at the end,
-    also on failure. The exact FMI call sequence is in the module docstring (:mod:`cosim.master`).
+    also on failure. The exact FMI call sequence is in the module docstring (:mod:`tdpa.master`).
 
     Parameters:
         system          the :class:`System` (FMUs with instance names and start values,

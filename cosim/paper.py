@@ -291,7 +291,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         out_dir: output folder (created): ``<run>.csv``, ``<fig>.png/.svg``, ``metrics.json``,
             ``comparison.md``, ``comparison.csv``; with ``maps`` also ``eps_tau_map.csv``,
             ``eps_tau_map-*.png``, ``approach_map.csv``, ``approach_map-pc_onset_advance.png``.
-        models_dir: folder with the built FMUs (build them first: :func:`cosim.build.build_fmus`).
+        models_dir: folder with the built FMUs (build them first: :func:`tdpa.build.build_fmus`).
         runs: scenario names to run.
         figures: write the four-panel figures.
         progress: called with a short message per finished run.

@@ -12,8 +12,8 @@ from typing import Mapping
 
 import numpy as np
 
-from fmu_src import tdpa_excalibur_core as plant_core
-from fmu_src import tdpa_passivity_core as pc_core
+from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 __all__ = ["REFERENCE_COLUMNS", "split_start_values", "run_reference"]
 

@@ -1,7 +1,7 @@
 """The closed loop as an SSP 1.0 package: ``models/HapticLoop.ssp``.
 
 ``write_ssp`` packs both FMUs under ``resources/`` with a ``SystemStructure.ssd`` describing the
-loop of :mod:`cosim.scenarios` (instances ``plant`` and ``controller``, the four
+loop of :mod:`tdpa.scenarios` (instances ``plant`` and ``controller``, the four
 ``CONNECTIONS``), one connector per input and output of each FMU (type and unit read from the
 FMU's own model description, so the package never disagrees with the FMUs), the units, a
 default experiment (0 to 3 s) and the fig6 parameters as an inline ``ParameterBinding`` on each
@@ -16,7 +16,7 @@ can tell whether it must be rewritten after an FMU changed.
 Running it elsewhere (see ``docs/using-in-other-tools.md``)::
 
     from fmpy.ssp.simulation import simulate_ssp
-    from cosim.ssp import fmpy_parameter_set
+    from tdpa.ssp import fmpy_parameter_set
     result = simulate_ssp("models/HapticLoop.ssp", stop_time=3.0, step_size=1e-3,
                           parameter_set=fmpy_parameter_set())   # fmpy ignores inline bindings
 
@@ -72,8 +72,8 @@ def fig6_parameters() -> dict[str, float | bool]:
     """The fig6 experiment as ``{"instance.variable": value}``: the scenario's start values plus
     the wall stiffness and the PC switch it runs with (the FMU defaults), stated explicitly so the
     package is self-describing."""
-    from fmu_src.tdpa_excalibur_core import PARAMETER_SPECS
-    from fmu_src.tdpa_passivity_core import PassivityParams
+    from tdpa.fmu_src.tdpa_excalibur_core import PARAMETER_SPECS
+    from tdpa.fmu_src.tdpa_passivity_core import PassivityParams
 
     k_wall = next(s.default for s in PARAMETER_SPECS if s.fmu_name == "k_wall")
     return {"plant.k_wall": float(k_wall), "controller.pc_enabled": PassivityParams().pc_enabled,
@@ -121,7 +121,7 @@ def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object]
                        "description": "Haptic wall contact with time domain passivity control "
                                       "(Kim & Hannaford 2001): ExcaliburWall plant + "
                                       "PassivityController, fig6 parameters",
-                       "generationTool": "tdpa-fmu cosim.ssp"})
+                       "generationTool": "tdpa-fmu tdpa.ssp"})
     system = ET.SubElement(root, _q("ssd", "System"), {"name": SYSTEM_NAME})
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     used_units: set[str] = set()

@@ -24,11 +24,11 @@ Execution (:func:`run_sweep`):
   (Ctrl-C) keeps them; rerunning the same sweep with the same output resumes: rows whose key
   (scenario, stop time, coupling and parameter values) is already in the table are skipped.
 * The table is tidy: one row per run with the scenario, stop time, coupling, every parameter,
-  every scalar metric of :meth:`cosim.metrics.RunMetrics.scalars`, ``error`` (empty unless the
+  every scalar metric of :meth:`tdpa.metrics.RunMetrics.scalars`, ``error`` (empty unless the
   run failed), ``run_s`` (wall time of the run) and ``worker``. When the sweep ends it is
   rewritten in point order, and also written as Parquet when ``pyarrow`` is installed.
 * :func:`heat_maps` draws bounces, PC onset, free-motion PC dissipation and settled over two
-  swept axes with :func:`cosim.plots.heat_map`.
+  swept axes with :func:`tdpa.plots.heat_map`.
 """
 from __future__ import annotations
 

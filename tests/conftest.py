@@ -17,7 +17,7 @@ from fmpy.fmi2 import (
     fmi2OK,
 )
 
-from cosim.build import build_fmus
+from tdpa.build import build_fmus
 
 
 @pytest.fixture(scope="session")

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import cli
-from cosim.master import read_csv
-from cosim.scenarios import SCENARIOS, TABLE1_CELLS, get_scenario, parse_set, parse_value
+from tdpa import cli
+from tdpa.master import read_csv
+from tdpa.scenarios import SCENARIOS, TABLE1_CELLS, get_scenario, parse_set, parse_value
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 
 The claims are those issue 4 lists ("What the reproduction must show"), asserted on the default
 parameters of each named scenario. The FMU path is also checked against the pure-core loop
-(`cosim.reference`), sample by sample, so any FMI-glue error shows up as an exact mismatch.
+(`tdpa.reference`), sample by sample, so any FMI-glue error shows up as an exact mismatch.
 """
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.experiments import run_scenario
-from cosim.metrics import contact_episodes, pc_onset_advance, run_metrics
-from cosim.reference import REFERENCE_COLUMNS, run_reference
-from cosim.scenarios import SCENARIOS, get_scenario
+from tdpa.experiments import run_scenario
+from tdpa.metrics import contact_episodes, pc_onset_advance, run_metrics
+from tdpa.reference import REFERENCE_COLUMNS, run_reference
+from tdpa.scenarios import SCENARIOS, get_scenario
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +103,7 @@ def test_episode_definition_merges_one_sample_gaps():
 
 def test_recorded_metrics_columns_through_fmpy_csv(models_dir, tmp_path):
     """The CSV the master writes holds the same columns the metrics use, exactly."""
-    from cosim.master import read_csv
+    from tdpa.master import read_csv
 
     out = tmp_path / "fig6.csv"
     run = run_scenario("fig6", models_dir=models_dir, stop_time=0.5, output_file=out)

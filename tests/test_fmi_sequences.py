@@ -29,7 +29,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.fmi2 import fmi2Discard, fmi2Fatal
 
-from cosim import build
+from tdpa import build
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent

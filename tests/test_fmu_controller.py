@@ -25,8 +25,8 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 
-from cosim import build
-from fmu_src import tdpa_passivity_core as core
+from tdpa import build
+from tdpa.fmu_src import tdpa_passivity_core as core
 
 NAME = "PassivityController"
 REPO = Path(__file__).resolve().parents[1]

@@ -15,9 +15,9 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 
-from cosim import build
-from fmu_src import tdpa_excalibur_core as core
-from fmu_src import tdpa_passivity_core as pc_core
+from tdpa import build
+from tdpa.fmu_src import tdpa_excalibur_core as core
+from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 NAME = "ExcaliburWall"
 REPO = Path(__file__).resolve().parents[1]
@@ -290,7 +290,7 @@ def _assert_rows_match_csv(rows: list[dict], path: Path, name: str) -> None:
 
 
 def test_reference_csv_is_what_the_core_computes():
-    """Fails on any change of the plant physics or defaults: rerun cosim.build.write_reference_results()."""
+    """Fails on any change of the plant physics or defaults: rerun tdpa.build.write_reference_results()."""
     _assert_rows_match_csv(build.plant_reference_rows(), REFERENCE_CSV, NAME)
 
 

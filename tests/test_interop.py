@@ -1,6 +1,6 @@
 """The closed loop outside our own master: the SSP package run by fmpy's SSP master and by
 libcosim (libcosimpy), and the container FMU run by ``fmpy simulate``, each compared step by step
-with :mod:`cosim.master` in the matching coupling mode on the fig6 scenario.
+with :mod:`tdpa.master` in the matching coupling mode on the fig6 scenario.
 
 Findings (fig6, 3 s, h = 1 ms), each asserted below:
 
@@ -48,11 +48,11 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim import build, container, ssp
-from cosim.experiments import FMU_FILES, closed_loop_system
-from cosim.master import simulate_system
-from cosim.metrics import run_metrics
-from cosim.scenarios import CONNECTIONS, ORDER
+from tdpa import build, container, ssp
+from tdpa.experiments import FMU_FILES, closed_loop_system
+from tdpa.master import simulate_system
+from tdpa.metrics import run_metrics
+from tdpa.scenarios import CONNECTIONS, ORDER
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "using-in-other-tools.md"
@@ -72,7 +72,7 @@ OUTPUTS = [f"plant.{n}" for n in PLANT_OUT] + [f"controller.{n}" for n in CTRL_O
 FMPY_SSP = """
 import sys, numpy as np
 from fmpy.ssp.simulation import simulate_ssp
-from cosim.ssp import fmpy_parameter_set
+from tdpa.ssp import fmpy_parameter_set
 path, out, propagate = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
 if propagate:
     # diagnostic only: fmpy's master with our start convention (inputs start at the sources'
@@ -107,9 +107,9 @@ else:
     # the same loop without the SSP file: slaves, connections and parameters by hand
     from pathlib import Path
     from libcosimpy.CosimSlave import CosimLocalSlave
-    from cosim.scenarios import CONNECTIONS
-    from cosim.experiments import FMU_FILES
-    from cosim.ssp import fig6_parameters
+    from tdpa.scenarios import CONNECTIONS
+    from tdpa.experiments import FMU_FILES
+    from tdpa.ssp import fig6_parameters
     execution = CosimExecution.from_step_size(step_size=1_000_000)
     for name, fmu in FMU_FILES.items():
         assert execution.add_local_slave(CosimLocalSlave(fmu_path=str(Path(path) / fmu), instance_name=name)) >= 0
@@ -542,7 +542,7 @@ def test_docs_mark_every_command_for_testing():
 
 
 def test_docs_one_fmu_commands(docs):
-    from fmu_src import tdpa_excalibur_core as plant_core
+    from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 
     work, _ = docs
     plant = read_fmpy_csv(work / "plant.csv")
@@ -583,7 +583,7 @@ def test_docs_libcosim_snippet(docs, jacobi):
 
 
 def test_docs_c_host_runs_the_controller_with_libpython_preloaded(docs):
-    from fmu_src import tdpa_passivity_core as pc_core
+    from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
     work, out = docs
     params = pc_core.PassivityParams(reset_enabled=True).validate()

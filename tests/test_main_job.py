@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,8 +15,9 @@ import pytest
 
 
 def _tdpa() -> list[str]:
-    exe = shutil.which("tdpa")
-    return [exe] if exe else [sys.executable, "-m", "cosim.cli"]
+    # this interpreter's package (the working tree under README's editable install), never
+    # whichever `tdpa` happens to be first on PATH
+    return [sys.executable, "-m", "tdpa.cli"]
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The generic co-simulation master (cosim.master) on tiny toy FMUs with closed-form answers.
+"""The generic co-simulation master (tdpa.master) on tiny toy FMUs with closed-form answers.
 
 The toy FMUs (tests/toy_fmus/, unique module names) are built once per module with pythonfmu:
 
@@ -19,7 +19,7 @@ import pytest
 from fmpy.fmi2 import FMU2Slave
 from pythonfmu.builder import FmuBuilder
 
-from cosim.master import (
+from tdpa.master import (
     Connection,
     CoSimulationError,
     FmuSpec,

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fmu_src import tdpa_passivity_core as pc
+from tdpa.fmu_src import tdpa_passivity_core as pc
 
 DT = 1e-3
 TOL = dict(rel=1e-12, abs=1e-15)

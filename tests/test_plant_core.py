@@ -14,8 +14,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fmu_src import tdpa_excalibur_core as ec
-from fmu_src import tdpa_excalibur_stability as stab
+from tdpa.fmu_src import tdpa_excalibur_core as ec
+from tdpa import stability as stab
 
 H = 1e-3
 DEFAULT = ec.ExcaliburParams()

@@ -12,9 +12,9 @@ import pytest
 
 pytest.importorskip("dask.distributed")
 
-from cosim.cli import main as tdpa_main
-from cosim.experiments import run_scenario
-from cosim.sweep import (METRIC_COLUMNS, SerialExecutor, SweepDefinitionError, grid_points,
+from tdpa.cli import main as tdpa_main
+from tdpa.experiments import run_scenario
+from tdpa.sweep import (METRIC_COLUMNS, SerialExecutor, SweepDefinitionError, grid_points,
                          parse_grid, read_table, run_job, run_sweep)
 
 STOP = 1.2  # s: long enough to reach the wall, bounce and (with reset) see the PC start

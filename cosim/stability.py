@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from .tdpa_excalibur_core import ExcaliburParams
+from .fmu_src.tdpa_excalibur_core import ExcaliburParams
 
 __all__ = ["expm", "closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m",
            "damping_for_limit_N_s_per_m"]
