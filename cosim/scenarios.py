@@ -31,6 +31,9 @@ CONNECTIONS: tuple[str, ...] = (
     "plant.v -> controller.v",
     "plant.f_ve -> controller.f_ve",
     "plant.f_hc -> controller.f_hc",
+    # 0.0 unless the plant's reset_noise is set (Table 1 reading I3); always connected, because an
+    # unconnected input would be mis-wired by fmpy 0.3.32's SSP reader
+    "plant.f_reset_noise -> controller.f_reset_noise",
     "controller.f_out -> plant.f_cmd",
 )
 # Gauss-Seidel order: the plant steps, then the controller samples its fresh outputs and its

@@ -43,6 +43,7 @@ VARIABLES = (
     ("v", "Real", "input", "m/s", "Device velocity v(n)"),
     ("f_ve", "Real", "input", "N", "Virtual environment force f_ve(n) (positive pushes out of the wall)"),
     ("f_hc", "Real", "input", "N", "Haptic controller force f_hc(n), e.g. friction compensation; 0 when absent"),
+    ("f_reset_noise", "Real", "input", "N", "Noise added to the force the reset rule tests (Table 1 reading I3); 0 when absent"),
     ("f_out", "Real", "output", "N", "Force sent to the device: clip(f_ve + f_hc + alpha v, -f_max, f_max)"),
     ("E_obs", "Real", "output", "J", "Passivity observer value after the reset rule of this sample"),
     ("alpha", "Real", "output", "N.s/m", "Passivity controller damping a(n)"),
@@ -60,6 +61,8 @@ VARIABLES = (
     ("f_max", "Real", "parameter", "N", "Actuator force limit the output is clipped to"),
     ("v_min", "Real", "parameter", "m/s", "The PC is off for |v| <= v_min"),
     ("a_max", "Real", "parameter", "N.s/m", "Cap on the PC damping (default: no cap)"),
+    ("reset_signal", "Integer", "parameter", "1", "Force the reset rule tests: 0 f_ve (the paper), 1 f_ve + f_hc (Table 1 reading I1)"),
+    ("reset_order", "Integer", "parameter", "1", "When the reset applies: 0 after the PO update (the paper), 1 before it (Table 1 reading I2)"),
 )
 UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIABLES)
 
@@ -78,6 +81,7 @@ class PassivityController(Fmi2Slave):
         self.v = 0.0
         self.f_ve = 0.0
         self.f_hc = 0.0
+        self.f_reset_noise = 0.0
         for name in PARAMETER_NAMES:
             setattr(self, name, getattr(_DEFAULTS, name))
         self._params = _DEFAULTS
@@ -107,7 +111,8 @@ class PassivityController(Fmi2Slave):
             return False
         try:
             state, out = _core.passivity_step(
-                self._params, self._state, v=self.v, f_ve=self.f_ve, f_hc=self.f_hc, dt=step_size)
+                self._params, self._state, v=self.v, f_ve=self.f_ve, f_hc=self.f_hc, dt=step_size,
+                f_reset_noise=self.f_reset_noise)
         except _core.PassivityInputError as err:
             # fmi2Discard: the state is untouched and the host may retry with good inputs
             return self._discard(f"PassivityController step at t = {current_time!r} s refused: {err}")

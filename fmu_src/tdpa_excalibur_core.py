@@ -25,6 +25,11 @@ integration error. At the end of each step the sampled loop runs, as on the real
     f_ve   = max(0, k_wall (x_meas - x_wall) + b_wall v_meas)     if x_meas > x_wall, else 0
              + b_obj v_meas                              if obj_x_start <= x_meas <= obj_x_end
     f_hc   = -fc_gain sign(v_meas) if |v_meas| > fc_deadband, else 0;  + f_gravity_comp
+    f_reset_noise = reset_noise * u(noise_seed, n),  u uniform in [-1, 1)   (0 by default)
+
+``f_reset_noise`` stands for sensor or computation noise on the force the controller's reset rule
+tests (Table 1 reading I3); it is a deterministic function of the seed and the sample count, so
+runs repeat exactly, and it is exactly 0.0 when ``reset_noise`` is 0.
 """
 from __future__ import annotations
 
@@ -145,6 +150,11 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = (
               "Far edge of the damped object region", "ends in front of the wall"),
     ParamSpec("n_substeps", "integration_substeps", "1", 10, "Integer",
               "RK4 sub-steps per communication step", "0.1 ms at 1 kHz; halving changes x by << 1 um", 1),
+    ParamSpec("reset_noise", "reset_noise_amplitude_N", "N", 0.0, "Real",
+              "Amplitude of the uniform noise output f_reset_noise (0 = off)",
+              "Table 1 reading I3: sensor or computation noise on the force the reset rule tests", 0.0),
+    ParamSpec("noise_seed", "reset_noise_seed", "1", 1, "Integer",
+              "Seed of the deterministic noise sequence of f_reset_noise", "any whole number >= 0", 0),
 )
 
 _SPEC_BY_ATTR = {s.attr: s for s in PARAMETER_SPECS}
@@ -179,6 +189,8 @@ class ExcaliburParams:
     damped_object_start_m: float = -0.06
     damped_object_end_m: float = -0.01
     integration_substeps: int = 10
+    reset_noise_amplitude_N: float = 0.0
+    reset_noise_seed: int = 1
 
     @classmethod
     def from_fmu_values(cls, values: dict) -> "ExcaliburParams":
@@ -272,6 +284,7 @@ class PlantOutputs:
     D_damping: float  # J, dissipated by device viscous damping
     D_friction: float  # J, dissipated by Coulomb friction
     E_kinetic: float  # J, kinetic energy of device + hand
+    f_reset_noise: float = 0.0  # N, noise for the controller's reset rule (0 unless reset_noise > 0)
 
 
 def quantise(x: float, resolution: float) -> float:
@@ -279,6 +292,22 @@ def quantise(x: float, resolution: float) -> float:
     if resolution <= 0.0:
         return x
     return resolution * round(x / resolution)
+
+
+_MASK64 = (1 << 64) - 1
+
+
+def reset_noise_force(p: ExcaliburParams, n: int) -> float:
+    """``reset_noise * u`` with ``u`` uniform in [-1, 1) from splitmix64 of (seed, sample n):
+    a counter-based generator, so the value of sample ``n`` needs no stored generator state."""
+    if p.reset_noise_amplitude_N == 0.0:
+        return 0.0
+    z = (int(p.reset_noise_seed) * 0x9E3779B97F4A7C15 + (n + 1) * 0xBF58476D1CE4E5B9) & _MASK64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
+    z ^= z >> 31
+    u = (z >> 11) * (2.0 ** -53) * 2.0 - 1.0
+    return p.reset_noise_amplitude_N * u
 
 
 def virtual_environment_force(p: ExcaliburParams, x_meas: float, v_meas: float) -> float:
@@ -334,6 +363,7 @@ def outputs_of(p: ExcaliburParams, s: PlantState) -> PlantOutputs:
         D_damping=s.D_damping,
         D_friction=s.D_friction,
         E_kinetic=s.kinetic_energy(p),
+        f_reset_noise=reset_noise_force(p, s.n),
     )
 
 

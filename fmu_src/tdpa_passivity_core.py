@@ -18,14 +18,22 @@ One sample ``n`` of the series PC with impedance causality (Hannaford & Ryu 2002
    output was clipped).
    ``held`` pairing:   ``E(n) = E(n-1) + f_out(n-1) v(n) dT`` (exact for a zero-order-hold force
    and a backward-difference velocity).
-3. Reset: if ``|f_ve| < eps`` has held for the last ``N = round(tau/dT)`` samples including ``n``
+3. Reset: if ``|f_r| < eps`` has held for the last ``N = round(tau/dT)`` samples including ``n``
    (time based, so it also works when ``dT`` varies), ``zero`` mode sets ``E(n) = 0`` (the paper),
    ``credit_only`` mode sets ``E(n) = min(E(n), 0)``. It fires every sample while it holds.
+   ``f_r`` is the force the rule tests: ``f_ve(n)`` (the paper's literal reading, default) or
+   ``f_ve(n) + f_hc(n)`` (``reset_signal = 1``), plus the input ``f_reset_noise`` (0 unless a
+   noise source is connected; Table 1 reading I3). With ``reset_order = 1`` the reset clears
+   ``E(n-1)`` *before* step 2 instead (Table 1 reading I2), so this sample's energy is kept.
 4. ``a(n) = -E(n) / (dT v(n)^2)`` if the PC is enabled, ``E(n) < 0`` and ``|v(n)| > v_min``; else 0;
    capped at ``a_max``.
 5. ``f_out(n) = clip(f2(n) + a(n) v(n), -f_max, f_max)``. The PC force actually delivered is
    ``f_pc = f_out - clip(f2)``; the dissipation that clipping ate stays owed because the next PO
    update credits only ``f_pc v dT``.
+
+A sample whose inputs are not finite, exceed ``INPUT_LIMIT`` in magnitude, or would make any
+state or output value non-finite is refused with :class:`PassivityInputError` naming the value;
+the caller keeps the state from before the sample (an FMU returns ``fmi2Discard``).
 """
 from __future__ import annotations
 
@@ -38,6 +46,11 @@ __all__ = [
     "RESET_ZERO",
     "RESET_CREDIT_ONLY",
     "A_MAX_NO_CAP",
+    "RESET_SIGNAL_F_VE",
+    "RESET_SIGNAL_F_VE_PLUS_F_HC",
+    "RESET_AFTER_UPDATE",
+    "RESET_BEFORE_UPDATE",
+    "INPUT_LIMIT",
     "PassivityParameterError",
     "PassivityInputError",
     "PassivityParams",
@@ -54,9 +67,18 @@ PAIRING_HELD = 1  # held f_out(n-1) v(n): exact energy of a zero-order-hold forc
 RESET_ZERO = 0  # the paper: E = 0
 RESET_CREDIT_ONLY = 1  # E = min(E, 0): forget credit, never a debt
 A_MAX_NO_CAP = 1.0e300  # default a_max: no cap (finite so it fits an FMI Real)
+RESET_SIGNAL_F_VE = 0  # the reset tests |f_ve| (the paper's words)
+RESET_SIGNAL_F_VE_PLUS_F_HC = 1  # ... or |f_ve + f_hc|, the whole computed force (reading I1)
+RESET_AFTER_UPDATE = 0  # the paper's order: PO update, then reset
+RESET_BEFORE_UPDATE = 1  # reset E(n-1), then the PO update (reading I2)
+# |input| above this is refused: far beyond any device (N, m/s), and small enough that the product
+# of two inputs and dT cannot overflow, so a huge input cannot pin the PO at +-1e300 for good
+INPUT_LIMIT = 1.0e100
 
 _PAIRING_NAMES = {PAIRING_PAPER: "paper", PAIRING_HELD: "held"}
 _RESET_NAMES = {RESET_ZERO: "zero", RESET_CREDIT_ONLY: "credit_only"}
+_RESET_SIGNAL_NAMES = {RESET_SIGNAL_F_VE: "f_ve", RESET_SIGNAL_F_VE_PLUS_F_HC: "f_ve + f_hc"}
+_RESET_ORDER_NAMES = {RESET_AFTER_UPDATE: "after the PO update", RESET_BEFORE_UPDATE: "before the PO update"}
 
 
 class PassivityParameterError(ValueError):
@@ -69,12 +91,13 @@ class PassivityParameterError(ValueError):
 
 
 class PassivityInputError(ValueError):
-    """An input sample is not a finite number (or the step size is not positive)."""
+    """An input sample is not a finite number in range, the step size is not positive, or the
+    sample would make a state or output value non-finite."""
 
-    def __init__(self, name: str, value, requirement: str = "is not a finite number"):
+    def __init__(self, name: str, value, requirement: str = "is not a finite number", *, what: str = "input"):
         self.name = name
         self.value = value
-        super().__init__(f"input {name} = {value!r} {requirement}; the PO state was left unchanged")
+        super().__init__(f"{what} {name} = {value!r} {requirement}; the PO state was left unchanged")
 
 
 @dataclass(frozen=True)
@@ -90,6 +113,8 @@ class PassivityParams:
     f_max: float = 200.0  # N, actuator limit the output is clipped to
     v_min: float = 0.0  # m/s, the PC is off for |v| <= v_min
     a_max: float = A_MAX_NO_CAP  # N.s/m, cap on the PC damping
+    reset_signal: int = RESET_SIGNAL_F_VE  # which force the reset rule tests
+    reset_order: int = RESET_AFTER_UPDATE  # reset after (paper) or before the PO update
 
     def validate(self) -> "PassivityParams":
         """Return self, or raise :class:`PassivityParameterError` naming the first bad parameter."""
@@ -111,6 +136,12 @@ class PassivityParams:
             raise PassivityParameterError("pairing", self.pairing, "must be 0 (paper) or 1 (held)")
         if self.reset_mode not in _RESET_NAMES:
             raise PassivityParameterError("reset_mode", self.reset_mode, "must be 0 (zero) or 1 (credit_only)")
+        if self.reset_signal not in _RESET_SIGNAL_NAMES:
+            raise PassivityParameterError("reset_signal", self.reset_signal,
+                                          "must be 0 (f_ve) or 1 (f_ve + f_hc)")
+        if self.reset_order not in _RESET_ORDER_NAMES:
+            raise PassivityParameterError("reset_order", self.reset_order,
+                                          "must be 0 (after the PO update) or 1 (before it)")
         return self
 
 
@@ -172,12 +203,20 @@ def _finite(name: str, value) -> float:
     return x
 
 
+def _input(name: str, value) -> float:
+    x = _finite(name, value)
+    if abs(x) > INPUT_LIMIT:
+        raise PassivityInputError(name, value, f"is beyond the input limit of {INPUT_LIMIT!r} in magnitude")
+    return x
+
+
 def _clip(x: float, limit: float) -> float:
     return limit if x > limit else (-limit if x < -limit else x)
 
 
 def passivity_step(
-    params: PassivityParams, state: PassivityState, *, v: float, f_ve: float, f_hc: float = 0.0, dt: float
+    params: PassivityParams, state: PassivityState, *, v: float, f_ve: float, f_hc: float = 0.0, dt: float,
+    f_reset_noise: float = 0.0,
 ) -> tuple[PassivityState, PassivityOutputs]:
     """Advance the PO/PC by one sample.
 
@@ -188,44 +227,48 @@ def passivity_step(
         f_ve: virtual environment force f_ve(n) [N].
         f_hc: haptic controller force f_hc(n) [N] (e.g. friction compensation), 0 when absent.
         dt: duration of this sample dT [s], > 0.
+        f_reset_noise: noise added to the force the reset rule tests [N] (reading I3), 0 when absent.
 
     Returns:
         ``(new_state, outputs)``. ``state`` itself is never modified, so on an exception the caller
         still holds the state from before the step.
 
     Raises:
-        PassivityInputError: an input is NaN/inf, or ``dt`` is not positive.
+        PassivityInputError: an input is NaN/inf or beyond ``INPUT_LIMIT``, ``dt`` is not
+            positive and finite, or the sample would make a state or output value non-finite.
     """
-    v = _finite("v", v)
-    f_ve = _finite("f_ve", f_ve)
-    f_hc = _finite("f_hc", f_hc)
+    v = _input("v", v)
+    f_ve = _input("f_ve", f_ve)
+    f_hc = _input("f_hc", f_hc)
+    f_reset_noise = _input("f_reset_noise", f_reset_noise)
     dt = _finite("dt", dt)
     if dt <= 0.0:
         raise PassivityInputError("dt", dt, "must be > 0 s")
 
     f2 = f_ve + f_hc
-    # 2. PO update
-    if params.pairing == PAIRING_PAPER:
-        E = state.E_obs + v * f2 * dt + state.D_prev
-    else:
-        E = state.E_obs + state.f_out_prev * v * dt
-
-    # 3. reset rule: time based so it means "the last round(tau/dT) samples" at a fixed dT
-    quiet = abs(f_ve) < params.eps
+    # 3. (tested first: reset_order may apply it before step 2) the reset rule, time based so it
+    # means "the last round(tau/dT) samples" at a fixed dT
+    f_r = f_ve if params.reset_signal == RESET_SIGNAL_F_VE else f2
+    quiet = abs(f_r + f_reset_noise) < params.eps
     quiet_time = state.quiet_time + dt if quiet else 0.0
     fire = (
         params.reset_enabled
         and quiet
         and quiet_time >= params.tau - 0.5 * dt - 1e-12 * max(params.tau, dt)
     )
+    E = state.E_obs
+    if fire and params.reset_order == RESET_BEFORE_UPDATE:
+        E = _reset(params, E)
+    # 2. PO update
+    if params.pairing == PAIRING_PAPER:
+        E = E + v * f2 * dt + state.D_prev
+    else:
+        E = E + state.f_out_prev * v * dt
+    if fire and params.reset_order == RESET_AFTER_UPDATE:
+        E = _reset(params, E)
     reset_count = state.reset_count
-    if fire:
-        if params.reset_mode == RESET_ZERO:
-            E = 0.0
-        else:
-            E = min(E, 0.0)
-        if not state.reset_active:
-            reset_count += 1
+    if fire and not state.reset_active:
+        reset_count += 1
 
     # 4. PC damping
     a = 0.0
@@ -241,6 +284,8 @@ def passivity_step(
     f_pc = f_out - f2_clipped
     delivered = f_pc * v * dt
     wanted = a * v * v * dt
+    _check_finite(E_obs=E, alpha=a, f_out=f_out, f_pc=f_pc, D_prev=delivered, E_pc=state.E_pc + delivered,
+                  E_undelivered=state.E_undelivered + (wanted - delivered), quiet_time=quiet_time)
     new_state = PassivityState(
         E_obs=E,
         D_prev=delivered,
@@ -263,6 +308,20 @@ def passivity_step(
         E_undelivered=new_state.E_undelivered,
     )
     return new_state, out
+
+
+def _reset(params: PassivityParams, E: float) -> float:
+    """The reset of step 3: ``zero`` forgets everything, ``credit_only`` only a credit."""
+    if params.reset_mode == RESET_ZERO:
+        return 0.0
+    return min(E, 0.0)
+
+
+def _check_finite(**values: float) -> None:
+    """Refuse the sample (nothing is stored yet) if any value it would store is not finite."""
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise PassivityInputError(name, value, "would result from these inputs", what="result")
 
 
 def run_sequence(params: PassivityParams, v, f_ve, f_hc=None, dt: float = 1e-3) -> list[PassivityOutputs]:

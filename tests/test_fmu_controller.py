@@ -40,6 +40,7 @@ EXPECTED_INTERFACE = {
     "v": ("input", "Real", "m/s"),
     "f_ve": ("input", "Real", "N"),
     "f_hc": ("input", "Real", "N"),
+    "f_reset_noise": ("input", "Real", "N"),
     "f_out": ("output", "Real", "N"),
     "E_obs": ("output", "Real", "J"),
     "alpha": ("output", "Real", "N.s/m"),
@@ -57,6 +58,8 @@ EXPECTED_INTERFACE = {
     "f_max": ("parameter", "Real", "N"),
     "v_min": ("parameter", "Real", "m/s"),
     "a_max": ("parameter", "Real", "N.s/m"),
+    "reset_signal": ("parameter", "Integer", None),
+    "reset_order": ("parameter", "Integer", None),
 }
 
 PARAMETER_SETS = [

@@ -41,6 +41,7 @@ EXPECTED_IO = {
     "D_damping": ("output", "Real", "J"),
     "D_friction": ("output", "Real", "J"),
     "E_kinetic": ("output", "Real", "J"),
+    "f_reset_noise": ("output", "Real", "N"),
 }
 OUTPUTS = tuple(n for n, (c, _, _) in EXPECTED_IO.items() if c == "output")
 
