@@ -29,6 +29,7 @@ from tdpa import fmu_src
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
+from . import pyhost
 from .files import atomic_output
 
 __all__ = [
@@ -107,6 +108,7 @@ def source_hash(name: str) -> str:
     h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
     for path in _source_files(name) + [Path(__file__).resolve()]:
         h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    h.update(pyhost.hash_text().encode())  # the C-host loader and the libpython it records
     return h.hexdigest()
 
 
@@ -214,6 +216,7 @@ def _build_one(name: str, dest: Path) -> None:
     with tempfile.TemporaryDirectory(prefix=f"tdpa_build_{name}_") as tmp:
         with _isolated_imports(*_adapter_names(name)):
             raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / "raw", project_files=project_files, **_BUILD_OPTIONS)
+        pyhost.add_loader(raw, name)  # so C hosts load it (tdpa.pyhost)
         # write next to the destination and rename, so a reader never sees a half-written FMU
         with atomic_output(dest) as partial:
             _postprocess(Path(raw), Path(partial), units, digest)
@@ -236,9 +239,11 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     for name in names:
         _check_name(name)
     paths = fmu_paths(out_dir)
-    for name in names:
-        if force or is_stale(out_dir, name):
-            _build_one(name, paths[name])
+    stale = [name for name in names if force or is_stale(out_dir, name)]
+    if stale and pyhost.problem():
+        print(pyhost.problem(), file=sys.stderr)  # one line: C hosts will not load these FMUs
+    for name in stale:
+        _build_one(name, paths[name])
     write_readmes(out_dir, names=names)
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
