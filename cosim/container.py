@@ -33,6 +33,11 @@ fmpy 0.3.32 needs these workarounds, applied here:
 - fmpy writes no ``<ModelStructure>`` of its own: the outputs are listed as ``Output`` and
   ``InitialUnknown`` here, so ``fmpy validate`` finds no problem.
 
+The container declares only the platforms every embedded FMU has a binary for
+(:func:`container_platforms`: x86_64-linux and x86_64-windows; fmpy also ships darwin binaries
+of the container, which could not load the children). Its parameters and outputs carry the units
+of the variables they map to.
+
 The FMU carries ``resources/build_hash.txt`` (a hash of this module and of both FMU files), so
 :func:`is_stale` tells when it must be rebuilt after an FMU changed.
 """
@@ -55,6 +60,8 @@ __all__ = [
     "PARAMETERS",
     "OUTPUTS",
     "STEP_SIZE_S",
+    "child_platforms",
+    "container_platforms",
     "container_hash",
     "is_stale",
     "build_container",
@@ -86,10 +93,30 @@ OUTPUTS: dict[str, tuple[str, str]] = {
 }
 _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 _ZIP_DATE = (2001, 1, 1, 0, 0, 0)
+# FMI 2 platform folder of a child -> the container binary's FMI 3 platform folder
+_FMI3_PLATFORM = {"linux64": "x86_64-linux", "win64": "x86_64-windows", "darwin64": "x86_64-darwin"}
 
 
 def _fmu_paths(models_dir: Path) -> dict[str, Path]:
     return {name: models_dir / FMU_FILES[name] for name in ORDER}
+
+
+def child_platforms(fmu: Path | str) -> set[str]:
+    """The FMI 2 platforms (``linux64``, ...) an FMU has a co-simulation binary for."""
+    from fmpy import read_model_description
+
+    identifier = read_model_description(str(fmu), validate=False).coSimulation.modelIdentifier
+    with zipfile.ZipFile(fmu) as zf:
+        return {parts[1] for parts in (n.split("/") for n in zf.namelist())
+                if len(parts) == 3 and parts[0] == "binaries"
+                and parts[2] in (f"{identifier}.so", f"{identifier}.dll", f"{identifier}.dylib")}
+
+
+def container_platforms(models_dir: Path | str = "models") -> set[str]:
+    """The FMI 3 platforms the container can run on: those every embedded FMU has a binary for
+    (fmpy ships its container binary for four; pythonfmu 0.7.0 children have linux64, win64)."""
+    common = set.intersection(*(child_platforms(p) for p in _fmu_paths(Path(models_dir)).values()))
+    return {_FMI3_PLATFORM[p] for p in common if p in _FMI3_PLATFORM}
 
 
 def container_hash(models_dir: Path | str = "models") -> str:
@@ -212,6 +239,7 @@ def build_container(path: Path | str = Path("models") / CONTAINER_NAME, *,
     models_dir = Path(models_dir)
     config = _configuration(models_dir)
     digest = container_hash(models_dir)
+    platforms = container_platforms(models_dir)
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="tdpa_container_") as tmp:
         work = Path(tmp) / "unzipped"
@@ -224,6 +252,9 @@ def build_container(path: Path | str = Path("models") / CONTAINER_NAME, *,
                 for item in sorted(zin.infolist(), key=lambda i: i.filename):
                     if item.is_dir() or item.filename.endswith("Container.zip") or item.filename == HASH_ENTRY:
                         continue
+                    parts = item.filename.split("/")
+                    if parts[0] == "binaries" and len(parts) > 2 and parts[1] not in platforms:
+                        continue  # no platform the children cannot run on
                     info = zipfile.ZipInfo(item.filename, _ZIP_DATE)
                     info.external_attr = item.external_attr
                     zout.writestr(info, zin.read(item.filename), compress_type=zipfile.ZIP_DEFLATED)

@@ -45,6 +45,7 @@ __all__ = [
     "validate_ssd",
     "write_ssp",
     "is_stale",
+    "PARAMETER_SET",
     "read_inline_parameters",
     "fmpy_parameter_set",
 ]
@@ -53,6 +54,9 @@ SSP_NAME = "HapticLoop.ssp"
 SSD_ENTRY = "SystemStructure.ssd"
 HASH_ENTRY = "resources/build_hash.txt"
 SYSTEM_NAME = "HapticLoop"
+# every component's inline parameter set has this one name, so a tool asked for a named set
+# (libcosim's named parameter sets, `--parameterSet fig6`) selects the whole scenario
+PARAMETER_SET = "fig6"
 STOP_TIME_S = 3.0
 # instance name -> FMU file (in the models folder and under resources/ in the package)
 
@@ -149,7 +153,7 @@ def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object]
             bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
             binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
             pv = ET.SubElement(binding, _q("ssd", "ParameterValues"))
-            pset = ET.SubElement(pv, _q("ssv", "ParameterSet"), {"version": "1.0", "name": f"fig6-{name}"})
+            pset = ET.SubElement(pv, _q("ssv", "ParameterSet"), {"version": "1.0", "name": PARAMETER_SET})
             params = ET.SubElement(pset, _q("ssv", "Parameters"))
             for var_name, value in values.items():
                 v = variables.get(var_name)
@@ -274,21 +278,25 @@ def write_ssp(path: Path | str = Path("models") / SSP_NAME, *, models_dir: Path 
     return path
 
 
-def read_inline_parameters(path: Path | str) -> dict[str, float | int | bool]:
-    """The inline parameter bindings of a package as ``{"component.variable": value}`` (typed)."""
+def read_inline_parameters(path: Path | str, *, parameter_set: str | None = None) -> dict[str, float | int | bool]:
+    """The inline parameter bindings of a package as ``{"component.variable": value}`` (typed);
+    with ``parameter_set``, only the sets of that name, as a tool selecting a named set sees them."""
     with zipfile.ZipFile(path) as zf:
         root = ET.fromstring(zf.read(SSD_ENTRY))
     out: dict[str, float | int | bool] = {}
     for comp in root.iterfind(".//ssd:Elements/ssd:Component", NS):
         name = comp.get("name")
-        for p in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
-                               "ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
-            (typed,) = list(p)
-            kind = typed.tag.rpartition("}")[2]
-            text = typed.get("value")
-            value = (float(text) if kind == "Real" else text.strip() in ("true", "1") if kind == "Boolean"
-                     else int(text))
-            out[f"{name}.{p.get('name')}"] = value
+        for pset in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
+                                  "ssv:ParameterSet", NS):
+            if parameter_set is not None and pset.get("name") != parameter_set:
+                continue
+            for p in pset.iterfind("ssv:Parameters/ssv:Parameter", NS):
+                (typed,) = list(p)
+                kind = typed.tag.rpartition("}")[2]
+                text = typed.get("value")
+                value = (float(text) if kind == "Real" else text.strip() in ("true", "1") if kind == "Boolean"
+                         else int(text))
+                out[f"{name}.{p.get('name')}"] = value
     return out
 
 
@@ -309,7 +317,7 @@ def fmpy_parameter_set(parameters: Mapping[str, object] | None = None, *, ssp_pa
         parameters = read_inline_parameters(ssp_path)
     elif parameters is None:
         parameters = fig6_parameters()
-    pset = ParameterSet(name="fig6")
+    pset = ParameterSet(name=PARAMETER_SET)
     for key, value in parameters.items():
         kind = "Boolean" if isinstance(value, bool) else "Integer" if isinstance(value, int) else "Real"
         pset.parameters.append(Parameter(name=key, type=kind, value=value))
