@@ -503,6 +503,9 @@ def test_container_keeps_its_1ms_internal_step_at_a_larger_output_interval(peers
 # ---------------------------------------------------------------------------------------------
 # docs/using-in-other-tools.md: every marked block runs as written
 
+C_HOST_BLOCKS = ("fmucheck", "fmusim")
+
+
 def doc_blocks() -> dict[str, tuple[str, str]]:
     """``{name: (language, code)}`` of the blocks marked ``<!-- tested: name -->``."""
     pattern = r"<!-- tested: (\S+) -->\n```(\w+)\n(.*?)\n```"
@@ -515,8 +518,8 @@ def docs(loop_dir, tmp_path_factory):
     session's build; returns (folder, {name: stdout})."""
     work = tmp_path_factory.mktemp("docs")
     (work / "models").symlink_to(loop_dir, target_is_directory=True)
-    blocks = doc_blocks()
-    (work / "pc_host.c").write_text(blocks["c-host-source"][1] + "\n")
+    # the C-host blocks need fmuCheck/fmusim: tests/test_c_hosts.py runs them (or skips)
+    blocks = {k: v for k, v in doc_blocks().items() if k not in C_HOST_BLOCKS}
     env = dict(os.environ)
     # `python` and `fmpy` in the shell blocks: this interpreter's
     env["PATH"] = os.pathsep.join([os.path.dirname(sys.executable), env.get("PATH", "")])
@@ -534,7 +537,7 @@ def docs(loop_dir, tmp_path_factory):
 def test_docs_mark_every_command_for_testing():
     assert {name: lang for name, (lang, _) in doc_blocks().items()} == {
         "fmpy-one-fmu": "sh", "container": "sh", "fmpy-ssp": "python", "libcosim": "python",
-        "c-host-source": "c", "c-host-run": "sh"}
+        "fmucheck": "sh", "fmusim": "sh"}
     text = DOC.read_text()
     assert text.startswith("## Using the FMUs in other tools\n")
     simulate = [line for line in text.splitlines() if line.startswith("fmpy simulate")]
@@ -580,21 +583,3 @@ def test_docs_libcosim_snippet(docs, jacobi):
     _, out = docs
     x, resets = float(jacobi["plant.x"][N]), int(jacobi["controller.reset_count"][N])
     assert out["libcosim"].strip() == f"x(3 s) = {x!r} m, {resets} resets"
-
-
-def test_docs_c_host_runs_the_controller_with_libpython_preloaded(docs):
-    from tdpa.fmu_src import tdpa_passivity_core as pc_core
-
-    work, out = docs
-    params = pc_core.PassivityParams(reset_enabled=True).validate()
-    state, expected = pc_core.initial_state(), []
-    for v, f_ve, f_hc in ((0.2, 0.0, -1.0), (0.2, 0.0, -1.0), (0.1, 5.0, 0.0)):
-        state, o = pc_core.passivity_step(params, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=H)
-        expected.append(f"{o.f_out:.17g} {o.E_obs:.17g}")
-    assert out["c-host-run"].splitlines() == expected
-    assert expected[0] == "0 -0.00020000000000000001"  # as the docs say
-    # without the preload the FMU's binary cannot be loaded by a C host
-    done = subprocess.run([str(work / "pc_host"), str(work / "pc_fmu"), "guid", "0", "1", "2", "3", "4", "12"],
-                          input="", capture_output=True, text=True, cwd=work,
-                          env={k: v for k, v in os.environ.items() if k != "LD_PRELOAD"})
-    assert done.returncode == 2 and "undefined symbol: _Py_" in done.stderr

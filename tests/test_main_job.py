@@ -87,7 +87,7 @@ def test_readme_commands_are_the_tested_ones():
     pattern = r"<!-- tested: (\S+) -->\n(```\w+\n.*?\n```)"
     readme = dict(re.findall(pattern, (REPO / "README.md").read_text(), re.S))
     docs = dict(re.findall(pattern, (REPO / "docs" / "using-in-other-tools.md").read_text(), re.S))
-    assert {"fmpy-one-fmu", "container", "fmpy-ssp", "libcosim", "c-host-run"} <= set(readme)
+    assert {"fmpy-one-fmu", "container", "fmpy-ssp", "libcosim", "fmucheck", "fmusim"} <= set(readme)
     for name, block in readme.items():
         assert block == docs[name], name
 
