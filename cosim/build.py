@@ -240,8 +240,9 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
         _check_name(name)
     paths = fmu_paths(out_dir)
     stale = [name for name in names if force or is_stale(out_dir, name)]
-    if stale and pyhost.problem():
-        print(pyhost.problem(), file=sys.stderr)  # one line: C hosts will not load these FMUs
+    note = pyhost.problem() if stale else None
+    if note:
+        print(note, file=sys.stderr)  # one line: C hosts will not load these FMUs
     for name in stale:
         _build_one(name, paths[name])
     write_readmes(out_dir, names=names)

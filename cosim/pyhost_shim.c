@@ -122,7 +122,7 @@ static int load_python(const fmi2CallbackFunctions *f, fmi2String instance) {
                get_version ? get_version() : "not a Python library", TDPA_PY_VERSION, TDPA_HINT);
         return 0;
     }
-    if (!is_initialized() && !getenv("PYTHONHOME") && set_home) {
+    if (!is_initialized() && !getenv("PYTHONHOME")) {
         Dl_info info;
         char home[4096];
         if (!dladdr((void *)get_version, &info) || !info.dli_fname ||
@@ -133,11 +133,14 @@ static int load_python(const fmi2CallbackFunctions *f, fmi2String instance) {
                    TDPA_PY_VERSION, TDPA_PY_VERSION, TDPA_HINT);
             return 0;
         }
-        if (mbstowcs(python_home, home, sizeof python_home / sizeof python_home[0] - 1) == (size_t)-1) {
+        if (!set_home) { /* a Python without the (deprecated) call: the variable does the same */
+            setenv("PYTHONHOME", home, 0);
+        } else if (mbstowcs(python_home, home, sizeof python_home / sizeof python_home[0] - 1) != (size_t)-1) {
+            set_home(python_home);
+        } else {
             report(f, instance, "%s: cannot use the Python home %s (not valid in this locale)", TDPA_FMU, home);
             return 0;
         }
-        set_home(python_home);
     }
     return 1;
 }

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from tdpa import build, container, pyhost
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,8 +44,10 @@ def _host(env_var: str, name: str) -> str | None:
 
 FMUCHECK = _host("FMUCHECK", "fmuCheck.linux64")
 FMUSIM = _host("FMUSIM", "fmusim")
-needs_fmucheck = pytest.mark.skipif(FMUCHECK is None, reason="FMU Compliance Checker not found: set FMUCHECK or "
-                                    "put fmuCheck.linux64 on PATH (../shared/tools/fmi-hosts/bin)")
+needs_fmucheck = pytest.mark.skipif(
+    FMUCHECK is None,
+    reason="FMU Compliance Checker not found: set FMUCHECK or put fmuCheck.linux64 on PATH "
+           "(../shared/tools/fmi-hosts/bin)")
 needs_fmusim = pytest.mark.skipif(FMUSIM is None, reason="fmusim not found: set FMUSIM or put fmusim on PATH "
                                   "(../shared/tools/fmi-hosts/bin)")
 
@@ -119,7 +120,8 @@ def cases(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("c_host_inputs")
     pc, plant = build.controller_reference_case(), build.plant_reference_case()
     return {
-        "PassivityController": dict(inputs=write_inputs(tmp / "pc_in.csv", {k: pc[k] for k in ("v", "f_ve", "f_hc")}),
+        "PassivityController": dict(inputs=write_inputs(tmp / "pc_in.csv",
+                                                        {k: pc[k] for k in ("v", "f_ve", "f_hc")}),
                                     steps=len(pc["v"]), start=("reset_enabled", "true", "f_max", "30")),
         "ExcaliburWall": dict(inputs=write_inputs(tmp / "plant_in.csv", {"f_cmd": plant["f_cmd"]}),
                               steps=len(plant["f_cmd"]), start=("k_wall", "70000")),
@@ -130,6 +132,36 @@ def _outputs(fmu: Path) -> list[str]:
     from fmpy import read_model_description
 
     return [v.name for v in read_model_description(str(fmu)).modelVariables if v.causality == "output"]
+
+
+# ---------------------------------------------------------------------------------------------
+# what is in the FMU
+
+def _dynamic(path: Path, *args: str) -> str:
+    tool = shutil.which(args[0])
+    if tool is None:
+        pytest.skip(f"{args[0]} (binutils) not found")
+    return subprocess.run([tool, *args[1:], str(path)], capture_output=True, text=True, check=True).stdout
+
+
+@pytest.mark.parametrize("name", build.FMU_NAMES)
+def test_the_fmu_binary_is_a_loader_without_python_dependency(name, fmus, tmp_path):
+    import zipfile
+
+    with zipfile.ZipFile(fmus / f"{name}.fmu") as zf:
+        zf.extract(f"binaries/linux64/{name}.so", tmp_path)
+        zf.extract(f"binaries/linux64/{name}{pyhost.REAL_SUFFIX}", tmp_path)
+    loader = tmp_path / "binaries" / "linux64" / f"{name}.so"
+    real = loader.with_name(name + pyhost.REAL_SUFFIX)
+    needed = re.findall(r"\(NEEDED\).*\[(.*)\]", _dynamic(loader, "readelf", "-d"))
+    assert needed and not [n for n in needed if "python" in n], needed
+    undefined = _dynamic(loader, "nm", "-D", "--undefined-only")
+    assert "Py" not in undefined  # Python is looked up at run time only
+    # it exports exactly the FMI functions of pythonfmu's binary, which still needs libpython
+    def exports(path):
+        return sorted(re.findall(r" T (fmi2\w+)", _dynamic(path, "nm", "-D", "--defined-only")))
+    assert exports(loader) == exports(real) and "fmi2DoStep" in exports(loader)
+    assert "Py_Initialize" in _dynamic(real, "nm", "-D", "--undefined-only")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -161,7 +193,8 @@ def test_fmucheck_passes_and_equals_fmpy(name, fmus, cases, tmp_path):
 def test_fmusim_runs_the_pythonfmu_fmus_like_fmpy(name, fmus, cases, tmp_path):
     case, fmu = cases[name], fmus / f"{name}.fmu"
     stop = case["steps"] * H
-    start = [a for pair in zip(case["start"][::2], case["start"][1::2]) for a in ("--start-value", *pair)]
+    pairs = zip(case["start"][::2], case["start"][1::2], strict=True)
+    start = [a for pair in pairs for a in ("--start-value", *pair)]
     done = run_clean([FMUSIM, "--interface-type", "cs", "--output-interval", H, "--stop-time", repr(stop),
                       "--log-level", "warning", "--input-file", case["inputs"], *start,
                       "--output-file", tmp_path / "sim.csv", fmu], cwd=tmp_path)
@@ -169,9 +202,10 @@ def test_fmusim_runs_the_pythonfmu_fmus_like_fmpy(name, fmus, cases, tmp_path):
     ref = fmpy_result(fmu, tmp_path / "fmpy.csv", stop=stop, inputs=case["inputs"], start=case["start"])
     worst = assert_equal_to_tol(read_csv(tmp_path / "sim.csv"), ref, _outputs(fmu), case["steps"] + 1, name)
     print(f"fmusim {name}: {case['steps']} steps, largest difference from fmpy {worst:.3g}")
-    # the start values reached the FMU: without them the run differs
+    # the start values reached the FMU: the comparison fails against a run without them
     plain = fmpy_result(fmu, tmp_path / "fmpy_defaults.csv", stop=stop, inputs=case["inputs"])
-    assert any(not np.array_equal(plain[c], ref[c]) for c in _outputs(fmu))
+    with pytest.raises(AssertionError):
+        assert_equal_to_tol(read_csv(tmp_path / "sim.csv"), plain, _outputs(fmu), case["steps"] + 1, name)
 
 
 @needs_fmusim
@@ -179,7 +213,7 @@ def test_fmusim_runs_the_container_like_fmpy(fmus, tmp_path):
     fmu = fmus / container.CONTAINER_NAME
     stop, start = 1.0, ("k_wall", "70000", "eps", "0.3")
     done = run_clean([FMUSIM, "--interface-type", "cs", "--output-interval", H, "--stop-time", stop,
-                      "--log-level", "warning", "--start-value", "k_wall", "70000", "--start-value", "eps", "0.3",
+                      "--log-level", "warning", "--start-value", *start[:2], "--start-value", *start[2:],
                       "--output-file", tmp_path / "sim.csv", fmu], cwd=tmp_path)
     assert done.returncode == 0 and "panic" not in done.stderr, done.stdout + done.stderr
     ref = fmpy_result(fmu, tmp_path / "fmpy.csv", stop=stop, start=start)
@@ -267,15 +301,21 @@ def test_a_python_host_of_another_version_is_refused_with_a_message(no_libpython
 
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import calloc, free
-    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
     from fmpy.logging import addLoggerProxy
 
     fmu, _ = no_libpython_fmu
     md = read_model_description(str(fmu))
     messages = []
     callbacks = fmi2CallbackFunctions()
-    callbacks.logger = logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    callbacks.logger = logger
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     addLoggerProxy(byref(callbacks))
@@ -306,8 +346,8 @@ def test_docs_c_host_blocks(fmus, tmp_path):
     env["PATH"] = os.pathsep.join([str(Path(FMUCHECK).parent), str(Path(FMUSIM).parent), env.get("PATH", "")])
     said = {}
     for name in ("fmucheck", "fmusim"):
-        done = subprocess.run(["bash", "-e", "-c", _doc_block(name)], cwd=tmp_path, env=env, capture_output=True,
-                              text=True, timeout=600)
+        done = subprocess.run(["bash", "-e", "-c", _doc_block(name)], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=600)
         assert done.returncode == 0, (name, done.stdout[-2000:], done.stderr[-2000:])
         said[name] = done.stdout + done.stderr
     assert len(re.findall(r"Checker reported:\s+0 Warning\(s\)\s+0 Error\(s\)", said["fmucheck"])) == 2

@@ -280,6 +280,25 @@ def test_ssp_package_holds_the_loop_and_validates(loop_dir):
         assert [(c.name, c.kind) for c in comp.connectors] == expected
 
 
+def test_every_component_names_its_parameter_set_after_the_scenario(loop_dir, tmp_path):
+    """A tool asked for the parameter set "fig6" (libcosim's named sets, ``--parameterSet``)
+    gets the whole scenario: every component's inline set has that one name."""
+    pkg = loop_dir / ssp.SSP_NAME
+    with zipfile.ZipFile(pkg) as zf:
+        text = zf.read(ssp.SSD_ENTRY).decode()
+    names = re.findall(r'<ssv:ParameterSet version="1.0" name="([^"]*)"', text)
+    assert names == [ssp.PARAMETER_SET] * len(ORDER) and ssp.PARAMETER_SET == "fig6"
+    assert ssp.read_inline_parameters(pkg, parameter_set="fig6") == ssp.fig6_parameters()
+    assert ssp.read_inline_parameters(pkg, parameter_set="fig5") == {}
+    # the selection is a real check: with one name per component (as before), "fig6" selects
+    # only part of the scenario and the tool runs the FMU defaults for the rest (reset off: fig5)
+    per_component = tmp_path / "per_component.ssp"
+    with zipfile.ZipFile(per_component, "w") as zf:
+        zf.writestr(ssp.SSD_ENTRY, text.replace('name="fig6"', 'name="fig6-plant"', 1))
+    partial = ssp.read_inline_parameters(per_component, parameter_set="fig6")
+    assert partial and "controller.reset_enabled" in partial and "plant.k_wall" not in partial
+
+
 def test_ssd_schema_check_finds_an_invalid_document(loop_dir):
     text = ssp.ssd_text(loop_dir)
     broken = text.replace('kind="input"', 'kind="sideways"', 1)
@@ -472,6 +491,42 @@ def test_container_fmu_validates_and_exposes_the_loop(loop_dir):
     assert [c["name"] for c in config["components"]] == list(ORDER)
     assert {c["variableType"] for c in config["connections"]} == {"Float64"}  # the 0.3.32 workaround
     assert len(config["connections"]) == len(CONNECTIONS)
+
+
+def test_container_declares_only_the_platforms_its_children_run_on(loop_dir, tmp_path):
+    fmu = loop_dir / container.CONTAINER_NAME
+    children = {name: container.child_platforms(loop_dir / FMU_FILES[name]) for name in ORDER}
+    assert children == {name: {"linux64", "win64"} for name in ORDER}  # pythonfmu 0.7.0 ships these
+    with zipfile.ZipFile(fmu) as zf:
+        declared = {n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/") and n.count("/") == 2}
+        embedded = {n for n in zf.namelist() if n.startswith("resources/") and "/binaries/" in n}
+    assert declared == container.container_platforms(loop_dir) == {"x86_64-linux", "x86_64-windows"}
+    # each child keeps its binaries (the loader and pythonfmu's binary on linux64)
+    for model in (Path(FMU_FILES[name]).stem for name in ORDER):
+        assert f"resources/{model}/binaries/linux64/{model}.so" in embedded
+        assert f"resources/{model}/binaries/linux64/{model}.pythonfmu.so" in embedded
+    # the check sees a child without binaries for a platform
+    stripped = tmp_path / "linux_only.fmu"
+    with zipfile.ZipFile(loop_dir / "PassivityController.fmu") as zin, zipfile.ZipFile(stripped, "w") as zout:
+        for item in zin.infolist():
+            if not item.filename.startswith("binaries/win64/"):
+                zout.writestr(item, zin.read(item.filename))
+    assert container.child_platforms(stripped) == {"linux64"}
+
+
+def test_container_variables_keep_the_units_of_their_sources(loop_dir):
+    md = read_model_description(str(loop_dir / container.CONTAINER_NAME))
+    variables = {v.name: v for v in md.modelVariables}
+    children = {name: {v.name: v for v in read_model_description(str(loop_dir / fmu)).modelVariables}
+                for name, fmu in FMU_FILES.items()}
+    declared = {u.name for u in md.unitDefinitions}
+    with_unit = 0
+    for name, (inst, var) in {**container.PARAMETERS, **container.OUTPUTS}.items():
+        source = children[inst][var]
+        assert variables[name].unit == source.unit, name
+        with_unit += source.unit is not None
+        assert source.unit is None or source.unit in declared, name
+    assert with_unit >= 10 and variables["x"].unit == "m" and variables["E_obs"].unit == "J"
 
 
 def test_container_is_a_jacobi_master_and_equals_ours(peers, jacobi, loop_dir):
