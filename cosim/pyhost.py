@@ -30,7 +30,8 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-__all__ = ["BuildPython", "build_python", "problem", "hash_text", "add_loader", "REAL_SUFFIX"]
+__all__ = ["BuildPython", "build_python", "install_hint", "problem", "hash_text", "compile_loader",
+           "add_loader", "REAL_SUFFIX", "NATIVE_ALTERNATIVE"]
 
 SHIM_SOURCE = Path(__file__).resolve().with_name("pyhost_shim.c")
 REAL_SUFFIX = ".pythonfmu.so"  # pythonfmu's own binary, next to the loader
@@ -63,11 +64,16 @@ def build_python() -> BuildPython:
                        executable=sys.executable)
 
 
-def install_hint(py: BuildPython) -> str:
+# FMUs that have a counterpart without Python, named in the message where Python is missing
+NATIVE_ALTERNATIVE = {"PassivityController": "PassivityControllerNative.fmu"}
+
+
+def install_hint(py: BuildPython, model_identifier: str | None = None) -> str:
     """Where to get ``py.soname`` (the same text goes into the FMU's message)."""
-    return (f"Debian/Ubuntu: apt install {py.soname.split('.so')[0]}; pyenv: "
-            f"PYTHON_CONFIGURE_OPTS=--enable-shared pyenv install {py.version}; or use "
-            f"PassivityControllerNative.fmu, which needs no Python")
+    hint = (f"Debian/Ubuntu: apt install {py.soname.split('.so')[0]}; pyenv: "
+            f"PYTHON_CONFIGURE_OPTS=--enable-shared pyenv install {py.version}")
+    native = NATIVE_ALTERNATIVE.get(model_identifier or "")
+    return hint + (f"; or use {native}, which needs no Python" if native else "")
 
 
 def _compiler() -> str | None:
@@ -129,7 +135,7 @@ def compile_loader(model_identifier: str, out: Path, py: BuildPython | None = No
         "TDPA_PY_VERSION": py.version,
         "TDPA_LIBPYTHON": py.libpython,
         "TDPA_SONAME": py.soname,
-        "TDPA_HINT": install_hint(py),
+        "TDPA_HINT": install_hint(py, model_identifier),
     }
     with tempfile.TemporaryDirectory(prefix="tdpa_pyhost_") as tmp:
         header = Path(tmp) / "pyhost_config.h"

@@ -90,6 +90,7 @@ static int find_home(const char *lib_path, char *home, size_t size) {
 }
 
 static int load_python(const fmi2CallbackFunctions *f, fmi2String instance) {
+    void *lib = RTLD_DEFAULT;
     PyGetVersionT *get_version = (PyGetVersionT *)dlsym(RTLD_DEFAULT, "Py_GetVersion");
     if (get_version) { /* a Python host: its interpreter runs the FMU, as without this loader */
         if (!same_version(get_version())) {
@@ -98,31 +99,32 @@ static int load_python(const fmi2CallbackFunctions *f, fmi2String instance) {
                    TDPA_FMU, TDPA_PY_VERSION, get_version(), TDPA_PY_VERSION);
             return 0;
         }
-        return 1;
+    } else {
+        char first_error[1024] = "no path recorded: the building Python had no shared libpython";
+        lib = NULL;
+        if (TDPA_LIBPYTHON[0]) {
+            lib = dlopen(TDPA_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL);
+            if (!lib) snprintf(first_error, sizeof first_error, "%s", dlerror());
+        }
+        if (!lib) lib = dlopen(TDPA_SONAME, RTLD_NOW | RTLD_GLOBAL);
+        if (!lib) {
+            report(f, instance, "%s needs the shared Python library %s (Python %s) and cannot find it "
+                   "(%s; %s). Install Python %s with its shared library: %s",
+                   TDPA_FMU, TDPA_SONAME, TDPA_PY_VERSION, first_error, dlerror(), TDPA_PY_VERSION, TDPA_HINT);
+            return 0;
+        }
+        get_version = (PyGetVersionT *)dlsym(lib, "Py_GetVersion");
+        if (!get_version || !same_version(get_version())) {
+            report(f, instance, "%s needs Python %s; the library loaded as %s is %s. Install Python %s "
+                   "with its shared library: %s", TDPA_FMU, TDPA_PY_VERSION, TDPA_SONAME,
+                   get_version ? get_version() : "not a Python library", TDPA_PY_VERSION, TDPA_HINT);
+            return 0;
+        }
     }
-    char first_error[1024] = "no path recorded: the building Python had no shared libpython";
-    void *lib = NULL;
-    if (TDPA_LIBPYTHON[0]) {
-        lib = dlopen(TDPA_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL);
-        if (!lib) snprintf(first_error, sizeof first_error, "%s", dlerror());
-    }
-    if (!lib) lib = dlopen(TDPA_SONAME, RTLD_NOW | RTLD_GLOBAL);
-    if (!lib) {
-        report(f, instance, "%s needs the shared Python library %s (Python %s) and cannot find it "
-               "(%s; %s). Install Python %s with its shared library: %s",
-               TDPA_FMU, TDPA_SONAME, TDPA_PY_VERSION, first_error, dlerror(), TDPA_PY_VERSION, TDPA_HINT);
-        return 0;
-    }
-    get_version = (PyGetVersionT *)dlsym(lib, "Py_GetVersion");
     PyIsInitializedT *is_initialized = (PyIsInitializedT *)dlsym(lib, "Py_IsInitialized");
     PySetPythonHomeT *set_home = (PySetPythonHomeT *)dlsym(lib, "Py_SetPythonHome");
-    if (!get_version || !is_initialized || !same_version(get_version())) {
-        report(f, instance, "%s needs Python %s; the library loaded as %s is %s. Install Python %s "
-               "with its shared library: %s", TDPA_FMU, TDPA_PY_VERSION, TDPA_SONAME,
-               get_version ? get_version() : "not a Python library", TDPA_PY_VERSION, TDPA_HINT);
-        return 0;
-    }
-    if (!is_initialized() && !getenv("PYTHONHOME")) {
+    /* a process with libpython but no running interpreter gets the home too */
+    if (is_initialized && !is_initialized() && !getenv("PYTHONHOME")) {
         Dl_info info;
         char home[4096];
         if (!dladdr((void *)get_version, &info) || !info.dli_fname ||
