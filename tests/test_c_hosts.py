@@ -223,6 +223,34 @@ def test_fmusim_runs_the_container_like_fmpy(fmus, tmp_path):
     assert sim["in_contact"].any() and sim["E_pc"][-1] > 0  # a wall contact with the PC at work
 
 
+def _system_libpython(soname: str) -> bool:
+    done = subprocess.run(["/sbin/ldconfig", "-p"], capture_output=True, text=True) \
+        if os.path.exists("/sbin/ldconfig") else None
+    return bool(done and soname in done.stdout)
+
+
+@needs_fmusim
+def test_fmusim_runs_an_fmu_moved_to_a_machine_with_the_system_libpython(fmus, cases, tmp_path, monkeypatch):
+    """The recorded libpython path does not exist on the target (another machine): the loader
+    takes the system's libpythonX.Y.so.1.0 and the standard library next to it."""
+    real = pyhost.build_python()
+    if not _system_libpython(real.soname):
+        pytest.skip(f"no system {real.soname} in the ld.so cache (apt install libpython{real.version})")
+    elsewhere = dataclasses.replace(real, libpython="/nonexistent/" + real.soname)
+    monkeypatch.setattr(pyhost, "build_python", lambda: elsewhere)
+    moved = build.build_fmus(tmp_path / "moved", names=["PassivityController"], force=True)
+    monkeypatch.undo()
+    case, fmu = cases["PassivityController"], moved["PassivityController"]
+    stop = case["steps"] * H
+    done = run_clean([FMUSIM, "--interface-type", "cs", "--output-interval", H, "--stop-time", repr(stop),
+                      "--log-level", "warning", "--input-file", case["inputs"], "--output-file",
+                      tmp_path / "sim.csv", fmu], cwd=tmp_path)
+    assert done.returncode == 0 and not done.stderr.strip(), done.stdout + done.stderr
+    ref = fmpy_result(fmus / "PassivityController.fmu", tmp_path / "fmpy.csv", stop=stop,
+                      inputs=case["inputs"])
+    assert_equal_to_tol(read_csv(tmp_path / "sim.csv"), ref, _outputs(fmu), case["steps"] + 1, "moved")
+
+
 # ---------------------------------------------------------------------------------------------
 # no shared libpython: a message at build and at instantiation
 
