@@ -39,7 +39,8 @@ typedef void PySetPythonHomeT(const wchar_t *home);
     X(fmi2GetRealStatus) X(fmi2GetIntegerStatus) X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
 
 #define MEMBER(name) name##TYPE *name;
-static struct { FMI2_CALLS(MEMBER) } real;
+typedef void finalizePythonInterpreterTYPE(void);
+static struct { FMI2_CALLS(MEMBER) finalizePythonInterpreterTYPE *finalize; } real;
 static int loaded;
 static wchar_t python_home[4096]; /* Py_SetPythonHome keeps the pointer */
 
@@ -167,6 +168,7 @@ static int load_real_binary(const fmi2CallbackFunctions *f, fmi2String instance)
     }
     FMI2_CALLS(LOOKUP)
 #undef LOOKUP
+    real.finalize = (finalizePythonInterpreterTYPE *)dlsym(lib, "finalizePythonInterpreter");
     return 1;
 }
 
@@ -185,6 +187,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 
 void fmi2FreeInstance(fmi2Component c) {
     if (loaded) real.fmi2FreeInstance(c);
+}
+
+/* pythonfmu's own export, which the FMUs' glue (tdpa_fmi_glue.finalize_binary_at_exit) calls
+ * from a Python exit handler to avoid pythonfmu's double free at exit: passed on as well */
+void finalizePythonInterpreter(void);
+void finalizePythonInterpreter(void) {
+    if (loaded && real.finalize) real.finalize();
 }
 
 /* every other call takes an instance, which only exists once the binary is loaded */

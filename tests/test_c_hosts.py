@@ -157,10 +157,13 @@ def test_the_fmu_binary_is_a_loader_without_python_dependency(name, fmus, tmp_pa
     assert needed and not [n for n in needed if "python" in n], needed
     undefined = _dynamic(loader, "nm", "-D", "--undefined-only")
     assert "Py" not in undefined  # Python is looked up at run time only
-    # it exports exactly the FMI functions of pythonfmu's binary, which still needs libpython
+    # it exports exactly the FMI functions of pythonfmu's binary, which still needs libpython, and
+    # pythonfmu's finalizePythonInterpreter (the glue's exit handler calls it: no double free)
     def exports(path):
-        return sorted(re.findall(r" T (fmi2\w+)", _dynamic(path, "nm", "-D", "--defined-only")))
-    assert exports(loader) == exports(real) and "fmi2DoStep" in exports(loader)
+        return sorted(re.findall(r" T (fmi2\w+|finalizePythonInterpreter)\n",
+                                 _dynamic(path, "nm", "-D", "--defined-only")))
+    assert exports(loader) == exports(real)
+    assert {"fmi2DoStep", "finalizePythonInterpreter"} <= set(exports(loader))
     assert "Py_Initialize" in _dynamic(real, "nm", "-D", "--undefined-only")
 
 
