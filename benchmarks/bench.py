@@ -91,7 +91,7 @@ class _RawLoop:
         from fmpy.fmi2 import FMU2Slave
 
         from tdpa.experiments import FMU_FILES
-        from tdpa.master import _extracted_fmu
+        from tdpa.run import _extracted_fmu
 
         self.ctypes = ctypes
         self.fmus, self.vars = {}, {}
@@ -139,11 +139,11 @@ class _RawLoop:
         self.p_buf = (ct.c_double * 3)()
         self.c_buf = (ct.c_double * 1)()
         self.x_buf = (ct.c_double * 1)()
-        f = {inst: fmu._functions for inst, fmu in self.fmus.items()}
+        from tdpa.loops import fmi_function
+
         self.cp, self.cc = p.component, c.component
-        self.p_set, self.p_step, self.p_get = f["plant"]["fmi2SetReal"], f["plant"]["fmi2DoStep"], f["plant"]["fmi2GetReal"]
-        self.c_set, self.c_step, self.c_get = (f["controller"]["fmi2SetReal"], f["controller"]["fmi2DoStep"],
-                                               f["controller"]["fmi2GetReal"])
+        self.p_set, self.p_step, self.p_get = (fmi_function(p, n) for n in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
+        self.c_set, self.c_step, self.c_get = (fmi_function(c, n) for n in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
         # initial exchange as the master does it
         self.p_get(self.cp, self.p_out_vr, 3, self.p_buf)
         self.c_get(self.cc, self.c_out_vr, 1, self.c_buf)

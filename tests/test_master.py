@@ -128,7 +128,10 @@ def test_grid_is_start_plus_k_times_h(toys):
     system = System([FmuSpec(toys["counter"], "counter")])
     res = simulate_system(system, stop_time=n * h, step_size=h)
     k = np.arange(n + 1)
-    expected = np.array([kk * h for kk in range(n + 1)])  # multiplication, never t += h
+    # the decimal grid: t_k is k/10 correctly rounded, from the integer k (never t += h, and not
+    # k * 0.1, which is 0.30000000000000004 at k = 3)
+    expected = np.array([kk / 10 for kk in range(n + 1)])
+    assert res["time"][3] == 0.3 and 3 * h != 0.3
     assert np.array_equal(res["time"], expected)
     # the FMU saw exactly those communication points: t_seen at row k is t_{k-1}
     assert res["counter.t_seen"][0] == 0.0  # setupExperiment's start time
@@ -143,7 +146,7 @@ def test_grid_is_start_plus_k_times_h(toys):
 
     t0 = 0.3
     res = simulate_system(system, start_time=t0, stop_time=t0 + 50 * h, step_size=h)
-    assert np.array_equal(res["time"], np.array([t0 + kk * h for kk in range(51)]))
+    assert np.array_equal(res["time"], np.array([(3 + kk) / 10 for kk in range(51)]))
     assert res["counter.t_seen"][0] == t0
     assert np.array_equal(res["counter.t_seen"][1:], res["time"][:-1])
 
@@ -301,7 +304,7 @@ def test_discard_mid_run_frees_every_instance(toys, spy):
         simulate_system(system, stop_time=1.0, step_size=0.1, coupling="jacobi")
     e = err.value
     assert (e.instance, e.function, e.status, e.step) == ("counter", "fmi2DoStep", 2, 3)
-    assert "status 2 (discard)" in str(e) and "t=0.30000000000000004" in str(e)  # 0.0 + 3*0.1
+    assert "status 2 (discard)" in str(e) and "t=0.3 " in str(e)  # the decimal grid: 3/10
     assert sorted(spy["fmi2FreeInstance"]) == ["counter", "gain", "integrator", "sibling"]
     assert sorted(spy["terminate"]) == ["gain", "integrator", "sibling"]  # not the failed one
 
@@ -327,6 +330,8 @@ def test_failure_message_carries_the_fmu_log_with_debug_logging(toys, spy):
         simulate_system(system, stop_time=1.0, step_size=0.1, debug_logging=True,
                         logger=lambda *m: messages.append(m))
     assert "MasterToyCounter failure requested at t=0.2" in str(err.value)
+    # the model's reason only, not pythonfmu's report around it
+    assert "PyObject_CallMethod" not in str(err.value) and "\n" not in str(err.value)
     assert any(m[0] == "counter" and m[1] == 4 for m in messages)
     assert spy["fmi2FreeInstance"] == []  # fatal: never called again
     # without logging the text is lost, and the error says how to get it
@@ -426,7 +431,7 @@ def test_reuse_with_reset_gives_identical_results(toys, spy):
         assert sorted(spy["reset"]) == ["gain", "integrator"]
         # a per-run override, then back: the spec start values are re-applied after fmi2Reset
         # (pythonfmu's reset re-runs __init__, which would restore x0 = 1, g = 1)
-        other = m.run(stop_time=n * H, step_size=H, start_values={"gain": {"g": 3.0}})
+        other = m.run(stop_time=n * H, step_size=H, start_values={"gain.g": 3.0})
         np.testing.assert_allclose(other["integrator.x"], X0 * (1 - 3.0 * H) ** np.arange(n + 1),
                                    rtol=0, atol=1e-12)
         third = m.run(stop_time=n * H, step_size=H)
