@@ -17,6 +17,7 @@ import dataclasses
 import hashlib
 import importlib
 import importlib.util
+import inspect
 import math
 import sys
 import tempfile
@@ -29,7 +30,9 @@ from tdpa import fmu_src
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
-from .files import atomic_output
+from .files import HASH_ENTRY, atomic_output, stored_hash
+from .results import write_table
+from .system import TimeGrid
 
 __all__ = [
     "FMU_NAMES",
@@ -39,9 +42,6 @@ __all__ = [
     "is_stale",
     "build_fmus",
     "build_loop_packages",
-    "controller_readme_text",
-    "plant_readme_text",
-    "write_readmes",
     "controller_reference_case",
     "plant_reference_case",
     "reference_columns",
@@ -55,7 +55,6 @@ FMU_NAMES = ("PassivityController", "ExcaliburWall")
 SRC_DIR = Path(fmu_src.__file__).resolve().parent
 _CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
 _GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
-HASH_ENTRY = "resources/build_hash.txt"
 
 # FMI 2.0 base-unit exponents of every unit the adapters use
 UNIT_DEFINITIONS = {
@@ -99,29 +98,26 @@ def _source_files(name: str) -> list[Path]:
 
 
 def source_hash(name: str) -> str:
-    """SHA-256 over what determines the FMU: adapter, core, glue, this build script, pythonfmu version."""
+    """SHA-256 over what goes into the FMU: its adapter, core and glue, the pythonfmu version,
+    the build options, the unit table and the code that writes the FMU (:data:`_FMU_SHAPING`);
+    not the readmes or the reference results."""
     _check_name(name)
     import pythonfmu
 
     h = hashlib.sha256()
     h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
-    for path in _source_files(name) + [Path(__file__).resolve()]:
+    for path in _source_files(name):
         h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    h.update(repr(sorted(_BUILD_OPTIONS.items())).encode() + repr(UNIT_DEFINITIONS).encode() + b"\0")
+    for function in _FMU_SHAPING:
+        h.update(inspect.getsource(function).encode() + b"\0")
     return h.hexdigest()
-
-
-def _stored_hash(fmu: Path) -> str | None:
-    try:
-        with zipfile.ZipFile(fmu) as zf:
-            return zf.read(HASH_ENTRY).decode().strip()
-    except (OSError, KeyError, zipfile.BadZipFile):
-        return None
 
 
 def is_stale(out_dir: Path | str, name: str) -> bool:
     """True when ``out_dir/<name>.fmu`` is missing or was built from other sources."""
     _check_name(name)
-    return _stored_hash(fmu_paths(out_dir)[name]) != source_hash(name)
+    return stored_hash(fmu_paths(out_dir)[name]) != source_hash(name)
 
 
 @contextmanager
@@ -222,6 +218,10 @@ def _build_one(name: str, dest: Path) -> None:
                 raise FmuBuildError(f"{name}.fmu failed validation:\n  " + "\n  ".join(problems))
 
 
+# the code that writes an FMU: its source is part of the FMU build hash (add a new build step here)
+_FMU_SHAPING = (_add_units, _postprocess, _build_one)
+
+
 def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:
     """Build the FMUs (all, or ``names``) into ``out_dir``; returns ``{name: path}``.
 
@@ -239,6 +239,8 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     for name in names:
         if force or is_stale(out_dir, name):
             _build_one(name, paths[name])
+    from .readmes import write_readmes
+
     write_readmes(out_dir, names=names)
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
@@ -257,176 +259,6 @@ def build_loop_packages(out_dir: Path | str = "models", *, force: bool = False) 
     if force or container.is_stale(container_path, models_dir=out_dir):
         container.build_container(container_path, models_dir=out_dir)
     return {ssp.SSP_NAME: ssp_path, container.CONTAINER_NAME: container_path}
-
-
-# ---------------------------------------------------------------------------------------------
-# readmes
-
-def _cell(text) -> str:
-    return str(text).replace("|", "\\|")
-
-
-def _unit_cell(kind: str, unit: str) -> str:
-    return unit if kind == "Real" else ""
-
-
-def _variable_table(variables) -> list[str]:
-    lines = ["| Variable | Causality | Type | Unit | Start | Description |", "|---|---|---|---|---|---|"]
-    for name, kind, causality, unit, description, start in variables:
-        lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {start} | {_cell(description)} |")
-    return lines
-
-
-def _fmt(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return f"{value:g}" if isinstance(value, float) else str(value)
-
-
-def controller_readme_text() -> str:
-    """models/PassivityController/readme.md: equations and the variable table (from the adapter)."""
-    adapter = _load_adapter("PassivityController")
-    defaults = pc_core.PassivityParams()
-    rows = []
-    for name, kind, causality, unit, description in adapter.VARIABLES:
-        start = _fmt(getattr(defaults, name)) if causality == "parameter" else ("0" if causality == "input" else "")
-        rows.append((name, kind, causality, unit, description, start))
-    case = controller_reference_case()
-    text = [
-        "# PassivityController",
-        "",
-        "Time domain passivity observer (PO) and series passivity controller (PC) with impedance",
-        "causality and the Kim & Hannaford (2001) reset heuristic, as an FMI 2.0 co-simulation FMU",
-        "(pythonfmu). Each `fmi2DoStep` takes one sample with the inputs currently set and",
-        "`dT` = the communication step size.",
-        "",
-        "Forces are those the computer side produces, positive when they push the device toward",
-        "negative x (out of a wall at positive x); `f v > 0` is energy flowing into the observed network.",
-        "",
-        "## Equations (sample n)",
-        "",
-        "```",
-        "f2(n)    = f_ve(n) + f_hc(n)",
-        "E(n)     = E(n-1) + v(n) f2(n) dT + f_pc(n-1) v(n-1) dT      pairing = 0 (paper)",
-        "E(n)     = E(n-1) + f_out(n-1) v(n) dT                        pairing = 1 (held)",
-        "reset    : if reset_enabled and |f_ve| < eps for the last round(tau/dT) samples including n:",
-        "           E(n) = 0 (reset_mode = 0)   or   E(n) = min(E(n), 0) (reset_mode = 1)",
-        "alpha(n) = min(a_max, -E(n) / (dT v(n)^2))   if pc_enabled, E(n) < 0 and |v(n)| > v_min, else 0",
-        "f_out(n) = clip(f2(n) + alpha(n) v(n), -f_max, f_max)",
-        "f_pc(n)  = f_out(n) - clip(f2(n), -f_max, f_max)              (PC force actually delivered)",
-        "E_obs    = E(n);  E_pc = sum f_pc v dT;  E_undelivered = sum (alpha v^2 - f_pc v) dT",
-        "```",
-        "",
-        "Only the delivered dissipation is credited to the PO, so what the actuator limit eats stays owed.",
-        "Before the first sample all outputs are 0 / false.",
-        "",
-        "## Variables",
-        "",
-        *_variable_table(rows),
-        "",
-        "## Behaviour",
-        "",
-        "- A NaN or infinite input: the step returns `fmi2Discard`, logs an error naming the input and",
-        "  its value (with logging on) and leaves the state unchanged.",
-        "- Invalid parameters (`eps < 0`, `tau < 0`, `f_max <= 0`, `v_min < 0`, `a_max < 0`, unknown",
-        "  `pairing` or `reset_mode`): `fmi2ExitInitializationMode` logs the parameter and value and",
-        "  fails (`fmi2Fatal`: pythonfmu 0.7.0 maps every Python exception to fatal).",
-        "- FMU state get/set/serialise covers all variables and the whole PO/PC state.",
-        "- `fmi2Reset` returns to the state after instantiation (parameters at their start values);",
-        "  the host reapplies its parameters before `fmi2ExitInitializationMode`.",
-        "",
-        "## Reference result",
-        "",
-        f"`reference.csv`: the core alone, {len(case['v'])} samples at dT = {case['dt']:g} s, parameters",
-        f"{', '.join(f'{k} = {_fmt(v)}' for k, v in case['parameters'].items())} (others default),",
-        "inputs from `tdpa.build.controller_reference_case()`: a free-space approach with friction",
-        "compensation (the PC fires, then the reset), a contact whose force lags the position (energy",
-        "generated, the PC force clipped at f_max, a stop with v = 0 and a debt) and a release.",
-        "",
-    ]
-    return "\n".join(text)
-
-
-def _plant_equations() -> str:
-    doc = plant_core.__doc__ or ""
-    start = doc.find("Continuous model")
-    return (doc[start:] if start >= 0 else doc).strip()
-
-
-def plant_readme_text() -> str:
-    """models/ExcaliburWall/readme.md: equations (core docstring) and tables from PARAMETER_SPECS."""
-    adapter = _load_adapter("ExcaliburWall")
-    case = plant_reference_case()
-    lines = [
-        "# ExcaliburWall",
-        "",
-        "One axis of the Excalibur haptic device (Kim & Hannaford 2001, Sec. IV) along the wall normal:",
-        "device and hand mass-spring-damper, actuator saturation, encoder quantisation, the sampled",
-        "virtual wall and the haptic controller's compensation, as an FMI 2.0 co-simulation FMU",
-        "(pythonfmu). `x` is positive into the wall; computer-side forces (`f_cmd`, `f_ve`, `f_hc`)",
-        "are positive when they push the device out of the wall. Each `fmi2DoStep` integrates over the",
-        "given communication step with `f_cmd` held (zero-order hold).",
-        "",
-        "## Equations",
-        "",
-        "```",
-        _plant_equations(),
-        "```",
-        "",
-        "## Inputs and outputs",
-        "",
-        "| Variable | Causality | Type | Unit | Description |",
-        "|---|---|---|---|---|",
-    ]
-    for name, kind, causality, unit, description in adapter.VARIABLES:
-        if causality != "parameter":
-            lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {_cell(description)} |")
-    lines += [
-        "",
-        "Outputs after initialisation are those of the initial state, with the previous encoder sample",
-        f"taken one default step ({adapter.DEFAULT_STEP:g} s) earlier.",
-        "",
-        "## Parameters",
-        "",
-        "| Name | Unit | Default | Description | Source / reason |",
-        "|---|---|---|---|---|",
-    ]
-    for s in plant_core.PARAMETER_SPECS:
-        lines.append(f"| `{s.fmu_name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} | {_cell(s.description)} "
-                     f"| {_cell(s.source)} |")
-    lines += [
-        "",
-        "## Behaviour",
-        "",
-        "- A NaN or infinite `f_cmd`: the step returns `fmi2Discard`, logs an error naming `f_cmd` and",
-        "  its value (with logging on) and leaves the state unchanged.",
-        "- Invalid parameters: `fmi2ExitInitializationMode` logs the parameter, its value and the",
-        "  requirement, and fails (`fmi2Fatal`).",
-        "- FMU state get/set/serialise covers all variables and the whole plant state; `fmi2Reset`",
-        "  returns to the state after instantiation (the host reapplies its parameters).",
-        "",
-        "## Reference result",
-        "",
-        f"`reference.csv`: the core alone with default parameters, {len(case['f_cmd'])} steps of {case['h']:g} s,",
-        "`f_cmd` from `tdpa.build.plant_reference_case()` (a sine, a burst beyond the actuator",
-        "limit, a negative hold, then zero).",
-        "",
-    ]
-    return "\n".join(lines)
-
-
-def _write_if_changed(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not path.exists() or path.read_text() != text:
-        path.write_text(text)
-    return path
-
-
-def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Path]:
-    """Write ``out_dir/<name>/readme.md`` for each FMU (or ``names``)."""
-    makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text}
-    names = FMU_NAMES if names is None else tuple(names)
-    return {n: _write_if_changed(Path(out_dir) / n / "readme.md", makers[n]()) for n in names}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -504,10 +336,11 @@ def controller_reference_rows(case: dict | None = None) -> list[dict]:
     params = pc_core.PassivityParams(**case["parameters"]).validate()
     dt = case["dt"]
     state = pc_core.initial_state()
+    grid = TimeGrid(0.0, dt, len(case["v"]))
     rows = [dict(time=0.0, **dataclasses.asdict(pc_core.initial_outputs(state)))]
-    for k, (v, f_ve, f_hc) in enumerate(zip(case["v"], case["f_ve"], case["f_hc"]), start=1):
+    for k, (v, f_ve, f_hc) in enumerate(zip(case["v"], case["f_ve"], case["f_hc"], strict=True), start=1):
         state, out = pc_core.passivity_step(params, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt)
-        rows.append(dict(time=k * dt, **dataclasses.asdict(out)))
+        rows.append(dict(time=grid.time(k), **dataclasses.asdict(out)))
     return rows
 
 
@@ -522,31 +355,21 @@ def plant_reference_rows(case: dict | None = None, initial_step: float = 1e-3) -
     p = plant_core.ExcaliburParams.from_fmu_values(case["parameters"]).validate()
     h = case["h"]
     s = plant_core.initial_state(p, initial_step)
+    grid = TimeGrid(0.0, h, len(case["f_cmd"]))
     rows = [dict(time=0.0, **plant_outputs(p, s))]
     for k, f in enumerate(case["f_cmd"], start=1):
         s, _ = plant_core.plant_step(p, s, f_cmd=f, h=h)
-        rows.append(dict(time=k * h, **plant_outputs(p, s)))
+        rows.append(dict(time=grid.time(k), **plant_outputs(p, s)))
     return rows
-
-
-def _literal(value) -> str:
-    if isinstance(value, bool):
-        return "1" if value else "0"
-    return repr(float(value)) if isinstance(value, float) else str(value)
-
-
-def _write_csv(path: Path, columns, rows) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="\n") as f:
-        f.write(",".join(f'"{c}"' for c in columns) + "\n")
-        for row in rows:
-            f.write(",".join(_literal(row[c]) for c in columns) + "\n")
-    return path
 
 
 def write_reference_results(out_dir: Path | str = "models") -> dict[str, Path]:
     """Write ``out_dir/<name>/reference.csv`` from the cores alone; returns ``{name: path}``."""
     out_dir = Path(out_dir)
     rows = {"PassivityController": controller_reference_rows(), "ExcaliburWall": plant_reference_rows()}
-    return {name: _write_csv(out_dir / name / "reference.csv", reference_columns(name), rows[name])
-            for name in FMU_NAMES}
+    written = {}
+    for name in FMU_NAMES:
+        path = out_dir / name / "reference.csv"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        written[name] = write_table(path, reference_columns(name), rows[name])
+    return written

@@ -44,8 +44,8 @@ import uuid
 import zipfile
 from pathlib import Path
 
-from .files import atomic_output
-from .scenarios import CONNECTIONS, ORDER
+from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash, xml_literal
+from .scenarios import CONNECTIONS, ORDER, STOP_TIME_S
 from .experiments import FMU_FILES
 from .ssp import fig6_parameters
 
@@ -61,9 +61,7 @@ __all__ = [
 ]
 
 CONTAINER_NAME = "HapticLoop.fmu"
-HASH_ENTRY = "resources/build_hash.txt"
 STEP_SIZE_S = 1e-3
-STOP_TIME_S = 3.0
 # container variable -> (instance, FMU variable)
 PARAMETERS: dict[str, tuple[str, str]] = {
     "k_wall": ("plant", "k_wall"),
@@ -85,7 +83,6 @@ OUTPUTS: dict[str, tuple[str, str]] = {
     "reset_count": ("controller", "reset_count"),
 }
 _FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
-_ZIP_DATE = (2001, 1, 1, 0, 0, 0)
 
 
 def _fmu_paths(models_dir: Path) -> dict[str, Path]:
@@ -106,18 +103,8 @@ def container_hash(models_dir: Path | str = "models") -> str:
 
 def is_stale(path: Path | str, *, models_dir: Path | str = "models") -> bool:
     """True when the container at ``path`` is missing or was built from other FMUs."""
-    try:
-        with zipfile.ZipFile(path) as zf:
-            stored = zf.read(HASH_ENTRY).decode().strip()
-    except (OSError, KeyError, zipfile.BadZipFile):
-        return True
-    return stored != container_hash(models_dir)
-
-
-def _literal(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return repr(float(value)) if isinstance(value, float) else str(value)
+    stored = stored_hash(path)
+    return stored is None or stored != container_hash(models_dir)
 
 
 def _configuration(models_dir: Path):
@@ -143,7 +130,7 @@ def _configuration(models_dir: Path):
         v = variables[inst][var_name]
         value = start.get(f"{inst}.{var_name}", v.start)
         mv = ModelVariable(type=_FMI3_TYPE[v.type], variability="fixed", causality="parameter",
-                           initial="exact", name=container_name, start=_literal(value),
+                           initial="exact", name=container_name, start=xml_literal(value),
                            description=f"{inst}.{var_name}: {v.description}",
                            unit=v.unit if v.type == "Real" else None)
         model_variables.append(mv)
@@ -184,8 +171,8 @@ def _configuration(models_dir: Path):
         unitDefinitions=[Unit(name=u, baseUnit=BaseUnit(**{k: getattr(units[u].baseUnit, k)
                                                             for k in ("kg", "m", "s", "A", "K", "mol", "cd")}))
                          for u in sorted(used_units)],
-        defaultExperiment=DefaultExperiment(startTime="0.0", stopTime=_literal(STOP_TIME_S),
-                                            stepSize=_literal(STEP_SIZE_S)),
+        defaultExperiment=DefaultExperiment(startTime="0.0", stopTime=xml_literal(STOP_TIME_S),
+                                            stepSize=xml_literal(STEP_SIZE_S)),
         coSimulation=CoSimulation(modelIdentifier="container_fmu", needsExecutionTool=True,
                                   fixedInternalStepSize=STEP_SIZE_S),
         modelVariables=model_variables,
@@ -224,10 +211,10 @@ def build_container(path: Path | str = Path("models") / CONTAINER_NAME, *,
                 for item in sorted(zin.infolist(), key=lambda i: i.filename):
                     if item.is_dir() or item.filename.endswith("Container.zip") or item.filename == HASH_ENTRY:
                         continue
-                    info = zipfile.ZipInfo(item.filename, _ZIP_DATE)
+                    info = zipfile.ZipInfo(item.filename, ZIP_DATE)
                     info.external_attr = item.external_attr
                     zout.writestr(info, zin.read(item.filename), compress_type=zipfile.ZIP_DEFLATED)
-                zout.writestr(zipfile.ZipInfo(HASH_ENTRY, _ZIP_DATE), digest + "\n",
+                zout.writestr(zipfile.ZipInfo(HASH_ENTRY, ZIP_DATE), digest + "\n",
                               compress_type=zipfile.ZIP_DEFLATED)
             problems = validate_fmu(partial)
             if problems:

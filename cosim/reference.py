@@ -15,6 +15,8 @@ import numpy as np
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
+from .system import TimeGrid
+
 __all__ = ["REFERENCE_COLUMNS", "split_start_values", "run_reference"]
 
 REFERENCE_COLUMNS = (
@@ -60,6 +62,7 @@ def run_reference(start_values: Mapping[str, object] | None = None, *, stop_time
     dtype = [("time", "f8")] + [(n, "?" if n.endswith(("in_contact", "reset_active")) else "f8")
                                 for n in REFERENCE_COLUMNS]
     out = np.zeros(n_steps + 1, dtype=dtype)
+    grid = TimeGrid(0.0, step_size, n_steps)  # the master's time column
     ps = plant_core.initial_state(p, step_size)
     po = plant_core.outputs_of(p, ps)
     cs = pc_core.initial_state()
@@ -70,7 +73,7 @@ def run_reference(start_values: Mapping[str, object] | None = None, *, stop_time
 
     def record(k):
         row = out[k]
-        row["time"] = k * step_size
+        row["time"] = grid.time(k)
         for col, of_plant, name in columns:
             row[col] = getattr(po if of_plant else co, name)
 

@@ -20,11 +20,12 @@ __all__ = [
     "TABLE1_CELLS",
     "get_scenario",
     "parse_set",
-    "scenario_names",
+    "STOP_TIME_S",
 ]
 
 SAMPLE_TIME_S = 1e-3  # the paper's 1 kHz loop
 F_MAX_N = 200.0  # Excalibur peak force; Table 1 expresses eps as a fraction of it
+STOP_TIME_S = 3.0  # the default run length (the figures' 3 s)
 
 # The closed loop of Fig. 2 / Section IV: the PO observes VE + HC + PC.
 CONNECTIONS: tuple[str, ...] = (
@@ -58,7 +59,7 @@ class Scenario:
     name: str
     description: str
     start_values: Mapping[str, float | int | bool] = field(default_factory=dict)
-    stop_time_s: float = 3.0
+    stop_time_s: float = STOP_TIME_S
     step_size_s: float = SAMPLE_TIME_S
     coupling: str = "gauss-seidel"
     paper: Mapping[str, str] = field(default_factory=dict)
@@ -126,10 +127,6 @@ SCENARIOS: dict[str, Scenario] = {
         {**BUILDUP_PLANT, **PAPER_RESET}, stop_time_s=4.0,
         paper={"pc_onset": "PC operates as soon as the wall contact becomes active"}),
 }
-
-
-def scenario_names() -> list[str]:
-    return list(SCENARIOS)
 
 
 def get_scenario(name: str) -> Scenario:

@@ -32,8 +32,8 @@ from typing import Mapping
 from xml.etree import ElementTree as ET
 
 from .experiments import FMU_FILES
-from .files import atomic_output
-from .scenarios import CONNECTIONS, ORDER, get_scenario
+from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash, xml_literal
+from .scenarios import CONNECTIONS, ORDER, STOP_TIME_S, get_scenario
 
 __all__ = [
     "SSP_NAME",
@@ -51,9 +51,7 @@ __all__ = [
 
 SSP_NAME = "HapticLoop.ssp"
 SSD_ENTRY = "SystemStructure.ssd"
-HASH_ENTRY = "resources/build_hash.txt"
 SYSTEM_NAME = "HapticLoop"
-STOP_TIME_S = 3.0
 # instance name -> FMU file (in the models folder and under resources/ in the package)
 
 NS = {
@@ -64,7 +62,6 @@ NS = {
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
-_ZIP_DATE = (2001, 1, 1, 0, 0, 0)  # fixed entry time stamps: same inputs, same bytes
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
@@ -82,14 +79,6 @@ def fig6_parameters() -> dict[str, float | bool]:
 
 def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
-
-
-def _literal(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
 
 
 def _read_md(path: Path):
@@ -158,12 +147,12 @@ def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object]
                                    "parameter of that name")
                 p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": var_name})
                 if v.type == "Real":
-                    attrs = {"value": _literal(float(value))}
+                    attrs = {"value": xml_literal(float(value))}
                     if v.unit:
                         attrs["unit"] = v.unit
                         used_units.add(v.unit)
                 elif v.type == "Boolean":
-                    attrs = {"value": _literal(bool(value))}
+                    attrs = {"value": xml_literal(bool(value))}
                 else:
                     attrs = {"value": str(int(value))}
                 ET.SubElement(p, _q("ssv", v.type), attrs)
@@ -183,7 +172,7 @@ def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object]
         base = unit_defs[unit_name].baseUnit
         exps = {k: str(getattr(base, k)) for k in _BASE_UNITS if getattr(base, k, 0)}
         ET.SubElement(u, _q("ssc", "BaseUnit"), exps)
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": _literal(STOP_TIME_S)})
+    ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": xml_literal(STOP_TIME_S)})
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -218,14 +207,6 @@ def _digest(ssd: str, fmu_paths: list[Path]) -> str:
     return h.hexdigest()
 
 
-def _stored_hash(path: Path) -> str | None:
-    try:
-        with zipfile.ZipFile(path) as zf:
-            return zf.read(HASH_ENTRY).decode().strip()
-    except (OSError, KeyError, zipfile.BadZipFile):
-        return None
-
-
 def _fmu_paths(models_dir: Path) -> list[Path]:
     return [models_dir / FMU_FILES[name] for name in ORDER]
 
@@ -234,7 +215,7 @@ def is_stale(path: Path | str, *, models_dir: Path | str = "models",
              parameters: Mapping[str, object] | None = None) -> bool:
     """True when the package at ``path`` is missing or was written from other FMUs/parameters."""
     models_dir = Path(models_dir)
-    stored = _stored_hash(Path(path))
+    stored = stored_hash(Path(path))
     if stored is None:
         return True
     return stored != _digest(ssd_text(models_dir, parameters), _fmu_paths(models_dir))
@@ -264,12 +245,12 @@ def write_ssp(path: Path | str = Path("models") / SSP_NAME, *, models_dir: Path 
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(path) as partial:
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.writestr(zipfile.ZipInfo(SSD_ENTRY, _ZIP_DATE), ssd, compress_type=zipfile.ZIP_DEFLATED)
+            zf.writestr(zipfile.ZipInfo(SSD_ENTRY, ZIP_DATE), ssd, compress_type=zipfile.ZIP_DEFLATED)
             for fmu in fmus:
                 # FMUs are zips already: stored as they are
-                zf.writestr(zipfile.ZipInfo(f"resources/{fmu.name}", _ZIP_DATE), fmu.read_bytes(),
+                zf.writestr(zipfile.ZipInfo(f"resources/{fmu.name}", ZIP_DATE), fmu.read_bytes(),
                             compress_type=zipfile.ZIP_STORED)
-            zf.writestr(zipfile.ZipInfo(HASH_ENTRY, _ZIP_DATE), digest + "\n",
+            zf.writestr(zipfile.ZipInfo(HASH_ENTRY, ZIP_DATE), digest + "\n",
                         compress_type=zipfile.ZIP_DEFLATED)
     return path
 

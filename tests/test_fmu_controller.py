@@ -25,7 +25,7 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 
-from tdpa import build
+from tdpa import build, readmes
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NAME = "PassivityController"
@@ -471,5 +471,19 @@ def test_pythonfmu_finds_the_adapter_class(name):
 
 
 def test_readmes_are_generated_from_the_sources():
-    assert (REPO / "models" / NAME / "readme.md").read_text() == build.controller_readme_text()
-    assert (REPO / "models" / "ExcaliburWall" / "readme.md").read_text() == build.plant_readme_text()
+    assert (REPO / "models" / NAME / "readme.md").read_text() == readmes.controller_readme_text()
+    assert (REPO / "models" / "ExcaliburWall" / "readme.md").read_text() == readmes.plant_readme_text()
+
+
+def test_the_build_hash_covers_the_build_options_and_units(monkeypatch):
+    """What shapes the FMU besides its sources is hashed; the readmes' prose (tdpa.readmes) is
+    not (editing it must not rebuild the FMUs)."""
+    before = build.source_hash(NAME)
+    monkeypatch.setattr(build, "UNIT_DEFINITIONS", {**build.UNIT_DEFINITIONS, "W": {"kg": 1}})
+    assert build.source_hash(NAME) != before
+    monkeypatch.undo()
+    monkeypatch.setattr(build, "_BUILD_OPTIONS", {**build._BUILD_OPTIONS, "canGetAndSetFMUstate": False})
+    assert build.source_hash(NAME) != before
+    monkeypatch.undo()
+    assert build.source_hash(NAME) == before
+    assert all(f.__module__ == "tdpa.build" for f in build._FMU_SHAPING)
