@@ -21,8 +21,7 @@ import numpy as np
 
 from .fmu_src.tdpa_excalibur_core import ExcaliburParams
 
-__all__ = ["expm", "closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m",
-           "damping_for_limit_N_s_per_m"]
+__all__ = ["expm", "closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m"]
 
 
 def expm(a: np.ndarray) -> np.ndarray:
@@ -101,21 +100,3 @@ def stability_limit_N_per_m(p: ExcaliburParams | None = None, *, sample_time_s: 
         else:
             hi = mid
     return lo
-
-
-def damping_for_limit_N_s_per_m(limit_N_per_m: float, p: ExcaliburParams | None = None, *,
-                                sample_time_s: float = 1e-3) -> float:
-    """Device damping b_device that puts the linear stability limit at ``limit_N_per_m``."""
-    from dataclasses import replace
-    p = p or ExcaliburParams()
-    lo, hi = 0.0, 1e4
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        k = stability_limit_N_per_m(replace(p, device_damping_N_s_per_m=mid), sample_time_s=sample_time_s)
-        if k < limit_N_per_m:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-9:
-            break
-    return 0.5 * (lo + hi)
