@@ -61,6 +61,22 @@ def cmd_paper(args) -> int:
     return 0
 
 
+# metric-name suffix -> unit (names carry their unit, tdpa.metrics)
+_UNIT_SUFFIXES = {"_s": "s", "_J": "J", "_N": "N", "_m": "m"}
+
+
+def format_metric(key: str, value) -> str:
+    """A metric for the terminal: its unit (from the name's suffix) and sensible digits (times to
+    the 1 ms sample, other quantities to 4 significant digits); None as "n/a"."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool) or not isinstance(value, float):
+        return str(value)
+    unit = next((u for suffix, u in _UNIT_SUFFIXES.items() if key.endswith(suffix)), "")
+    text = f"{value:.3f}" if unit == "s" else f"{value:.4g}"
+    return f"{text} {unit}".rstrip()
+
+
 def cmd_run(args) -> int:
     from .experiments import run_scenario
     from .plots import four_panel_figure
@@ -76,7 +92,7 @@ def cmd_run(args) -> int:
                        stop_time=args.stop_time, output_file=csv_path)
     print(f"{sc.name}: {sc.description}")
     for key, value in run.metrics.scalars().items():
-        print(f"  {key:<26} {value}")
+        print(f"  {key:<26} {format_metric(key, value)}")
     print(f"  {'po_end_of_episode_mJ':<26} {[round(e * 1e3, 3) for e in run.metrics.po_end_of_episode_J[:20]]}")
     print(f"wrote {csv_path}")
     if args.plot:
@@ -147,7 +163,7 @@ def cmd_sweep(args) -> int:
             print("--plot: heat maps need two swept parameters; skipped", file=sys.stderr)
         else:
             x, y = swept[0], swept[1]
-            for p in heat_maps(res.rows, x, y, out.with_suffix(""), title=sc.name):
+            for p in heat_maps(res.rows, x, y, res.table_path.with_suffix(""), title=sc.name, units=res.units):
                 print(f"wrote {p}")
     return 0
 

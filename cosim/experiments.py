@@ -11,28 +11,47 @@ from .master import FmuSpec, System, connect, simulate_system
 from .metrics import RunMetrics, run_metrics
 from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario
 
-__all__ = ["FMU_FILES", "closed_loop_system", "ScenarioRun", "run_scenario", "x_wall_of"]
+__all__ = ["FMU_FILES", "loop_fmu_files", "loop_system", "closed_loop_system", "ScenarioRun", "run_scenario",
+           "x_wall_of"]
 
 # instance name -> FMU file in the models folder
 FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}
 
 
-def closed_loop_system(models_dir: Path | str, start_values: Mapping[str, object] | None = None) -> System:
-    """The two-FMU loop of the paper with ``{"instance.variable": value}`` start values."""
-    models_dir = Path(models_dir)
-    per_instance: dict[str, dict] = {name: {} for name in FMU_FILES}
+def loop_fmu_files(models_dir: Path | str = "models") -> dict[str, Path]:
+    """``{instance: FMU file}`` of the loop in ``models_dir``, in coupling order."""
+    return {name: Path(models_dir) / FMU_FILES[name] for name in ORDER}
+
+
+def loop_system(fmu_files: Mapping[str, Path | str],
+                start_values: Mapping[str, object] | None = None) -> System:
+    """The two-FMU loop of the paper on the given FMU files (``{instance: path}``), with
+    ``{"instance.variable": value}`` start values.
+
+    Every caller that builds the loop (``tdpa run``, the sweep's workers, the checks of its
+    points) goes through here, so a choice of FMU files reaches them all. The instances are
+    listed in the coupling order (:data:`tdpa.scenarios.ORDER`), the master's default order.
+    """
+    per_instance: dict[str, dict] = {name: {} for name in ORDER}
     for key, value in (start_values or {}).items():
         inst, _, var = key.partition(".")
         if inst not in per_instance or not var:
             raise KeyError(f"start value {key!r}: expected one of "
-                           f"{', '.join(n + '.<variable>' for n in FMU_FILES)}")
+                           f"{', '.join(n + '.<variable>' for n in ORDER)}")
         per_instance[inst][var] = value
-    fmus = [FmuSpec(path=models_dir / FMU_FILES[name], instance_name=name, start_values=per_instance[name])
+    fmus = [FmuSpec(path=fmu_files[name], instance_name=name, start_values=per_instance[name])
             for name in ORDER]
     return System(fmus=fmus, connections=[connect(c) for c in CONNECTIONS])
 
 
+def closed_loop_system(models_dir: Path | str,
+                       start_values: Mapping[str, object] | None = None) -> System:
+    """The two-FMU loop of the paper on the FMUs in ``models_dir`` (see :func:`loop_system`)."""
+    return loop_system(loop_fmu_files(models_dir), start_values)
+
+
 def x_wall_of(start_values: Mapping[str, object]) -> float:
+    """The wall position [m] a run's metrics are measured from."""
     return float(start_values.get("plant.x_wall", 0.0))
 
 
