@@ -70,3 +70,19 @@ def test_help_has_examples(capsys):
         cli.main(["--help"])
     out = capsys.readouterr().out
     assert "tdpa paper" in out and "tdpa run fig6 --plot" in out
+
+
+def test_metrics_print_with_units_and_sensible_digits():
+    assert cli.format_metric("pc_onset_s", 0.6510000000000001) == "0.651 s"  # the 1 ms sample
+    assert cli.format_metric("peak_force_N", 79.48123456) == "79.48 N"
+    assert cli.format_metric("free_motion_pc_energy_J", 0.0022441234) == "0.002244 J"
+    assert cli.format_metric("stable_contact_s", None) == "n/a"
+    assert cli.format_metric("settled", True) == "True" and cli.format_metric("bounces", 16) == "16"
+
+
+def test_an_fmu_refusal_is_reported_by_its_first_error_line(models_dir, tmp_path, capsys):
+    rc = cli.main(["--models", str(models_dir), "run", "fig5", "--set", "controller.eps=-1", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "eps = -1.0 is invalid" in err
+    # pythonfmu's own report ("Fatal py exception ... PyObject_CallMethod", "unknown error") is left out
+    assert "PyObject_CallMethod" not in err and "unknown error" not in err and len(err.strip().splitlines()) == 1

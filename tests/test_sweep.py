@@ -174,3 +174,73 @@ def test_cli_sweep_on_an_external_dask_scheduler(models_dir, tmp_path, capsys):
     for stem in ("bounces", "pc_onset", "free_motion_pc", "settled"):
         png = tmp_path / f"remote-{stem}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+
+
+def test_ctrl_c_stops_a_serial_sweep_keeps_finished_rows_and_a_rerun_runs_the_rest(
+        models_dir, tmp_path, monkeypatch, capsys):
+    """Issue 12: a SIGINT that arrives while the plant's doStep runs (``--workers 0``: the FMUs'
+    Python runs in this process) used to become a fatal FMU status, an error row, and the sweep
+    ran on with exit 0. Now: exit 130, the finished rows kept, the interrupted point not
+    recorded, and the rerun runs exactly the points that are missing."""
+    import signal
+    import sys
+
+    import tdpa.sweep_executors as executors
+
+    calls, fired = [], []
+
+    def runner(job, blobs):
+        calls.append(job.index)
+        if len(calls) == 2 and not fired:  # the first run loaded the plant's module
+            plant = sys.modules["ExcaliburWall"].ExcaliburWall
+            original = plant.do_step
+
+            def interrupting_do_step(self, current_time, step_size):
+                if current_time >= 0.1 and not fired:
+                    fired.append(current_time)
+                    os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C, handled inside this doStep
+                    sum(range(1000))
+                return original(self, current_time, step_size)
+
+            monkeypatch.setattr(plant, "do_step", interrupting_do_step)
+        return run_job(job, blobs)
+
+    monkeypatch.setattr(executors, "run_job", runner)
+    out = tmp_path / "serial.csv"
+    argv = ["--models", str(models_dir), "sweep", "fig6", "--grid", "controller.eps=0.02,0.2,2",
+            "--stop-time", str(STOP), "--workers", "0", "--out", str(out), "--quiet"]
+    assert tdpa_main(argv) == 130
+    assert fired and "interrupted" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    _, kept = read_table(out)
+    assert calls == [0, 1]  # stopped: the third point never started
+    assert [r["controller.eps"] for r in kept] == [0.02]  # the interrupted point is not there
+    assert all(r["error"] is None for r in kept)
+    calls.clear()
+    assert tdpa_main(argv) == 0
+    assert sorted(calls) == [1, 2]  # only the missing points ran
+    _, rows = read_table(out)
+    assert [r["controller.eps"] for r in rows] == [0.02, 0.2, 2] and rows[0] == kept[0]
+    assert all(r["error"] is None for r in rows)
+    for point in ({"controller.eps": 0.2}, {"controller.eps": 2}):  # and they are real runs
+        assert _metrics(next(r for r in rows if r["controller.eps"] == point["controller.eps"])) == \
+            _one_by_one(models_dir, point)
+
+
+def test_out_folder_gets_the_default_table_name_and_units_come_from_the_fmus(models_dir, tmp_path):
+    res = run_sweep([{"controller.eps": 0.2, "plant.k_wall": 9e4}], out=tmp_path, scenario="fig6",
+                    models_dir=models_dir, executor=SerialExecutor(), stop_time=0.1, progress=False)
+    assert res.table_path == tmp_path / "sweep-fig6.csv" and res.table_path.is_file()
+    # the units of the model descriptions (modelDescription.xml unit=), not a table in the sweep
+    assert res.units == {"controller.eps": "N", "plant.k_wall": "N/m"}
+
+
+def test_generated_grid_values_are_rounded_to_12_digits_in_the_table(models_dir, tmp_path):
+    axes = parse_grid(["controller.tau=lin:0.001:0.003:3"])
+    assert axes["controller.tau"] == [0.001, 0.002, 0.003]  # linspace gives 0.0030000000000000001
+    # a product such as eps = f * F_MAX (1e-7 * 200 = 2.0000000000000002e-05) is rounded when run
+    res = run_sweep([{"controller.eps": 1e-7 * 200}], out=tmp_path / "r.csv", scenario="fig6",
+                    models_dir=models_dir, executor=SerialExecutor(), stop_time=0.1, progress=False)
+    assert res.rows[0]["controller.eps"] == 2e-05
+    line = (tmp_path / "r.csv").read_text().splitlines()[1]
+    assert line.split(",")[:4] == ["fig6", "0.1", "gauss-seidel", "2e-05"]
