@@ -248,6 +248,7 @@ class Definition:
 
     def __init__(self, system: System, *, validate: bool = True,
                  read_description: Callable[..., Any] | None = None):
+        check_file = read_description is None  # a given reader may serve descriptions alone
         if read_description is None:
             from fmpy import read_model_description as read_description
         self.instances: list[Instance] = []
@@ -274,7 +275,7 @@ class Definition:
             seen.add(name)
             path = os.path.abspath(os.fspath(spec.path))
             if path not in mds:
-                mds[path] = self._read(name, path, validate, read_description, problems)
+                mds[path] = self._read(name, path, validate, read_description, check_file, problems)
             if mds[path] is not None:
                 valid_specs.append((spec, path))
         if problems:
@@ -297,8 +298,9 @@ class Definition:
             raise SystemDefinitionError(problems)
 
     @staticmethod
-    def _read(name: str, path: str, validate: bool, read_description, problems: list[str]):
-        if not os.path.isfile(path):
+    def _read(name: str, path: str, validate: bool, read_description, check_file: bool,
+              problems: list[str]):
+        if check_file and not os.path.isfile(path):
             problems.append(f"instance '{name}': FMU file not found: {path}")
             return None
         try:

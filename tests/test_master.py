@@ -502,3 +502,66 @@ def test_fmi_call_logger_sees_the_documented_sequence(toys):
     do_steps = [c for c in calls if c.startswith("fmi2DoStep")]
     assert "currentCommunicationPoint=0.0," in do_steps[0]
     assert f"currentCommunicationPoint={H}," in do_steps[2]
+
+
+# ------------------------------------------------------------------------------ without FMUs
+
+
+def _description(*variables):
+    """A stand-in for FMPy's ModelDescription: what tdpa.system reads of it."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(fmiVersion="2.0", coSimulation=SimpleNamespace(modelIdentifier="m"), guid="g",
+                           modelVariables=[SimpleNamespace(name=n, causality=c, variability="continuous",
+                                                           initial=None, type=t, valueReference=vr)
+                                           for vr, (n, c, t) in enumerate(variables)])
+
+
+def test_the_system_definition_is_checked_from_model_descriptions_alone():
+    """tdpa.system needs no FMU file: every check runs on the model descriptions."""
+    from tdpa.system import Definition
+
+    descriptions = {
+        "plant": _description(("x", "output", "Real"), ("f", "input", "Real"), ("k", "parameter", "Real"),
+                              ("n", "output", "Integer")),
+        "ctrl": _description(("x", "input", "Real"), ("f", "output", "Real"), ("on", "parameter", "Boolean"),
+                             ("mode", "parameter", "Enumeration")),
+    }
+
+    def read(path, validate):
+        return descriptions[Path(path).stem]
+
+    good = System([FmuSpec("plant.fmu", "plant", {"k": 9e4}), FmuSpec("ctrl.fmu", "ctrl", {"on": 1})],
+                  ["plant.x -> ctrl.x", "ctrl.f -> plant.f"])
+    d = Definition(good, read_description=read)
+    assert [i.name for i in d.instances] == ["plant", "ctrl"]
+    # one group per (source, target, type): plant.x -> ctrl.x and ctrl.f -> plant.f
+    assert d.groups == {(0, 1, "Real"): [(0, 0)], (1, 0, "Real"): [(1, 1)]}
+    assert d.default_record() == ["plant.x", "plant.n", "ctrl.f"]
+    plan = d.plan(stop_time=0.01, step_size=1e-3, start_time=0.0, coupling="jacobi", order=None,
+                  record=None, output_file=None, keep_in_memory=True, chunk_rows=16,
+                  start_values={"plant.k": 7e4}, overrides={})
+    assert plan.grid.n_steps == 10 and plan.grid.times(0, 11).tolist() == [k / 1000 for k in range(11)]
+    assert plan.start_values[(0, "k")][1] == 7e4 and plan.start_values[(1, "on")][1] is True
+    assert plan.dtype.names == ("time", "plant.x", "plant.n", "ctrl.f")
+    bad = System([FmuSpec("plant.fmu", "plant", {"k": "stiff"}), FmuSpec("ctrl.fmu", "ctrl", {"mode": 1})],
+                 ["plant.n -> ctrl.x", "plant.x -> ctrl.f"])
+    with pytest.raises(SystemDefinitionError) as err:
+        Definition(bad, read_description=read)
+    assert len(err.value.problems) == 4, err.value.problems
+    msg = str(err.value)
+    assert "type mismatch" in msg and "'ctrl.f' is not an input" in msg
+    assert "'stiff' is not a valid Real" in msg and "type Enumeration" in msg  # no Enumeration support
+
+
+def test_results_csv_floats_are_the_shortest_round_trip_repr(toys, tmp_path):
+    system = loop_system(toys)
+    path = tmp_path / "run.csv"
+    res = simulate_system(system, stop_time=30 * H, step_size=H, output_file=path)
+    text = path.read_text()
+    times = [line.split(",")[0] for line in text.splitlines()[1:]]
+    assert times[:4] == ["0.0", "0.01", "0.02", "0.03"] and times[-1] == "0.3"
+    for line in text.splitlines()[1:]:
+        for cell in line.split(","):
+            assert cell == repr(float(cell)), cell  # never 0.0030000000000000001
+    assert np.array_equal(read_csv(path, dtype=res.dtype), res)
