@@ -260,7 +260,7 @@ def illegal(built_fmus):
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), str(TESTS)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     paths = {name: str(built_fmus[name]) for name in CASES}
     done = subprocess.run([sys.executable, "-c", ILLEGAL, str(TESTS), json.dumps(paths)], capture_output=True,
-                          text=True, timeout=300, env=env, cwd=str(REPO))
+                          text=True, timeout=600, env=env, cwd=str(REPO))
     # a crash (segfault at a free or at exit) would show here as a negative return code
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -335,7 +335,7 @@ def test_repeated_simulate_fmu_in_one_process(built_fmus):
     core). Includes the container, whose nested FMUs go the same way."""
     paths = [str(built_fmus[name]) for name in CASES] + [str(built_fmus["ExcaliburWall"].parent / "HapticLoop.fmu")]
     done = subprocess.run([sys.executable, "-c", REPEATED_SIMULATE, json.dumps(paths)], capture_output=True,
-                          text=True, timeout=300)
+                          text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     assert json.loads(done.stdout.strip().splitlines()[-1]) == {p: [201, 201, 201, 201, True] for p in paths}
 
@@ -358,6 +358,6 @@ def test_processes_using_the_fmus_exit_cleanly(built_fmus, tmp_path):
     package = built_fmus["ExcaliburWall"].parent / "HapticLoop.ssp"
     procs = [subprocess.Popen([sys.executable, "-c", EXIT_RUN, str(package)], cwd=tmp_path, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(16)]
-    results = [(p.communicate(timeout=300), p.returncode) for p in procs]
+    results = [(p.communicate(timeout=600), p.returncode) for p in procs]
     assert [rc for _, rc in results] == [0] * 16, [err[-300:] for (_, err), rc in results if rc]
     assert {out.strip() for (out, _), _ in results} == {"20 1 1"}

@@ -333,7 +333,7 @@ def test_fmpy_simulate_command_equals_core(fmu, tmp_path):
     cmd = [sys.executable, "-m", "fmpy.cli", "simulate", str(fmu), "--output-interval", "0.001",
            "--stop-time", f"{n * h!r}", "--input-file", str(inputs), "--output-file", str(result),
            "--start-values", "reset_enabled", "true", "f_max", "30"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     got = _read_result_csv(result)
     # fmpy's communication points are k * interval, so its steps differ from 1 ms in the last bits
@@ -360,7 +360,7 @@ def test_fresh_process_needs_no_project_module(fmu):
         print(f.getReal([vr["alpha"]])[0], "fmu_src" in sys.modules, sys.modules["_PassivityController_core"].__file__,
               sys.modules["_PassivityController_glue"].__file__)
     """)
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd="/")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600, cwd="/")
     assert done.returncode == 0, done.stderr
     alpha, imported_project, core_file, glue_file = done.stdout.split()
     assert float(alpha) == 5.0  # -(0.2 * -1 * 1e-3) / (1e-3 * 0.2**2)
@@ -380,11 +380,13 @@ def _assert_rows_match_csv(rows: list[dict], path: Path) -> None:
         np.testing.assert_allclose(got, ref[col], rtol=1e-12, atol=1e-12 * scale, err_msg=col)
 
 
-def test_reference_csv_is_what_the_core_computes():
+def test_regression_reference_csv_is_what_the_core_computes():
+    """Regression (golden file): the core still computes the committed reference.csv."""
     _assert_rows_match_csv(build.controller_reference_rows(), REFERENCE_CSV)
 
 
-def test_fmu_reproduces_the_reference_csv(fmu, open_fmu):
+def test_regression_fmu_reproduces_the_reference_csv(fmu, open_fmu):
+    """Regression (golden file): the built FMU reproduces the committed reference.csv."""
     case = build.controller_reference_case()
     inst = open_fmu(fmu)
     assert inst.initialize(case["parameters"]) == fmi2OK

@@ -290,12 +290,13 @@ def _assert_rows_match_csv(rows: list[dict], path: Path, name: str) -> None:
         np.testing.assert_allclose(got, ref[col], rtol=1e-12, atol=1e-12 * scale, err_msg=col)
 
 
-def test_reference_csv_is_what_the_core_computes():
+def test_regression_reference_csv_is_what_the_core_computes():
     """Fails on any change of the plant physics or defaults: rerun tdpa.build.write_reference_results()."""
     _assert_rows_match_csv(build.plant_reference_rows(), REFERENCE_CSV, NAME)
 
 
-def test_fmu_reproduces_the_reference_csv(fmu, open_fmu):
+def test_regression_fmu_reproduces_the_reference_csv(fmu, open_fmu):
+    """Regression (golden file): the built FMU reproduces the committed reference.csv."""
     case = build.plant_reference_case()
     inst = open_fmu(fmu)
     assert inst.initialize(case["parameters"]) == fmi2OK

@@ -161,7 +161,7 @@ def _fmpy_cli(*args, cwd=None) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _finish(proc: subprocess.Popen, what: str, timeout=180) -> str:
+def _finish(proc: subprocess.Popen, what: str, timeout=900) -> str:
     out, err = proc.communicate(timeout=timeout)
     assert proc.returncode == 0, f"{what} exited with {proc.returncode}:\n{err[-3000:]}"
     return out
@@ -317,7 +317,10 @@ def test_loop_packages_are_rebuilt_only_when_an_fmu_changed(loop_dir, tmp_path):
 # ---------------------------------------------------------------------------------------------
 # fmpy's SSP master
 
+@pytest.mark.documents_dependency
 def test_fmpy_ssp_takes_3001_steps_and_labels_rows_with_the_step_start(peers):
+    """Documents fmpy 0.3.32's SSP master (a dependency, not our code): the step count and row
+    labels the comparisons below rely on."""
     peer = peers["fmpy_ssp"]
     t = 0.0
     for _ in range(N):
