@@ -183,10 +183,12 @@ def _add_units(xml_bytes: bytes, units: dict[str, str]) -> bytes:
         ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNIT_DEFINITIONS[unit].items()})
     # FMI 2.0 schema order: ModelExchange?, CoSimulation?, UnitDefinitions?, ...
     children = list(root)
-    pos = max((i + 1 for i, c in enumerate(children) if c.tag in ("ModelExchange", "CoSimulation")), default=0)
+    pos = max((i + 1 for i, c in enumerate(children) if c.tag in ("ModelExchange", "CoSimulation")),
+              default=0)
     root.insert(pos, defs)
     ET.indent(root)
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode("utf-8") + b"\n"
+    text = ET.tostring(root, encoding="unicode")
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + text.encode("utf-8") + b"\n"
 
 
 def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str) -> None:
@@ -209,7 +211,8 @@ def _build_one(name: str, dest: Path) -> None:
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"tdpa_build_{name}_") as tmp:
         with _isolated_imports(*_adapter_names(name)):
-            raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / "raw", project_files=project_files, **_BUILD_OPTIONS)
+            raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / "raw", project_files=project_files,
+                                       **_BUILD_OPTIONS)
         # write next to the destination and rename, so a reader never sees a half-written FMU
         with atomic_output(dest) as partial:
             _postprocess(Path(raw), Path(partial), units, digest)
@@ -307,7 +310,8 @@ def controller_reference_case() -> dict:
             v.append(-0.1 if moving else 0.0)
             f_ve.append(0.0)
             f_hc.append(1.0 if moving else 0.0)
-    return {"parameters": {"reset_enabled": True, "f_max": 30.0}, "dt": dt, "v": v, "f_ve": f_ve, "f_hc": f_hc}
+    return {"parameters": {"reset_enabled": True, "f_max": 30.0}, "dt": dt, "v": v, "f_ve": f_ve,
+            "f_hc": f_hc}
 
 
 def plant_reference_case() -> dict:

@@ -140,7 +140,8 @@ def cmd_sweep(args) -> int:
     if args.workers is not None and args.workers < 0:
         raise ValueError("--workers must be >= 0")
     _ensure_built(_models_dir(args))
-    out = Path(args.out) if args.out else Path("results") / f"sweep-{sc.name}.csv"
+    # a folder gets DIR/sweep-SCENARIO.csv (run_sweep)
+    out = args.out if args.out else Path("results") / f"sweep-{sc.name}.csv"
     res = run_sweep(points, out=out, scenario=sc, models_dir=_models_dir(args), workers=args.workers,
                     scheduler=args.scheduler, stop_time=args.stop_time, coupling=args.coupling,
                     resume=not args.no_resume, retry_failed=args.retry_failed, progress=not args.quiet)

@@ -26,7 +26,8 @@ def _unit_cell(kind: str, unit: str) -> str:
 def _variable_table(variables) -> list[str]:
     lines = ["| Variable | Causality | Type | Unit | Start | Description |", "|---|---|---|---|---|---|"]
     for name, kind, causality, unit, description, start in variables:
-        lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {start} | {_cell(description)} |")
+        lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {start} "
+                     f"| {_cell(description)} |")
     return lines
 
 
@@ -42,7 +43,10 @@ def controller_readme_text() -> str:
     defaults = pc_core.PassivityParams()
     rows = []
     for name, kind, causality, unit, description in adapter.VARIABLES:
-        start = _fmt(getattr(defaults, name)) if causality == "parameter" else ("0" if causality == "input" else "")
+        if causality == "parameter":
+            start = _fmt(getattr(defaults, name))
+        else:
+            start = "0" if causality == "input" else ""
         rows.append((name, kind, causality, unit, description, start))
     case = controller_reference_case()
     text = [
@@ -133,7 +137,8 @@ def plant_readme_text() -> str:
     ]
     for name, kind, causality, unit, description in adapter.VARIABLES:
         if causality != "parameter":
-            lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {_cell(description)} |")
+            lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} "
+                         f"| {_cell(description)} |")
     lines += [
         "",
         "Outputs after initialisation are those of the initial state, with the previous encoder sample",
@@ -145,7 +150,8 @@ def plant_readme_text() -> str:
         "|---|---|---|---|---|",
     ]
     for s in plant_core.PARAMETER_SPECS:
-        lines.append(f"| `{s.fmu_name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} | {_cell(s.description)} "
+        lines.append(f"| `{s.fmu_name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} "
+                     f"| {_cell(s.description)} "
                      f"| {_cell(s.source)} |")
     lines += [
         "",
@@ -160,7 +166,8 @@ def plant_readme_text() -> str:
         "",
         "## Reference result",
         "",
-        f"`reference.csv`: the core alone with default parameters, {len(case['f_cmd'])} steps of {case['h']:g} s,",
+        f"`reference.csv`: the core alone with default parameters, {len(case['f_cmd'])} steps of "
+        f"{case['h']:g} s,",
         "`f_cmd` from `tdpa.build.plant_reference_case()` (a sine, a burst beyond the actuator",
         "limit, a negative hold, then zero).",
         "",

@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import Mapping
 
 import numpy as np
-
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
@@ -27,7 +26,8 @@ REFERENCE_COLUMNS = (
 )
 
 
-def split_start_values(start_values: Mapping[str, object]) -> tuple[plant_core.ExcaliburParams, pc_core.PassivityParams]:
+def split_start_values(start_values: Mapping[str, object]
+                       ) -> tuple[plant_core.ExcaliburParams, pc_core.PassivityParams]:
     """``{"plant.k_wall": .., "controller.eps": ..}`` -> validated core parameter objects."""
     plant_vals, ctrl_vals = {}, {}
     for key, value in start_values.items():

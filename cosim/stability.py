@@ -55,7 +55,10 @@ def closed_loop_matrix(*, mass_kg: float, damping_N_s_per_m: float, hand_stiffne
     M = np.zeros((n, n))
     M[:2, :2] = phi
     # u_k from x_{k-d} and x_{k-d-1}; index of x_{k-j} is 0 for j = 0, else 1 + j
-    idx = lambda j: 0 if j == 0 else 1 + j
+
+    def idx(j: int) -> int:
+        return 0 if j == 0 else 1 + j
+
     # x_{k+1} = phi z_k + gam u_k (gam carries the -1/m), u_k = (K + B/T) x_{k-d} - (B/T) x_{k-d-1}
     M[:2, idx(d)] += gam * (K + B / T)
     M[:2, idx(d + 1)] -= gam * (B / T)

@@ -81,8 +81,10 @@ def test_metrics_print_with_units_and_sensible_digits():
 
 
 def test_an_fmu_refusal_is_reported_by_its_first_error_line(models_dir, tmp_path, capsys):
-    rc = cli.main(["--models", str(models_dir), "run", "fig5", "--set", "controller.eps=-1", "--out", str(tmp_path)])
+    rc = cli.main(["--models", str(models_dir), "run", "fig5", "--set", "controller.eps=-1",
+                   "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert rc == 2 and "eps = -1.0 is invalid" in err
     # pythonfmu's own report ("Fatal py exception ... PyObject_CallMethod", "unknown error") is left out
-    assert "PyObject_CallMethod" not in err and "unknown error" not in err and len(err.strip().splitlines()) == 1
+    assert "PyObject_CallMethod" not in err and "unknown error" not in err
+    assert len(err.strip().splitlines()) == 1

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 from fmpy.fmi2 import FMU2Slave
 from pythonfmu.builder import FmuBuilder
-
 from tdpa.master import (
     Connection,
     CoSimulationError,

@@ -14,8 +14,16 @@ pytest.importorskip("dask.distributed")
 
 from tdpa.cli import main as tdpa_main
 from tdpa.experiments import run_scenario
-from tdpa.sweep import (METRIC_COLUMNS, SerialExecutor, SweepDefinitionError, grid_points,
-                         parse_grid, read_table, run_job, run_sweep)
+from tdpa.sweep import (
+    METRIC_COLUMNS,
+    SerialExecutor,
+    SweepDefinitionError,
+    grid_points,
+    parse_grid,
+    read_table,
+    run_job,
+    run_sweep,
+)
 
 STOP = 1.2  # s: long enough to reach the wall, bounce and (with reset) see the PC start
 
@@ -54,7 +62,7 @@ def test_dask_sweep_equals_one_by_one_runs_and_reuses_each_workers_fmus(models_d
                     progress=False)
     assert res.executor == "on 2 local Dask worker processes"
     assert (res.total, res.ran, res.skipped, res.failed, res.interrupted) == (4, 4, 0, 0, False)
-    for point, row in zip(points, res.rows):
+    for point, row in zip(points, res.rows, strict=True):
         assert {k: row[k] for k in point} == point
         assert row["error"] is None
         assert _metrics(row) == _one_by_one(models_dir, point), point
