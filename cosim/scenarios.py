@@ -7,6 +7,7 @@ PC on, reset off), so each scenario states only what differs. Nothing here runs 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Mapping
 
@@ -21,11 +22,22 @@ __all__ = [
     "get_scenario",
     "parse_set",
     "STOP_TIME_S",
+    "round_value",
 ]
 
 SAMPLE_TIME_S = 1e-3  # the paper's 1 kHz loop
 F_MAX_N = 200.0  # Excalibur peak force; Table 1 expresses eps as a fraction of it
 STOP_TIME_S = 3.0  # the default run length (the figures' 3 s)
+SIGNIFICANT_DIGITS = 12
+
+
+def round_value(value):
+    """A float rounded to 12 significant digits (other values unchanged): what a generated value
+    (``eps_frac * F_MAX_N``, a ``lin:``/``log:`` grid point) means, without the last bits of
+    binary rounding (``2e-05``, not ``2.0000000000000002e-05``)."""
+    if isinstance(value, float) and math.isfinite(value):
+        return float(f"{value:.{SIGNIFICANT_DIGITS}g}")
+    return value
 
 # The closed loop of Fig. 2 / Section IV: the PO observes VE + HC + PC.
 CONNECTIONS: tuple[str, ...] = (
@@ -89,7 +101,7 @@ def _table1() -> dict[str, Scenario]:
             name=name,
             description=f"PC + reset, eps = {eps_frac:g} x Fmax, tau = {tau_samples} x T (Table 1)",
             start_values={"controller.reset_enabled": True,
-                          "controller.eps": eps_frac * F_MAX_N,
+                          "controller.eps": round_value(eps_frac * F_MAX_N),
                           "controller.tau": tau_samples * SAMPLE_TIME_S},
             paper={"outcome": outcome},
         )

@@ -5,7 +5,7 @@ over a scenario's start values. Points come from a cartesian grid (:func:`parse_
 :func:`grid_points`), a CSV of rows (:func:`read_points_csv`) or ``--point`` strings
 (:func:`parse_point`). :func:`validate_points` checks every name and value against the FMUs'
 model descriptions before anything runs. Generated values (``lin:``, ``log:``, products such as
-``f * F_MAX``) are rounded to 12 significant digits (:func:`round_value`), so tables and file
+``f * F_MAX``) are rounded to 12 significant digits (:func:`tdpa.scenarios.round_value`), so tables and file
 names show ``2e-05``, not ``2.0000000000000002e-05``.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from .experiments import loop_fmu_files, loop_system
 from .master import Master, SystemDefinitionError
-from .scenarios import SCENARIOS, parse_value
+from .scenarios import SCENARIOS, parse_value, round_value
 
 __all__ = [
     "SCENARIO_PARAM",
@@ -39,20 +39,11 @@ __all__ = [
 ]
 
 SCENARIO_PARAM = "scenario"
-SIGNIFICANT_DIGITS = 12
 
 
 class SweepDefinitionError(ValueError):
     """The sweep is ill-defined (a parameter name, value, grid or output table); raised before
     any run starts."""
-
-
-def round_value(value: Any) -> Any:
-    """A float rounded to 12 significant digits (other values unchanged): what a generated grid
-    value means, without the last bits of binary rounding."""
-    if isinstance(value, float) and math.isfinite(value):
-        return float(f"{value:.{SIGNIFICANT_DIGITS}g}")
-    return value
 
 
 def canon(value: Any) -> Any:
