@@ -89,7 +89,6 @@ class _RawLoop:
 
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
-
         from tdpa.experiments import FMU_FILES
         from tdpa.run import _extracted_fmu
 
@@ -142,8 +141,9 @@ class _RawLoop:
         from tdpa.loops import fmi_function
 
         self.cp, self.cc = p.component, c.component
-        self.p_set, self.p_step, self.p_get = (fmi_function(p, n) for n in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
-        self.c_set, self.c_step, self.c_get = (fmi_function(c, n) for n in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal"))
+        calls = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+        self.p_set, self.p_step, self.p_get = (fmi_function(p, n) for n in calls)
+        self.c_set, self.c_step, self.c_get = (fmi_function(c, n) for n in calls)
         # initial exchange as the master does it
         self.p_get(self.cp, self.p_out_vr, 3, self.p_buf)
         self.c_get(self.cc, self.c_out_vr, 1, self.c_buf)
@@ -289,7 +289,6 @@ def child_core(models: Path, reps: int) -> dict:
 
 def child_ssp(models: Path, ssp: Path, stop: float) -> dict:
     from fmpy.ssp.simulation import simulate_ssp
-
     from tdpa.ssp import fmpy_parameter_set
 
     pset = fmpy_parameter_set()
@@ -309,7 +308,6 @@ def child_libcosim(models: Path) -> dict:
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
-
     from tdpa.experiments import FMU_FILES
     from tdpa.scenarios import CONNECTIONS
 
@@ -352,7 +350,6 @@ def child_memory(models: Path, steps: int, out_csv: Path) -> dict:
     import resource
 
     import psutil
-
     from tdpa.experiments import closed_loop_system
     from tdpa.master import Master
     from tdpa.scenarios import ORDER
@@ -750,7 +747,7 @@ def main(argv=None) -> int:
     for lo in range(10):
         w_ = win.get(lo)
         parts.append(f"{lo * 10 + 10} %: {mib(w_[0])}..{mib(w_[1])}" if w_ else f"{lo * 10 + 10} %: -")
-    print(f"  RSS [MiB] min..max in each tenth of the run: " + "; ".join(parts))
+    print("  RSS [MiB] min..max in each tenth of the run: " + "; ".join(parts))
     print(f"  ({mem['samples']} samples every 0.25 s over {mem['chunks']} chunks of 65,536 rows; the swing is "
           "a chunk being formatted and written)")
     print(f"  RSS [MiB] before the run (FMUs loaded) {mib(mem['rss_before'])}, after it {mib(mem['rss_after'])}, "
@@ -789,7 +786,7 @@ def main(argv=None) -> int:
     print(f"  master within 1.3x of the FMI call floor: {ratio:.2f}x -> {verdict(ratio <= 1.3)}")
     if peers:
         faster = all(master_t < r["time"] for r in peers)
-        print(f"  master faster than the peers: " + ", ".join(
+        print("  master faster than the peers: " + ", ".join(
             f"{r['label'].split(' (')[0][2:]} {r['time'] / master_t:.1f}x slower" for r in peers)
             + f" -> {verdict(faster and len(peers) == 2)}" + ("" if len(peers) == 2 else " (a peer row is missing)"))
     print(f"  controller doStep p99.9 below 100 us: {c['p99.9']:.1f} us -> {verdict(c['p99.9'] < 100)}")
