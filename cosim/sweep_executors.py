@@ -164,7 +164,9 @@ class _HeldInterrupt:
         self.pending = True
 
     def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
+        # only where Ctrl-C would interrupt (not in worker threads, nor where SIGINT is ignored)
+        if threading.current_thread() is threading.main_thread() \
+                and signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
             self._previous = signal.signal(signal.SIGINT, self._handler)
         return self
 
