@@ -1,5 +1,8 @@
 """Result arrays and the project's one CSV format, for results and for tables.
 
+A run's result is a NumPy structured array (:func:`result_dtype`): row 0 the values after
+initialisation, row k those at ``t_k``.
+
 Every CSV the project writes (a run's result, a sweep table, a model's ``reference.csv``) has a
 header of quoted column names and one line a row. Floats are written as their shortest
 round-trip representation (``repr``: ``0.003``, never ``0.0030000000000000001``), which reads
@@ -20,10 +23,18 @@ from typing import Any, Iterable, Mapping, Sequence, Union
 
 import numpy as np
 
-__all__ = ["format_cell", "parse_cell", "CsvWriter", "write_csv", "read_csv", "write_table",
+__all__ = ["result_dtype", "format_cell", "parse_cell", "CsvWriter", "write_csv", "read_csv", "write_table",
            "read_table", "header_line"]
 
 PathLike = Union[str, os.PathLike]
+
+
+def result_dtype(columns) -> np.dtype:
+    """The result array's dtype: ``time``, then one column ``"instance.variable"`` per recorded
+    ``(instance, variable)``: float64 (Integer values are exact), bool for Booleans."""
+    return np.dtype([("time", np.float64)] + [
+        (f"{inst.name}.{var.name}", np.bool_ if var.type == "Boolean" else np.float64)
+        for inst, var in columns])
 
 
 def format_cell(value: Any) -> str:

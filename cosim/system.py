@@ -20,6 +20,8 @@ from typing import Any, Callable, Iterable, Mapping, Sequence, Union
 
 import numpy as np
 
+from .results import result_dtype
+
 __all__ = [
     "FmuSpec",
     "Connection",
@@ -221,16 +223,6 @@ class RunPlan:
 
     __slots__ = ("grid", "coupling", "order", "columns", "dtype", "output_file", "keep_in_memory",
                  "chunk_rows", "start_values")
-
-
-def _storage_dtype(var) -> type:
-    return np.bool_ if var.type == "Boolean" else np.float64
-
-
-def result_dtype(columns) -> np.dtype:
-    """``time`` then one column per ``(instance, variable)``: float64, bool for Booleans."""
-    return np.dtype([("time", np.float64)] + [
-        (f"{inst.name}.{var.name}", _storage_dtype(var)) for inst, var in columns])
 
 
 class Definition:
