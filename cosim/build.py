@@ -1,10 +1,11 @@
-"""Build the project's FMUs, their readmes and their reference results.
+"""Build the project's FMUs and their reference results (the readmes: :mod:`tdpa.readmes`).
 
 ``build_fmus`` packs each adapter in ``fmu_src/`` with its core and the FMI glue the adapters share
 (``tdpa_fmi_glue.py``, a copy in each FMU) using pythonfmu, then completes the
 ``modelDescription.xml`` pythonfmu cannot write (``UnitDefinitions`` and ``unit=`` on every Real
 variable; the unit table is the adapter's ``UNITS``), stores a hash of the sources in
-``resources/build_hash.txt`` so an up-to-date FMU is not rebuilt, and refuses an FMU that
+``resources/build_hash.txt`` so an up-to-date FMU is not rebuilt (:func:`source_hash`: what goes
+into the FMU, not this module's other code or the readmes' prose), and refuses an FMU that
 ``fmpy.validation.validate_fmu`` finds fault with.
 
 ``write_reference_results`` runs each core alone on a fixed input sequence and writes
