@@ -21,8 +21,7 @@ import numpy as np
 
 from .fmu_src.tdpa_excalibur_core import ExcaliburParams
 
-__all__ = ["expm", "closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m",
-           "damping_for_limit_N_s_per_m"]
+__all__ = ["expm", "closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m"]
 
 
 def expm(a: np.ndarray) -> np.ndarray:
@@ -56,7 +55,10 @@ def closed_loop_matrix(*, mass_kg: float, damping_N_s_per_m: float, hand_stiffne
     M = np.zeros((n, n))
     M[:2, :2] = phi
     # u_k from x_{k-d} and x_{k-d-1}; index of x_{k-j} is 0 for j = 0, else 1 + j
-    idx = lambda j: 0 if j == 0 else 1 + j
+
+    def idx(j: int) -> int:
+        return 0 if j == 0 else 1 + j
+
     # x_{k+1} = phi z_k + gam u_k (gam carries the -1/m), u_k = (K + B/T) x_{k-d} - (B/T) x_{k-d-1}
     M[:2, idx(d)] += gam * (K + B / T)
     M[:2, idx(d + 1)] -= gam * (B / T)
@@ -101,21 +103,3 @@ def stability_limit_N_per_m(p: ExcaliburParams | None = None, *, sample_time_s: 
         else:
             hi = mid
     return lo
-
-
-def damping_for_limit_N_s_per_m(limit_N_per_m: float, p: ExcaliburParams | None = None, *,
-                                sample_time_s: float = 1e-3) -> float:
-    """Device damping b_device that puts the linear stability limit at ``limit_N_per_m``."""
-    from dataclasses import replace
-    p = p or ExcaliburParams()
-    lo, hi = 0.0, 1e4
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        k = stability_limit_N_per_m(replace(p, device_damping_N_s_per_m=mid), sample_time_s=sample_time_s)
-        if k < limit_N_per_m:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-9:
-            break
-    return 0.5 * (lo + hi)

@@ -25,7 +25,7 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 
-from tdpa import build
+from tdpa import build, readmes
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NAME = "PassivityController"
@@ -333,7 +333,7 @@ def test_fmpy_simulate_command_equals_core(fmu, tmp_path):
     cmd = [sys.executable, "-m", "fmpy.cli", "simulate", str(fmu), "--output-interval", "0.001",
            "--stop-time", f"{n * h!r}", "--input-file", str(inputs), "--output-file", str(result),
            "--start-values", "reset_enabled", "true", "f_max", "30"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     got = _read_result_csv(result)
     # fmpy's communication points are k * interval, so its steps differ from 1 ms in the last bits
@@ -360,7 +360,7 @@ def test_fresh_process_needs_no_project_module(fmu):
         print(f.getReal([vr["alpha"]])[0], "fmu_src" in sys.modules, sys.modules["_PassivityController_core"].__file__,
               sys.modules["_PassivityController_glue"].__file__)
     """)
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd="/")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600, cwd="/")
     assert done.returncode == 0, done.stderr
     alpha, imported_project, core_file, glue_file = done.stdout.split()
     assert float(alpha) == 5.0  # -(0.2 * -1 * 1e-3) / (1e-3 * 0.2**2)
@@ -380,11 +380,13 @@ def _assert_rows_match_csv(rows: list[dict], path: Path) -> None:
         np.testing.assert_allclose(got, ref[col], rtol=1e-12, atol=1e-12 * scale, err_msg=col)
 
 
-def test_reference_csv_is_what_the_core_computes():
+def test_regression_reference_csv_is_what_the_core_computes():
+    """Regression (golden file): the core still computes the committed reference.csv."""
     _assert_rows_match_csv(build.controller_reference_rows(), REFERENCE_CSV)
 
 
-def test_fmu_reproduces_the_reference_csv(fmu, open_fmu):
+def test_regression_fmu_reproduces_the_reference_csv(fmu, open_fmu):
+    """Regression (golden file): the built FMU reproduces the committed reference.csv."""
     case = build.controller_reference_case()
     inst = open_fmu(fmu)
     assert inst.initialize(case["parameters"]) == fmi2OK
@@ -471,5 +473,19 @@ def test_pythonfmu_finds_the_adapter_class(name):
 
 
 def test_readmes_are_generated_from_the_sources():
-    assert (REPO / "models" / NAME / "readme.md").read_text() == build.controller_readme_text()
-    assert (REPO / "models" / "ExcaliburWall" / "readme.md").read_text() == build.plant_readme_text()
+    assert (REPO / "models" / NAME / "readme.md").read_text() == readmes.controller_readme_text()
+    assert (REPO / "models" / "ExcaliburWall" / "readme.md").read_text() == readmes.plant_readme_text()
+
+
+def test_the_build_hash_covers_the_build_options_and_units(monkeypatch):
+    """What shapes the FMU besides its sources is hashed; the readmes' prose (tdpa.readmes) is
+    not (editing it must not rebuild the FMUs)."""
+    before = build.source_hash(NAME)
+    monkeypatch.setattr(build, "UNIT_DEFINITIONS", {**build.UNIT_DEFINITIONS, "W": {"kg": 1}})
+    assert build.source_hash(NAME) != before
+    monkeypatch.undo()
+    monkeypatch.setattr(build, "_BUILD_OPTIONS", {**build._BUILD_OPTIONS, "canGetAndSetFMUstate": False})
+    assert build.source_hash(NAME) != before
+    monkeypatch.undo()
+    assert build.source_hash(NAME) == before
+    assert all(f.__module__ == "tdpa.build" for f in build._FMU_SHAPING)

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 from fmpy.fmi2 import FMU2Slave
 from pythonfmu.builder import FmuBuilder
-
 from tdpa.master import (
     Connection,
     CoSimulationError,
@@ -128,7 +127,10 @@ def test_grid_is_start_plus_k_times_h(toys):
     system = System([FmuSpec(toys["counter"], "counter")])
     res = simulate_system(system, stop_time=n * h, step_size=h)
     k = np.arange(n + 1)
-    expected = np.array([kk * h for kk in range(n + 1)])  # multiplication, never t += h
+    # the decimal grid: t_k is k/10 correctly rounded, from the integer k (never t += h, and not
+    # k * 0.1, which is 0.30000000000000004 at k = 3)
+    expected = np.array([kk / 10 for kk in range(n + 1)])
+    assert res["time"][3] == 0.3 and 3 * h != 0.3
     assert np.array_equal(res["time"], expected)
     # the FMU saw exactly those communication points: t_seen at row k is t_{k-1}
     assert res["counter.t_seen"][0] == 0.0  # setupExperiment's start time
@@ -143,7 +145,7 @@ def test_grid_is_start_plus_k_times_h(toys):
 
     t0 = 0.3
     res = simulate_system(system, start_time=t0, stop_time=t0 + 50 * h, step_size=h)
-    assert np.array_equal(res["time"], np.array([t0 + kk * h for kk in range(51)]))
+    assert np.array_equal(res["time"], np.array([(3 + kk) / 10 for kk in range(51)]))
     assert res["counter.t_seen"][0] == t0
     assert np.array_equal(res["counter.t_seen"][1:], res["time"][:-1])
 
@@ -301,7 +303,7 @@ def test_discard_mid_run_frees_every_instance(toys, spy):
         simulate_system(system, stop_time=1.0, step_size=0.1, coupling="jacobi")
     e = err.value
     assert (e.instance, e.function, e.status, e.step) == ("counter", "fmi2DoStep", 2, 3)
-    assert "status 2 (discard)" in str(e) and "t=0.30000000000000004" in str(e)  # 0.0 + 3*0.1
+    assert "status 2 (discard)" in str(e) and "t=0.3 " in str(e)  # the decimal grid: 3/10
     assert sorted(spy["fmi2FreeInstance"]) == ["counter", "gain", "integrator", "sibling"]
     assert sorted(spy["terminate"]) == ["gain", "integrator", "sibling"]  # not the failed one
 
@@ -327,6 +329,8 @@ def test_failure_message_carries_the_fmu_log_with_debug_logging(toys, spy):
         simulate_system(system, stop_time=1.0, step_size=0.1, debug_logging=True,
                         logger=lambda *m: messages.append(m))
     assert "MasterToyCounter failure requested at t=0.2" in str(err.value)
+    # the model's reason only, not pythonfmu's report around it
+    assert "PyObject_CallMethod" not in str(err.value) and "\n" not in str(err.value)
     assert any(m[0] == "counter" and m[1] == 4 for m in messages)
     assert spy["fmi2FreeInstance"] == []  # fatal: never called again
     # without logging the text is lost, and the error says how to get it
@@ -426,7 +430,7 @@ def test_reuse_with_reset_gives_identical_results(toys, spy):
         assert sorted(spy["reset"]) == ["gain", "integrator"]
         # a per-run override, then back: the spec start values are re-applied after fmi2Reset
         # (pythonfmu's reset re-runs __init__, which would restore x0 = 1, g = 1)
-        other = m.run(stop_time=n * H, step_size=H, start_values={"gain": {"g": 3.0}})
+        other = m.run(stop_time=n * H, step_size=H, start_values={"gain.g": 3.0})
         np.testing.assert_allclose(other["integrator.x"], X0 * (1 - 3.0 * H) ** np.arange(n + 1),
                                    rtol=0, atol=1e-12)
         third = m.run(stop_time=n * H, step_size=H)
@@ -497,3 +501,66 @@ def test_fmi_call_logger_sees_the_documented_sequence(toys):
     do_steps = [c for c in calls if c.startswith("fmi2DoStep")]
     assert "currentCommunicationPoint=0.0," in do_steps[0]
     assert f"currentCommunicationPoint={H}," in do_steps[2]
+
+
+# ------------------------------------------------------------------------------ without FMUs
+
+
+def _description(*variables):
+    """A stand-in for FMPy's ModelDescription: what tdpa.system reads of it."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(fmiVersion="2.0", coSimulation=SimpleNamespace(modelIdentifier="m"), guid="g",
+                           modelVariables=[SimpleNamespace(name=n, causality=c, variability="continuous",
+                                                           initial=None, type=t, valueReference=vr)
+                                           for vr, (n, c, t) in enumerate(variables)])
+
+
+def test_the_system_definition_is_checked_from_model_descriptions_alone():
+    """tdpa.system needs no FMU file: every check runs on the model descriptions."""
+    from tdpa.system import Definition
+
+    descriptions = {
+        "plant": _description(("x", "output", "Real"), ("f", "input", "Real"), ("k", "parameter", "Real"),
+                              ("n", "output", "Integer")),
+        "ctrl": _description(("x", "input", "Real"), ("f", "output", "Real"), ("on", "parameter", "Boolean"),
+                             ("mode", "parameter", "Enumeration")),
+    }
+
+    def read(path, validate):
+        return descriptions[Path(path).stem]
+
+    good = System([FmuSpec("plant.fmu", "plant", {"k": 9e4}), FmuSpec("ctrl.fmu", "ctrl", {"on": 1})],
+                  ["plant.x -> ctrl.x", "ctrl.f -> plant.f"])
+    d = Definition(good, read_description=read)
+    assert [i.name for i in d.instances] == ["plant", "ctrl"]
+    # one group per (source, target, type): plant.x -> ctrl.x and ctrl.f -> plant.f
+    assert d.groups == {(0, 1, "Real"): [(0, 0)], (1, 0, "Real"): [(1, 1)]}
+    assert d.default_record() == ["plant.x", "plant.n", "ctrl.f"]
+    plan = d.plan(stop_time=0.01, step_size=1e-3, start_time=0.0, coupling="jacobi", order=None,
+                  record=None, output_file=None, keep_in_memory=True, chunk_rows=16,
+                  start_values={"plant.k": 7e4}, overrides={})
+    assert plan.grid.n_steps == 10 and plan.grid.times(0, 11).tolist() == [k / 1000 for k in range(11)]
+    assert plan.start_values[(0, "k")][1] == 7e4 and plan.start_values[(1, "on")][1] is True
+    assert plan.dtype.names == ("time", "plant.x", "plant.n", "ctrl.f")
+    bad = System([FmuSpec("plant.fmu", "plant", {"k": "stiff"}), FmuSpec("ctrl.fmu", "ctrl", {"mode": 1})],
+                 ["plant.n -> ctrl.x", "plant.x -> ctrl.f"])
+    with pytest.raises(SystemDefinitionError) as err:
+        Definition(bad, read_description=read)
+    assert len(err.value.problems) == 4, err.value.problems
+    msg = str(err.value)
+    assert "type mismatch" in msg and "'ctrl.f' is not an input" in msg
+    assert "'stiff' is not a valid Real" in msg and "type Enumeration" in msg  # no Enumeration support
+
+
+def test_results_csv_floats_are_the_shortest_round_trip_repr(toys, tmp_path):
+    system = loop_system(toys)
+    path = tmp_path / "run.csv"
+    res = simulate_system(system, stop_time=30 * H, step_size=H, output_file=path)
+    text = path.read_text()
+    times = [line.split(",")[0] for line in text.splitlines()[1:]]
+    assert times[:4] == ["0.0", "0.01", "0.02", "0.03"] and times[-1] == "0.3"
+    for line in text.splitlines()[1:]:
+        for cell in line.split(","):
+            assert cell == repr(float(cell)), cell  # never 0.0030000000000000001
+    assert np.array_equal(read_csv(path, dtype=res.dtype), res)
