@@ -14,6 +14,7 @@ EPILOG = """examples:
   tdpa run fig6 --plot                one scenario, its metrics, CSV and four-panel figure
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
   tdpa run fig4 --coupling jacobi --stop-time 5
+  tdpa run fig6 --controller native     the same run with the native C controller FMU
   tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
 """
 
@@ -31,6 +32,21 @@ def _ensure_built(models_dir: Path, force: bool = False) -> None:
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
+
+
+def _controller(args) -> str:
+    """--controller, checked against the built FMUs (the native one needs a C compiler)."""
+    from .experiments import fmu_files
+
+    path = Path(args.models) / fmu_files(args.controller)["controller"]
+    if not path.exists():
+        raise ValueError(f"--controller {args.controller}: {path} was not built (tdpa build needs a C compiler for it)")
+    return args.controller
+
+
+def _add_controller_option(p) -> None:
+    p.add_argument("--controller", choices=("python", "native"), default="python",
+                   help="controller FMU: python (pythonfmu, default) or native (C, same numbers)")
 
 
 def cmd_build(args) -> int:
@@ -54,7 +70,8 @@ def cmd_paper(args) -> int:
 
     t0 = time.perf_counter()
     _ensure_built(_models_dir(args))
-    out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args), progress=lambda m: print("  " + m))
+    out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args), progress=lambda m: print("  " + m),
+                    controller=_controller(args))
     print()
     print(out["markdown"])
     print(f"wrote {len(out['paths'])} files into {args.out}/ in {time.perf_counter() - t0:.1f} s")
@@ -73,7 +90,7 @@ def cmd_run(args) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / f"{sc.name}.csv"
     run = run_scenario(sc, models_dir=_models_dir(args), overrides=overrides, coupling=args.coupling,
-                       stop_time=args.stop_time, output_file=csv_path)
+                       stop_time=args.stop_time, output_file=csv_path, controller=_controller(args))
     print(f"{sc.name}: {sc.description}")
     for key, value in run.metrics.scalars().items():
         print(f"  {key:<26} {value}")
@@ -127,7 +144,8 @@ def cmd_sweep(args) -> int:
     out = Path(args.out) if args.out else Path("results") / f"sweep-{sc.name}.csv"
     res = run_sweep(points, out=out, scenario=sc, models_dir=_models_dir(args), workers=args.workers,
                     scheduler=args.scheduler, stop_time=args.stop_time, coupling=args.coupling,
-                    resume=not args.no_resume, retry_failed=args.retry_failed, progress=not args.quiet)
+                    resume=not args.no_resume, retry_failed=args.retry_failed, progress=not args.quiet,
+                    controller=_controller(args))
     where = f" {res.executor}" if res.ran else ""
     print(f"{res.total} runs: {res.ran} run now{where}, {res.skipped} already in the table, "
           f"{res.failed} failed; {res.wall_s:.1f} s")
@@ -170,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("paper", help="the main job: the paper's experiments, figures and comparison table",
                        epilog="example: tdpa paper --out results", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="results", help="output folder (default: results)")
+    _add_controller_option(p)
     p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("run", help="run one scenario and print its metrics",
@@ -183,6 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, default=None, help="run length in s")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--plot", action="store_true", help="also write the four-panel figure")
+    _add_controller_option(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("sweep", help="run a scenario over a grid or list of parameter values (Dask)",
@@ -209,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", action="store_true",
                    help="heat maps (bounces, PC onset, free-motion PC dissipation, settled) over the first two swept axes")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_controller_option(p)
     p.set_defaults(func=cmd_sweep)
     return parser
 

@@ -11,15 +11,28 @@ from .master import FmuSpec, System, connect, simulate_system
 from .metrics import RunMetrics, run_metrics
 from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario
 
-__all__ = ["FMU_FILES", "closed_loop_system", "ScenarioRun", "run_scenario", "x_wall_of"]
+__all__ = ["FMU_FILES", "CONTROLLER_FILES", "fmu_files", "closed_loop_system", "ScenarioRun", "run_scenario",
+           "x_wall_of"]
 
 # instance name -> FMU file in the models folder
 FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}
+# --controller: the pythonfmu controller (default) or the native C one (same variables, same numbers)
+CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu", "native": "PassivityControllerNative.fmu"}
 
 
-def closed_loop_system(models_dir: Path | str, start_values: Mapping[str, object] | None = None) -> System:
-    """The two-FMU loop of the paper with ``{"instance.variable": value}`` start values."""
+def fmu_files(controller: str = "python") -> dict[str, str]:
+    """:data:`FMU_FILES` with the controller FMU chosen by ``controller`` ("python" or "native")."""
+    if controller not in CONTROLLER_FILES:
+        raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLER_FILES)}")
+    return {**FMU_FILES, "controller": CONTROLLER_FILES[controller]}
+
+
+def closed_loop_system(models_dir: Path | str, start_values: Mapping[str, object] | None = None, *,
+                       controller: str = "python") -> System:
+    """The two-FMU loop of the paper with ``{"instance.variable": value}`` start values and the
+    controller FMU chosen by ``controller`` (:func:`fmu_files`)."""
     models_dir = Path(models_dir)
+    files = fmu_files(controller)
     per_instance: dict[str, dict] = {name: {} for name in FMU_FILES}
     for key, value in (start_values or {}).items():
         inst, _, var = key.partition(".")
@@ -27,7 +40,7 @@ def closed_loop_system(models_dir: Path | str, start_values: Mapping[str, object
             raise KeyError(f"start value {key!r}: expected one of "
                            f"{', '.join(n + '.<variable>' for n in FMU_FILES)}")
         per_instance[inst][var] = value
-    fmus = [FmuSpec(path=models_dir / FMU_FILES[name], instance_name=name, start_values=per_instance[name])
+    fmus = [FmuSpec(path=models_dir / files[name], instance_name=name, start_values=per_instance[name])
             for name in ORDER]
     return System(fmus=fmus, connections=[connect(c) for c in CONNECTIONS])
 
@@ -48,7 +61,7 @@ class ScenarioRun:
 def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
                  overrides: Mapping[str, object] | None = None, coupling: str | None = None,
                  stop_time: float | None = None, record: Sequence[str] | None = None,
-                 output_file: Path | str | None = None) -> ScenarioRun:
+                 output_file: Path | str | None = None, controller: str = "python") -> ScenarioRun:
     """Run one scenario through the master.
 
     Args:
@@ -59,6 +72,7 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         stop_time: run length [s]; default: the scenario's.
         record: columns to record (default: every output of both FMUs).
         output_file: also write the result as an fmpy-style CSV here.
+        controller: "python" (the pythonfmu controller) or "native" (the C one).
     """
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}
@@ -68,7 +82,7 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         changes["stop_time_s"] = float(stop_time)
     sc = sc.with_values(overrides or {}, **changes)
     result = simulate_system(
-        closed_loop_system(models_dir, sc.start_values),
+        closed_loop_system(models_dir, sc.start_values, controller=controller),
         stop_time=sc.stop_time_s,
         step_size=sc.step_size_s,
         coupling=sc.coupling,

@@ -193,7 +193,7 @@ def _sweep_robust(points, executor, say, **kwargs):
 
 
 def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "models", workers: int | None = None,
-             progress: Callable[[str], None] | None = None) -> dict:
+             progress: Callable[[str], None] | None = None, controller: str = "python") -> dict:
     """The two parameter maps of the main job, written into ``out_dir``.
 
     1. ``eps_tau_map.csv`` and ``eps_tau_map-{bounces,pc_onset,free_motion_pc,settled}.png``: the
@@ -225,10 +225,10 @@ def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "model
     executor = _map_executor(workers, say)
     try:
         eps = _sweep_robust(eps_points, executor, say, out=out_dir / "eps_tau_map.csv", scenario="fig6",
-                            models_dir=models_dir)
+                            models_dir=models_dir, controller=controller)
         say(f"eps x tau map: {eps.total} fig6 runs {eps.executor} in {eps.wall_s:.1f} s")
         app = _sweep_robust(app_points, executor, say, out=out_dir / "approach_map.csv", scenario="fig5",
-                            models_dir=models_dir)
+                            models_dir=models_dir, controller=controller)
         say(f"approach map: {app.total} fig5/fig6 runs {app.executor} in {app.wall_s:.1f} s")
         where = executor.describe()
     finally:
@@ -284,7 +284,7 @@ def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "model
 def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "models",
               runs: tuple[str, ...] = PAPER_RUNS, figures: bool = True,
               progress: Callable[[str], None] | None = None, maps: bool = True,
-              map_workers: int | None = None) -> dict:
+              map_workers: int | None = None, controller: str = "python") -> dict:
     """Run the paper's experiments and write every artefact into ``out_dir``.
 
     Args:
@@ -297,6 +297,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         progress: called with a short message per finished run.
         maps: also run the eps x tau map and the approach-speed x gap map (:func:`run_maps`).
         map_workers: Dask worker processes for the maps (None: one per core; 0: serial).
+        controller: the controller FMU, "python" (pythonfmu) or "native" (C).
 
     Returns:
         ``{"runs": {name: ScenarioRun}, "rows": [ComparisonRow], "markdown": str, "paths": [...],
@@ -307,7 +308,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
     done: dict[str, ScenarioRun] = {}
     paths: list[Path] = []
     for name in runs:
-        run = run_scenario(SCENARIOS[name], models_dir=models_dir)
+        run = run_scenario(SCENARIOS[name], models_dir=models_dir, controller=controller)
         done[name] = run
         csv_path = out_dir / f"{name}.csv"
         write_csv(csv_path, run.result)
@@ -325,6 +326,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
     paths += [md_path, csv_path]
     map_result = None
     if maps:
-        map_result = run_maps(out_dir=out_dir, models_dir=models_dir, workers=map_workers, progress=progress)
+        map_result = run_maps(out_dir=out_dir, models_dir=models_dir, workers=map_workers, progress=progress,
+                              controller=controller)
         paths += map_result["paths"]
     return {"runs": done, "rows": rows, "markdown": md, "paths": paths, "maps": map_result}

@@ -53,7 +53,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .experiments import FMU_FILES, closed_loop_system, x_wall_of
+from .experiments import FMU_FILES, closed_loop_system, fmu_files, x_wall_of
 from .master import CoSimulationError, FmuSpec, Master, System, SystemDefinitionError, connect
 from .metrics import RunMetrics, run_metrics
 from .scenarios import CONNECTIONS, ORDER, SCENARIOS, Scenario, get_scenario, parse_value
@@ -286,7 +286,7 @@ def _resolve_scenario(base: Scenario | str | None, point: Mapping, stop_time, co
 
 
 def validate_points(points: Sequence[Mapping], *, models_dir: Path | str = "models",
-                    scenario: Scenario | str | None = None) -> list[str]:
+                    scenario: Scenario | str | None = None, controller: str = "python") -> list[str]:
     """Check every parameter of every point against the FMUs' model descriptions (no FMU is
     instantiated). Returns the parameter names (without ``scenario``) in first-seen order.
 
@@ -312,7 +312,7 @@ def validate_points(points: Sequence[Mapping], *, models_dir: Path | str = "mode
             raise SweepDefinitionError(f"parameter {n!r}: unknown instance {inst!r}; the instances are "
                                        f"{', '.join(FMU_FILES)}")
     try:
-        master = Master(closed_loop_system(models_dir, sample))
+        master = Master(closed_loop_system(models_dir, sample, controller=controller))
     except SystemDefinitionError as e:
         raise SweepDefinitionError(f"invalid sweep parameter: {e}") from None
     try:
@@ -434,11 +434,11 @@ def run_job(job: Job, blobs: Mapping[str, bytes] | None = None) -> dict:
     return out
 
 
-def _fmu_set(models_dir: Path | str) -> tuple:
+def _fmu_set(models_dir: Path | str, controller: str = "python") -> tuple:
     """``((instance, absolute path, content digest), ...)`` of the closed loop's FMUs."""
     out = []
     for name in ORDER:
-        path = os.path.abspath(os.path.join(os.fspath(models_dir), FMU_FILES[name]))
+        path = os.path.abspath(os.path.join(os.fspath(models_dir), fmu_files(controller)[name]))
         with open(path, "rb") as fh:
             digest = hashlib.sha256(fh.read()).hexdigest()
         out.append((name, path, digest))
@@ -770,7 +770,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
               models_dir: Path | str = "models", executor=None, workers: int | None = None,
               scheduler: str | None = None, stop_time: float | None = None, coupling: str | None = None,
               resume: bool = True, retry_failed: bool = False, progress: bool = True,
-              label: str | None = None) -> SweepResult:
+              label: str | None = None, controller: str = "python") -> SweepResult:
     """Run ``scenario`` at every point and write the tidy table ``out`` (CSV).
 
     Args:
@@ -787,6 +787,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
         resume: skip points already in ``out`` (False: start a new table).
         retry_failed: also rerun points whose row has an ``error``.
         progress: draw the progress bar on stderr.
+        controller: the controller FMU, "python" or "native" (:func:`tdpa.experiments.fmu_files`).
 
     Raises:
         SweepDefinitionError before any run for a bad parameter, point or table; the exception
@@ -795,7 +796,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
     """
     t_start = time.perf_counter()
     points = [dict(p) for p in points]
-    param_names = validate_points(points, models_dir=models_dir, scenario=scenario)
+    param_names = validate_points(points, models_dir=models_dir, scenario=scenario, controller=controller)
     runs: list[_Run] = []
     seen: set[tuple] = set()
     for i, p in enumerate(points):
@@ -826,7 +827,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
             or (retry_failed and existing[r.key].get("error"))]
     skipped = len(runs) - len(todo)
 
-    fmus = _fmu_set(models_dir)
+    fmus = _fmu_set(models_dir, controller)
     finished: dict[tuple, dict] = {}
     fresh: dict[str, int] = {}
     per_worker: dict[str, int] = {}
