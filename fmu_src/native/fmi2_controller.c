@@ -382,7 +382,7 @@ static int check_vrs(Instance *inst, const char *function, const fmi2ValueRefere
         if (VARIABLES[vr[i]].type != type) {
             LOG_ERROR_MSG(inst, "%s: %s refused: %s (value reference %u) is not of type %s", MODEL_IDENTIFIER,
                           function, VARIABLES[vr[i]].name, (unsigned)vr[i],
-                          type == 'R' ? "Real" : (type == 'I' ? "Integer" : "Boolean"));
+                          type == 'R' ? "Real" : type == 'I' ? "Integer" : type == 'B' ? "Boolean" : "String");
             return 0;
         }
     }
