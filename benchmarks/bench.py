@@ -26,6 +26,11 @@ Also: the controller FMU's ``fmi2DoStep`` latency over 100 000 closed-loop steps
 p99.9, max; the 1 kHz real-time budget is 1000 us), the memory (RSS) of a 1-hour simulated run
 (3.6 million steps) streamed to a CSV file with ``keep_in_memory=False``, sampled by the parent
 while the run progresses, and the parallel efficiency of a sweep on 2 Dask worker processes vs 1.
+
+The native C controller (issue 9), side by side with the pythonfmu one: its ``fmi2DoStep``
+latency in the same closed loop (target: p99.9 at least 5x below the pythonfmu controller's),
+the master's closed-loop steps/s with each controller and the same plant, and the native
+controller alone in fmusim (``$FMUSIM`` or PATH; a C host in a clean environment).
 """
 from __future__ import annotations
 
@@ -84,19 +89,20 @@ def child_master(models: Path, reps: int, record: list | None = None) -> dict:
 class _RawLoop:
     """The closed loop on raw FMI calls: the FMI call floor, and the latency probe."""
 
-    def __init__(self, models: Path):
+    def __init__(self, models: Path, controller: str = "python"):
         import ctypes
 
         from fmpy import read_model_description
         from fmpy.fmi2 import FMU2Slave
 
-        from tdpa.experiments import FMU_FILES
+        from tdpa.experiments import fmu_files
         from tdpa.master import _extracted_fmu
 
         self.ctypes = ctypes
         self.fmus, self.vars = {}, {}
+        files = fmu_files(controller)
         for inst in ("plant", "controller"):
-            path = str(models / FMU_FILES[inst])
+            path = str(models / files[inst])
             md = read_model_description(path)
             self.vars[inst] = {v.name: v for v in md.modelVariables}
             fmu = FMU2Slave(guid=md.guid, unzipDirectory=_extracted_fmu(os.path.abspath(path)),
@@ -220,8 +226,8 @@ def child_floor(models: Path, reps: int) -> dict:
     return {"times": times, "steps": n, "x_end": x_end}
 
 
-def child_latency(models: Path, steps: int) -> dict:
-    loop = _RawLoop(models)
+def child_latency(models: Path, steps: int, controller: str = "python") -> dict:
+    loop = _RawLoop(models, controller)
     loop.initialise(_fig6_values(), steps * STEP)
     ctrl, plant = loop.latency(steps)
     loop.close()
@@ -373,6 +379,61 @@ def child_memory(models: Path, steps: int, out_csv: Path) -> dict:
             "steps": steps, "bytes": out_csv.stat().st_size, "columns": columns}
 
 
+def child_controllers(models: Path, reps: int) -> dict:
+    """Closed-loop steps/s of the master with each controller FMU and the same plant, alternating
+    run by run in one process (the pythonfmu and the native controller load side by side)."""
+    from tdpa.experiments import closed_loop_system
+    from tdpa.master import Master
+    from tdpa.scenarios import ORDER
+
+    sv = _fig6_values()
+    masters = {c: Master(closed_loop_system(models, controller=c)) for c in ("python", "native")}
+    times = {c: [] for c in masters}
+    x_end = {}
+    for m in masters.values():
+        m.setup()
+        m.run(stop_time=0.2, order=list(ORDER), start_values=sv)  # warm-up
+    for _ in range(reps):
+        for c, m in masters.items():
+            t0 = time.perf_counter()
+            res = m.run(stop_time=STOP, step_size=STEP, order=list(ORDER), start_values=sv, record=["plant.x"])
+            times[c].append(time.perf_counter() - t0)
+            x_end[c] = float(res["plant.x"][-1])
+    for m in masters.values():
+        m.close()
+    return {"times": times, "steps": int(round(STOP / STEP)), "x_end": x_end}
+
+
+def bench_fmusim(models: Path, reps: int) -> dict:
+    """The native controller alone in fmusim (a C host, clean environment): wall time of a 30 s and
+    a 0.3 s run at 1 ms (CSV output every step); the loop rate is from their difference."""
+    fmusim = os.environ.get("FMUSIM") or shutil.which("fmusim")
+    if not fmusim:
+        return {"error": "fmusim not found (set FMUSIM or put ../shared/tools/fmi-hosts/bin on PATH)"}
+    fmu = models / "PassivityControllerNative.fmu"
+    if not fmu.exists():
+        return {"error": f"{fmu} not built (no C compiler?)"}
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp")}
+    tmp = Path(tempfile.mkdtemp(prefix="tdpa-bench-fmusim-"))
+    out = {"long": [], "short": []}
+    try:
+        for _ in range(reps):
+            for key, stop in (("long", 30.0), ("short", 0.3)):
+                cmd = [fmusim, "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", str(stop),
+                       "--log-level", "error", "--start-value", "reset_enabled", "true",
+                       "--output-file", str(tmp / "out.csv"), str(fmu)]
+                t0 = time.perf_counter()
+                done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                out[key].append(time.perf_counter() - t0)
+                if done.returncode != 0:
+                    return {"error": f"fmusim failed: {(done.stdout + done.stderr).strip()[-200:]}"}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    t_long, t_short = statistics.median(out["long"]), statistics.median(out["short"])
+    steps = int(round(30.0 / STEP)) - int(round(0.3 / STEP))
+    return {"rate": steps / (t_long - t_short), "t_long": t_long, "t_short": t_short, "n": reps}
+
+
 def child_main(argv) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--child", required=True)
@@ -382,6 +443,7 @@ def child_main(argv) -> int:
     ap.add_argument("--stop", type=float, default=STOP)
     ap.add_argument("--ssp", type=Path)
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--controller", default="python")
     a = ap.parse_args(argv)
     if a.child == "core":
         r = child_core(a.models, a.reps)
@@ -398,7 +460,9 @@ def child_main(argv) -> int:
     elif a.child == "libcosim":
         r = child_libcosim(a.models)
     elif a.child == "latency":
-        r = child_latency(a.models, a.steps)
+        r = child_latency(a.models, a.steps, a.controller)
+    elif a.child == "controllers":
+        r = child_controllers(a.models, a.reps)
     elif a.child == "memory":
         r = child_memory(a.models, a.steps, a.out)
     else:
@@ -566,14 +630,55 @@ def percentile(sorted_vals, q):
     return sorted_vals[lo] + (sorted_vals[hi] - sorted_vals[lo]) * (k - lo)
 
 
-def bench_latency(models: Path, steps: int) -> dict:
-    r = run_child("latency", models, "--steps", str(steps))
+def bench_latency(models: Path, steps: int, controller: str = "python") -> dict:
+    r = run_child("latency", models, "--steps", str(steps), "--controller", controller)
     out = {}
     for key in ("controller_ns", "plant_ns"):
         v = sorted(x / 1000.0 for x in r[key])
         out[key] = {"p50": percentile(v, 0.5), "p99": percentile(v, 0.99), "p99.9": percentile(v, 0.999),
                     "max": v[-1], "n": len(v), "over_budget": sum(1 for x in v if x > 1000.0)}
     return out
+
+
+def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> dict:
+    """Issue 9 rows: the native controller's fmi2DoStep latency (same closed loop as the pythonfmu
+    controller's above), closed-loop steps/s with each controller, the native one alone in fmusim.
+    Prints them; returns the native latency figures (or an error)."""
+    if not (models / "PassivityControllerNative.fmu").exists():
+        print("native controller (issue 9): not measured: PassivityControllerNative.fmu not built (no C compiler?)\n")
+        return {"error": "not built"}
+    load = LoadMonitor()
+    n = bench_latency(models, steps, "native")["controller_ns"]
+    py = python_latency
+    print(f"native C controller vs pythonfmu controller, fmi2DoStep through fmpy over {n['n']:,} closed-loop steps:")
+    print(f"  {'':<30} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9}")
+    for name, s in (("pythonfmu controller [us]", py), ("native controller [us]", n)):
+        print(f"  {name:<30} {s['p50']:>8.2f} {s['p99']:>8.2f} {s['p99.9']:>8.2f} {s['max']:>9.1f}")
+    print(f"  ratio pythonfmu / native {'':<5} {py['p50'] / n['p50']:>7.0f}x {py['p99'] / n['p99']:>7.0f}x "
+          f"{py['p99.9'] / n['p99.9']:>7.0f}x {py['max'] / n['max']:>8.0f}x")
+    try:
+        loop = run_child("controllers", models, "--reps", str(reps))
+    except ChildFailed as e:
+        print(f"  closed loop: missing: {e}")
+    else:
+        steps_run = loop["steps"]
+        print(f"closed loop through our master (fig6, {steps_run} steps, same ExcaliburWall plant, recording "
+              f"plant.x; median of {reps}):")
+        for c in ("python", "native"):
+            t = statistics.median(loop["times"][c])
+            print(f"  controller {c:<7} {steps_run / t:>10,.0f} steps/s  ({t:.3f} s/run)")
+        same = loop["x_end"]["python"] == loop["x_end"]["native"]
+        print(f"  check: both end at the same x(3 s): {same} ({loop['x_end']['native']!r} m)")
+    fs = bench_fmusim(models, reps=3)
+    if "error" in fs:
+        print(f"native controller alone in fmusim: missing: {fs['error']}")
+    else:
+        print(f"native controller alone in fmusim (clean environment, CSV row every 1 ms step): "
+              f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run {fs['t_short']:.2f} s, "
+              f"median of {fs['n']})")
+    print("  " + load.report().replace("of this benchmark", "of these rows"))
+    print(flush=True)
+    return n
 
 
 def bench_memory(models: Path, steps: int) -> dict:
@@ -739,6 +844,8 @@ def main(argv=None) -> int:
     print("  " + lat_load.report().replace("of this benchmark", "of this measurement"))
     print(flush=True)
 
+    native = bench_native(models, lat_steps, c, reps=3 if quick else 6)
+
     mem = bench_memory(models, mem_steps)
     mib = lambda b: "-" if b is None else f"{b / 2**20:.1f}"
     hours = mem_steps * STEP / 3600
@@ -793,6 +900,12 @@ def main(argv=None) -> int:
             f"{r['label'].split(' (')[0][2:]} {r['time'] / master_t:.1f}x slower" for r in peers)
             + f" -> {verdict(faster and len(peers) == 2)}" + ("" if len(peers) == 2 else " (a peer row is missing)"))
     print(f"  controller doStep p99.9 below 100 us: {c['p99.9']:.1f} us -> {verdict(c['p99.9'] < 100)}")
+    if native.get("p99.9") is not None:
+        ratio_n = c["p99.9"] / native["p99.9"]
+        print(f"  native controller doStep p99.9 at least 5x below the pythonfmu one's (issue 9): "
+              f"{native['p99.9']:.2f} us vs {c['p99.9']:.1f} us, {ratio_n:.0f}x -> {verdict(ratio_n >= 5)}")
+    else:
+        print(f"  native controller doStep p99.9 5x below the pythonfmu one's: not measured ({native.get('error')})")
     if growth is not None:
         print(f"  memory flat over the long run: peak RSS {growth:+.1f} MiB from the first to the last tenth -> "
               f"{verdict(abs(growth) < 20)}")

@@ -837,3 +837,32 @@ def test_the_fmu_carries_its_sources_and_build_description(native):
 def test_the_readme_is_the_generated_one():
     repo = TESTS.parent
     assert (repo / "models" / NATIVE / "readme.md").read_text() == native_build.native_readme_text()
+
+
+def test_readme_native_host_commands_run_as_written(native, tmp_path):
+    """README's fmuCheck / fmusim block for the native FMU, run as written from a folder whose
+    models/ is the test build (H pointing at wherever the hosts are found)."""
+    import re
+
+    checker = Path(host_tool("FMUCHECK", "fmuCheck.linux64"))
+    fmusim = Path(host_tool("FMUSIM", "fmusim"))
+    if checker.parent != fmusim.parent:
+        pytest.skip("fmuCheck.linux64 and fmusim are in different folders; README's block assumes one $H")
+    readme = (TESTS.parent / "README.md").read_text()
+    start = readme.index("The native controller, `models/PassivityControllerNative.fmu`, needs no Python")
+    block = re.search(r"```sh\n(.*?)\n```", readme[start:], re.S).group(1)
+    assert block.startswith("H=../shared/tools/fmi-hosts/bin")
+    block = block.replace("H=../shared/tools/fmi-hosts/bin", f"H={checker.parent}", 1)
+    (tmp_path / "models").symlink_to(native.parent)
+    with (tmp_path / "inputs.csv").open("w") as fh:
+        fh.write('"time","v","f_ve","f_hc","f_reset_noise"\n')
+        for k in range(101):
+            fh.write(f"{k * DT!r},0.2,{0.0 if k < 50 else 5.0},-1.0,0.0\n")
+    done = subprocess.run(["bash", "-euc", block], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          env={**CLEAN_ENV, "PATH": os.environ["PATH"]})
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    text = done.stdout + done.stderr
+    assert "0 Warning(s)" in text and "0 Error(s)" in text
+    rows = list(csv.reader((tmp_path / "native.csv").open()))
+    assert len(rows) == 102 and float(rows[-1][0]) == pytest.approx(0.1)
+    assert float(rows[20][2]) == 0.0 and float(rows[60][2]) != 0.0  # E_obs: reset in the quiet start, then not
