@@ -764,6 +764,22 @@ def test_tdpa_run_fig6_native_equals_the_default(native, tmp_path, capsys):
     assert a == b and len(a) > 100_000
 
 
+def test_tdpa_sweep_native_gives_the_same_table(native, tmp_path):
+    from tdpa.cli import main
+    from tdpa.sweep import read_table
+
+    tables = {}
+    for c in ("python", "native"):
+        out = tmp_path / f"{c}.csv"
+        assert main(["--models", str(native.parent), "sweep", "fig6", "--point", "controller.eps=0.02",
+                     "--point", "controller.eps=2", "--stop-time", "0.8", "--workers", "0", "--quiet",
+                     "--controller", c, "--out", str(out)]) == 0
+        _, rows = read_table(out)
+        tables[c] = [{k: v for k, v in r.items() if k not in ("run_s", "worker")} for r in rows]
+    assert tables["python"] == tables["native"] and len(tables["native"]) == 2
+    assert not any(r["error"] for r in tables["native"])
+
+
 def test_controller_choice_names_a_missing_fmu(built_fmus, tmp_path, monkeypatch, capsys):
     from tdpa.cli import main
     from tdpa.experiments import fmu_files
