@@ -645,12 +645,14 @@ def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> d
     controller's above), closed-loop steps/s with each controller, the native one alone in fmusim.
     Prints them; returns the native latency figures (or an error)."""
     if not (models / "PassivityControllerNative.fmu").exists():
-        print("native controller (issue 9): not measured: PassivityControllerNative.fmu not built (no C compiler?)\n")
+        print("native controller (issue 9): not measured: PassivityControllerNative.fmu not built "
+              "(no C compiler?)\n")
         return {"error": "not built"}
     load = LoadMonitor()
     n = bench_latency(models, steps, "native")["controller_ns"]
     py = python_latency
-    print(f"native C controller vs pythonfmu controller, fmi2DoStep through fmpy over {n['n']:,} closed-loop steps:")
+    print(f"native C controller vs pythonfmu controller, fmi2DoStep through fmpy over {n['n']:,} "
+          "closed-loop steps:")
     print(f"  {'':<30} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9}")
     for name, s in (("pythonfmu controller [us]", py), ("native controller [us]", n)):
         print(f"  {name:<30} {s['p50']:>8.2f} {s['p99']:>8.2f} {s['p99.9']:>8.2f} {s['max']:>9.1f}")
@@ -674,7 +676,8 @@ def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> d
         print(f"native controller alone in fmusim: missing: {fs['error']}")
     else:
         print(f"native controller alone in fmusim (clean environment, CSV row every 1 ms step): "
-              f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run {fs['t_short']:.2f} s, "
+              f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run "
+              f"{fs['t_short']:.2f} s, "
               f"median of {fs['n']})")
     print("  " + load.report().replace("of this benchmark", "of these rows"))
     print(flush=True)

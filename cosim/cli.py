@@ -40,7 +40,8 @@ def _controller(args) -> str:
 
     path = Path(args.models) / fmu_files(args.controller)["controller"]
     if not path.exists():
-        raise ValueError(f"--controller {args.controller}: {path} was not built (tdpa build needs a C compiler for it)")
+        raise ValueError(f"--controller {args.controller}: {path} was not built "
+                         "(tdpa build needs a C compiler for it)")
     return args.controller
 
 

@@ -17,7 +17,8 @@ __all__ = ["FMU_FILES", "CONTROLLER_FILES", "fmu_files", "closed_loop_system", "
 # instance name -> FMU file in the models folder
 FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}
 # --controller: the pythonfmu controller (default) or the native C one (same variables, same numbers)
-CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu", "native": "PassivityControllerNative.fmu"}
+CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu",
+                                    "native": "PassivityControllerNative.fmu"}
 
 
 def fmu_files(controller: str = "python") -> dict[str, str]:

@@ -69,8 +69,8 @@ PARAMETER_RANGES: dict[str, tuple[float | int | None, float | int | None]] = {
 }
 LOG_CATEGORIES = (
     ("logStatusWarning", "Warnings (fmi2Warning): a communication step other than 1 ms, once."),
-    ("logStatusDiscard", "Refused steps (fmi2Discard): an input or result that is not finite or beyond 1e100."),
-    ("logStatusError", "Refused calls (fmi2Error): call sequence, value reference, time, parameters, FMU state."),
+    ("logStatusDiscard", "Refused steps (fmi2Discard): an input or result not finite or beyond 1e100."),
+    ("logStatusError", "Refused calls (fmi2Error): call sequence, value reference, time, parameters, state."),
 )
 
 
@@ -122,7 +122,8 @@ def _check_c_table(variables) -> None:
     enum = [(m[0], int(m[1])) for m in re.findall(r"^\s+VR_(\w+) = (\d+),", text, re.M)]
     want = [(name, kind[0], causality[0]) for name, kind, causality, _, _ in variables]
     if rows != want:
-        raise NativeBuildError(f"fmi2_controller.c's VARIABLES table {rows} differs from the adapter's {want}")
+        raise NativeBuildError(f"fmi2_controller.c's VARIABLES table {rows} differs from the adapter's "
+                               f"{want}")
     if enum != [(name, i) for i, (name, _, _) in enumerate(want)]:
         raise NativeBuildError(f"fmi2_controller.c's ValueReference enum {enum} is not the table order")
     if f"N_VARIABLES = {len(want)}" not in text:
@@ -211,6 +212,10 @@ def model_description_xml() -> bytes:
     outs = ET.SubElement(ms, "Outputs")
     for index in outputs:
         ET.SubElement(outs, "Unknown", index=str(index))
+    return _xml(root)
+
+
+def _xml(root: ET.Element) -> bytes:
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode() + b"\n"
 
@@ -223,8 +228,7 @@ def build_description_xml() -> bytes:
     sfs = ET.SubElement(bc, "SourceFileSet", language="C99")
     for name in SOURCE_FILES:
         ET.SubElement(sfs, "SourceFile", name=name)
-    ET.indent(root)
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode() + b"\n"
+    return _xml(root)
 
 
 def _compiler_version(cc: str) -> str:
@@ -242,7 +246,8 @@ def native_source_hash(cc: str | None = None) -> str:
     h = hashlib.sha256()
     h.update(f"{_compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode())
     parts = [(p.name, p.read_bytes()) for p in native_sources()]
-    parts += [("modelDescription.xml", model_description_xml()), ("buildDescription.xml", build_description_xml()),
+    parts += [("modelDescription.xml", model_description_xml()),
+              ("buildDescription.xml", build_description_xml()),
               ("native_build.py", Path(__file__).resolve().read_bytes())]
     parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi2*.h"))]
     for name, data in parts:
@@ -284,7 +289,7 @@ def build_native(out_dir: Path | str = "models", *, force: bool = False, say=pri
     _write_if_changed(out_dir / NATIVE_NAME / "readme.md", native_readme_text())
     cc = find_compiler()
     if cc is None:
-        say(f"  {NATIVE_NAME}: not built: no C compiler found (set CC, or install gcc); everything else is built")
+        say(f"  {NATIVE_NAME}: not built: no C compiler found (set CC or install gcc); the rest is built")
         return None
     dest = out_dir / f"{NATIVE_NAME}.fmu"
     digest = native_source_hash(cc)
@@ -327,8 +332,8 @@ def native_readme_text() -> str:
         "references, units, start values and behaviour as the pythonfmu `PassivityController.fmu`; its own",
         f"modelIdentifier `{NATIVE_NAME}` and GUID, so both load in one process.",
         "",
-        "- `fmu_src/native/passivity_model.c` / `.h`: parameters, state and `passivity_step`, a line-for-line",
-        "  mirror of `fmu_src/tdpa_passivity_core.py`;",
+        "- `fmu_src/native/passivity_model.c` / `.h`: parameters, state and `passivity_step`, a",
+        "  line-for-line mirror of `fmu_src/tdpa_passivity_core.py`;",
         "- `fmu_src/native/fmi2_controller.c`: the FMI 2.0 glue (instance, call sequence, time check,",
         "  FMU state, logging).",
         "",
@@ -380,7 +385,7 @@ def native_readme_text() -> str:
         "  value and the valid range; the instance stays in initialization mode.",
         "- `currentCommunicationPoint` must equal the instance's own time (start time plus the steps taken,",
         "  to 1e-9 relative): otherwise `fmi2Error` with both times.",
-        "- A communication step other than 1 ms is allowed (tau and dT follow the step) and warned about once.",
+        "- A communication step other than 1 ms is allowed (tau and dT follow the step), with one warning.",
         "- Calls out of the FMI 2.0 sequence, unknown value references, setting an output or a parameter",
         "  after initialisation: `fmi2Error` and a message; the instance is unchanged.",
         "- FMU state: get/set/free and serialise/deserialise over the whole instance; the serialised",
@@ -407,7 +412,8 @@ def native_readme_text() -> str:
         "The FMU is also a source FMU (`sources/` with `buildDescription.xml`, and `SourceFiles` in",
         "modelDescription.xml). Compile the two `.c` files with the FMI 2.0 headers on the include path",
         "into `binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
-        "contraction (`-ffp-contract=off` for gcc/clang, `/fp:precise` for MSVC), or let fmpy do it:",
+        "contraction (`-ffp-contract=off` for gcc/clang, `/fp:precise` for MSVC; on 32-bit x86 also",
+        "`-msse2 -mfpmath=sse`, so no x87 extended precision), or let fmpy do it:",
         "",
         "```python",
         "from fmpy import extract",
