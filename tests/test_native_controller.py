@@ -280,6 +280,11 @@ def test_a_sample_whose_result_would_overflow_is_discarded_like_the_core(native,
     assert drv.last_message() == f"{NATIVE} step at t = {20 * DT!r} s refused: {err.value}"
     assert "result E_obs = inf would result from these inputs" in drv.last_message()
     assert drv.outputs() == before
+    for h in (0.0, -DT, float("nan"), float("inf")):  # a step size the core refuses
+        with pytest.raises(core.PassivityInputError) as err:
+            core.passivity_step(core.PassivityParams(), state, v=1e100, f_ve=1e100, dt=h)
+        assert drv.step(20 * DT, h) == fmi2Discard
+        assert drv.last_message() == f"{NATIVE} step at t = {20 * DT!r} s refused: {err.value}"
     run_both(drv, {}, random_inputs(seed=6, n=20), t0=20 * DT, state=state)  # time did not move either
 
 
@@ -338,7 +343,13 @@ def test_get_set_free_state_reproduces_the_continuation(native, open_fmu):
     drv.fmu.setFMUstate(saved)
     _, _, again = run_both(drv, config, tail, t0=150 * DT, state=state)
     assert again == first
+    # fmi2GetFMUstate on a state it gave out overwrites that state in place
+    assert drv.raw("fmi2GetFMUstate", ctypes.byref(saved)) == fmi2OK
+    after = drv.outputs()
+    drv.fmu.setFMUstate(saved)
+    assert drv.outputs() == after == first[-1]
     drv.fmu.freeFMUstate(saved)
+    assert saved.value is None  # fmi2FreeFMUstate sets the pointer to NULL
 
 
 def test_serialised_state_continues_in_a_fresh_instance(native, open_fmu):
