@@ -242,12 +242,10 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     write_readmes(out_dir, names=names)
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
-    built = {name: paths[name] for name in names}
-    if "PassivityController" in names:  # and the native C controller (None: no C compiler, said so)
+    if "PassivityController" in names:  # and the native C controller (no C compiler: says so, skips it)
         from .native_build import build_native
-        native = build_native(out_dir, force=force)
-        built.update({native.stem: native} if native else {})
-    return built
+        build_native(out_dir, force=force)
+    return {name: paths[name] for name in names}
 
 
 def build_loop_packages(out_dir: Path | str = "models", *, force: bool = False) -> dict[str, Path]:

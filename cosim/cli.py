@@ -29,6 +29,9 @@ def _ensure_built(models_dir: Path, force: bool = False) -> None:
     built = build_fmus(models_dir, force=force)
     for name, path in built.items():
         print(f"  {name}: {path}")
+    native = models_dir / "PassivityControllerNative.fmu"  # built alongside when there is a C compiler
+    if native.exists():
+        print(f"  {native.stem}: {native}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")

@@ -35,9 +35,11 @@ DT = 1e-3
 
 @pytest.fixture(scope="module")
 def native(built_fmus) -> Path:
-    if NATIVE not in built_fmus:
+    """The native FMU that build_fmus (the session's build, tests/conftest.py) built alongside."""
+    path = built_fmus[PYTHON].parent / f"{NATIVE}.fmu"
+    if not path.exists():
         pytest.skip("no C compiler on this machine: tdpa build did not build the native controller")
-    return built_fmus[NATIVE]
+    return path
 
 
 def host_tool(env_var: str, name: str) -> str:
