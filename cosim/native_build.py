@@ -361,8 +361,8 @@ def native_readme_text() -> str:
     ]
     for vr, (name, kind, causality, unit, description) in enumerate(adapter.VARIABLES):
         lo, hi = PARAMETER_RANGES.get(name, (None, None)) if causality == "parameter" else (None, None)
-        rng = "" if lo is None and hi is None else f"[{'' if lo is None else _start(kind, lo)}, " \
-                                                   f"{'' if hi is None else _start(kind, hi)}]"
+        rng = "" if lo is None else (f">= {_start(kind, lo)}" if hi is None else
+                                     f"{_start(kind, lo)} .. {_start(kind, hi)}")
         lines.append(f"| `{name}` | {vr} | {causality} | {kind} | {_unit_cell(kind, unit)} | "
                      f"{_start(kind, starts.get(name, 0.0))} | {rng} | {_cell(description)} |")
     flags = " ".join(CFLAGS)

@@ -777,6 +777,30 @@ def test_tdpa_run_fig6_native_equals_the_default(native, tmp_path, capsys):
     assert a == b and len(a) > 100_000
 
 
+def test_the_paper_job_passes_the_controller_choice_on(native, tmp_path, monkeypatch):
+    """tdpa paper --controller native reaches the scenario runs and the map sweeps (the runs
+    themselves are the ones the tests above show identical)."""
+    from tdpa import paper
+    from tdpa.cli import main
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def record(*args, **kwargs):
+        seen.append(kwargs.get("controller"))
+        raise Stop
+
+    monkeypatch.setattr(paper, "run_scenario", record)
+    monkeypatch.setattr(paper, "_sweep_robust", record)
+    with pytest.raises(Stop):
+        main(["--models", str(native.parent), "paper", "--controller", "native", "--out", str(tmp_path)])
+    with pytest.raises(Stop):
+        paper.run_maps(out_dir=tmp_path, models_dir=native.parent, workers=0, controller="native")
+    assert seen == ["native", "native"]
+
+
 def test_tdpa_sweep_native_gives_the_same_table(native, tmp_path):
     from tdpa.cli import main
     from tdpa.sweep import read_table
