@@ -189,7 +189,8 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
               models_dir: Path | str = "models", executor=None, workers: int | None = None,
               scheduler: str | None = None, stop_time: float | None = None, coupling: str | None = None,
               resume: bool = True, retry_failed: bool = False, progress: bool = True,
-              label: str | None = None, fmu_files: Mapping[str, Path | str] | None = None) -> SweepResult:
+              label: str | None = None, fmu_files: Mapping[str, Path | str] | None = None,
+              controller: str = "python") -> SweepResult:
     """Run ``scenario`` at every point and write the tidy table ``out`` (CSV).
 
     Args:
@@ -210,7 +211,8 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
         progress: draw the progress bar (tqdm) on stderr.
         label: the progress bar's label.
         fmu_files: ``{instance: FMU file}`` of the loop (default:
-            :func:`tdpa.experiments.loop_fmu_files` of ``models_dir``).
+            :func:`tdpa.experiments.loop_fmu_files` of ``models_dir`` and ``controller``).
+        controller: the controller FMU when ``fmu_files`` is not given, "python" or "native".
 
     Raises:
         SweepDefinitionError: before any run, for a bad parameter, point or table. The exception
@@ -220,7 +222,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
     """
     t_start = time.perf_counter()
     points = [{n: round_value(v) for n, v in p.items()} for p in points]
-    fmu_files = dict(loop_fmu_files(models_dir) if fmu_files is None else fmu_files)
+    fmu_files = dict(loop_fmu_files(models_dir, controller) if fmu_files is None else fmu_files)
     param_names, units = check_points(points, fmu_files=fmu_files)
     runs: list[_Run] = []
     seen: set[tuple] = set()
