@@ -283,7 +283,8 @@ def build_native(out_dir: Path | str = "models", *, force: bool = False, say=pri
     """
     from fmpy.validation import validate_fmu
 
-    from .build import FmuBuildError, _write_if_changed
+    from .build import FmuBuildError
+    from .readmes import _write_if_changed
 
     out_dir = Path(out_dir)
     _write_if_changed(out_dir / NATIVE_NAME / "readme.md", native_readme_text())
@@ -319,7 +320,7 @@ def build_native(out_dir: Path | str = "models", *, force: bool = False, say=pri
 
 def native_readme_text() -> str:
     """models/PassivityControllerNative/readme.md."""
-    from .build import _cell, _unit_cell
+    from .readmes import _cell, _unit_cell
 
     adapter = _adapter()
     starts = _start_values()

@@ -667,11 +667,13 @@ def test_the_library_needs_no_python(binary, built_fmus, tmp_path):
     assert "Py" not in undefined
     libs = subprocess.run(["ldd", str(binary)], capture_output=True, text=True, check=True).stdout
     assert "libpython" not in libs and "libc.so" in libs
-    # the check can fail: the pythonfmu controller's binary does reference Python
+    # the check can fail: the pythonfmu controller's own binary (behind its C-host loader,
+    # tdpa.pyhost) does reference Python
     d = tmp_path / "py"
+    inner = f"binaries/linux64/{PYTHON}.pythonfmu.so"
     with zipfile.ZipFile(built_fmus[PYTHON]) as zf:
-        zf.extract(f"binaries/linux64/{PYTHON}.so", d)
-    py_undefined = subprocess.run(["nm", "-D", "--undefined-only", str(d / "binaries" / "linux64" / f"{PYTHON}.so")],
+        zf.extract(inner, d)
+    py_undefined = subprocess.run(["nm", "-D", "--undefined-only", str(d / inner)],
                                   capture_output=True, text=True, check=True).stdout
     assert "Py" in py_undefined
 
