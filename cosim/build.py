@@ -392,7 +392,7 @@ def plant_readme_text() -> str:
         "|---|---|---|---|---|",
     ]
     for s in plant_core.PARAMETER_SPECS:
-        lines.append(f"| `{s.fmu_name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} | {_cell(s.description)} "
+        lines.append(f"| `{s.name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} | {_cell(s.description)} "
                      f"| {_cell(s.source)} |")
     lines += [
         "",

@@ -36,7 +36,7 @@ def split_start_values(start_values: Mapping[str, object]) -> tuple[plant_core.E
             ctrl_vals[var] = value
         else:
             raise KeyError(f"unknown instance {inst!r} in {key!r}; expected plant or controller")
-    known = {s.fmu_name for s in plant_core.PARAMETER_SPECS}
+    known = {s.name for s in plant_core.PARAMETER_SPECS}
     for var in plant_vals:
         if var not in known:
             raise KeyError(f"plant has no parameter {var!r}")

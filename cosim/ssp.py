@@ -75,7 +75,7 @@ def fig6_parameters() -> dict[str, float | bool]:
     from tdpa.fmu_src.tdpa_excalibur_core import PARAMETER_SPECS
     from tdpa.fmu_src.tdpa_passivity_core import PassivityParams
 
-    k_wall = next(s.default for s in PARAMETER_SPECS if s.fmu_name == "k_wall")
+    k_wall = next(s.default for s in PARAMETER_SPECS if s.name == "k_wall")
     return {"plant.k_wall": float(k_wall), "controller.pc_enabled": PassivityParams().pc_enabled,
             **get_scenario("fig6").start_values}
 

@@ -73,9 +73,9 @@ def spectral_radius(**kw) -> float:
 
 def _linear_kw(p: ExcaliburParams, sample_time_s: float) -> dict:
     return dict(mass_kg=p.total_mass_kg, damping_N_s_per_m=p.total_damping_N_s_per_m,
-                hand_stiffness_N_per_m=p.hand_stiffness_N_per_m,
-                wall_damping_N_s_per_m=p.wall_damping_N_s_per_m, sample_time_s=sample_time_s,
-                delay_samples=p.computation_delay_samples)
+                hand_stiffness_N_per_m=p.k_hand,
+                wall_damping_N_s_per_m=p.b_wall, sample_time_s=sample_time_s,
+                delay_samples=p.delay_samples)
 
 
 def stability_limit_N_per_m(p: ExcaliburParams | None = None, *, sample_time_s: float = 1e-3,
@@ -111,7 +111,7 @@ def damping_for_limit_N_s_per_m(limit_N_per_m: float, p: ExcaliburParams | None 
     lo, hi = 0.0, 1e4
     for _ in range(200):
         mid = 0.5 * (lo + hi)
-        k = stability_limit_N_per_m(replace(p, device_damping_N_s_per_m=mid), sample_time_s=sample_time_s)
+        k = stability_limit_N_per_m(replace(p, b_device=mid), sample_time_s=sample_time_s)
         if k < limit_N_per_m:
             lo = mid
         else:

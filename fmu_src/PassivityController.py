@@ -1,41 +1,28 @@
 """FMI 2.0 co-simulation adapter of the PO/PC with the Kim & Hannaford reset heuristic.
 
-A thin pythonfmu shell around ``tdpa_passivity_core`` (all the algorithm lives there): its
-variable table, its parameters and how it steps and saves its core. The FMI glue (variable
-registration, FMI 2.0 call-sequence checks, FMU state, failing a call safely, the exit-time
-release of pythonfmu's interpreter handle) is ``tdpa_fmi_glue``, whose docstring lists the
-pythonfmu 0.7.0 behaviour it relies on. Every ``fmi2DoStep`` is one controller sample taken with
-the inputs currently set and ``dT`` equal to the communication step size; no time is kept here.
+A table around ``tdpa_passivity_core`` (all the algorithm lives there): the variables, and how
+the core is initialised, stepped and restored. The FMI work (call sequence, time, refusals,
+FMU state, the pythonfmu 0.7.0 workarounds) is ``tdpa_fmi_glue``'s ``CheckedSlave``. Every
+``fmi2DoStep`` is one controller sample taken with the inputs currently set and ``dT`` equal to
+the communication step size; the glue logs one warning if that is not the default 1 ms.
 """
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
-from pathlib import Path
-
-from pythonfmu import DefaultExperiment
-
-
-def _load(file_name: str, role: str):
-    """Load ``file_name``, bundled next to this file, as ``_PassivityController_<role>``.
-
-    By path, so the FMU runs its own bundled copy rather than whatever the host can import; under
-    a name private to this FMU, so other FMUs may bundle modules of the same file name; put in
-    ``sys.modules`` before it runs because ``dataclasses`` looks the module up there.
-    """
-    spec = importlib.util.spec_from_file_location(f"_PassivityController_{role}", Path(__file__).with_name(file_name))
-    module = sys.modules[spec.name] = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 # pythonfmu 0.7.0 re-executes this file's source in this module's namespace at every
-# fmi2Instantiate (to find the Fmi2Slave class); by then __file__ may point into an extraction
-# folder the host has deleted (fmpy's simulate_fmu removes it after each run), and re-loading
-# from there fails and crashes the next instantiation. Keep what was loaded first.
-_glue = globals().get("_glue") or _load("tdpa_fmi_glue.py", "glue")
-_core = globals().get("_core") or _load("tdpa_passivity_core.py", "core")
-_DEFAULTS = _core.PassivityParams()
+# fmi2Instantiate; by then __file__ may point into an extraction folder the host has deleted
+# (fmpy's simulate_fmu removes it after each run): keep what the first import loaded.
+if "_glue" not in globals():
+    _spec = importlib.util.spec_from_file_location("_PassivityController_glue",
+                                                   os.path.join(os.path.dirname(__file__), "tdpa_fmi_glue.py"))
+    _glue = sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(_glue)
+    _core = _glue.load_bundled(__file__, "tdpa_passivity_core.py", "core")
+    # pythonfmu's builder and wrapper look for a subclass of a class named Fmi2Slave
+    Fmi2Slave = _glue.CheckedSlave
 
 # (name, type, causality, unit, description): the FMU's public interface, in registration order.
 # build.py reads the units from here; "1" means dimensionless.
@@ -66,63 +53,32 @@ VARIABLES = (
 )
 UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIABLES)
 
-# pythonfmu's wrapper finds the model class by the text "class X(Fmi2Slave):" in this file
-Fmi2Slave = _glue.CheckedSlave
-
 
 class PassivityController(Fmi2Slave):
 
     author = "tdpa-fmu"
-    description = "Time domain passivity observer/controller (series PC, impedance causality) with the Kim & Hannaford (2001) reset heuristic"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=0.001)
+    description = ("Time domain passivity observer/controller (series PC, impedance causality; Hannaford & Ryu "
+                   "2002) with the Kim & Hannaford (2001) reset heuristic")
+    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=0.001)
+    VARIABLES = VARIABLES
+    STEP_WARNING = ("differs", 0.001)
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.v = 0.0
-        self.f_ve = 0.0
-        self.f_hc = 0.0
-        self.f_reset_noise = 0.0
-        for name in PARAMETER_NAMES:
-            setattr(self, name, getattr(_DEFAULTS, name))
-        self._params = _DEFAULTS
-        self._state = _core.initial_state()
-        self._publish(_core.initial_outputs(self._state))
-        self._register_variables(VARIABLES)
+    def _default_parameters(self):
+        defaults = _core.PassivityParams()
+        return {name: getattr(defaults, name) for name in PARAMETER_NAMES}
 
-    def _publish(self, out):
-        for name in OUTPUT_NAMES:
-            setattr(self, name, getattr(out, name))
+    def _make_params(self, values):
+        return _core.PassivityParams(**values).validate()
 
-    def _params_from_variables(self):
-        return _core.PassivityParams(**{name: getattr(self, name) for name in PARAMETER_NAMES})
+    def _initial(self, params):
+        state = _core.initial_state()
+        return state, _core.initial_outputs(state)
 
-    def exit_initialization_mode(self):
-        try:
-            self._params = self._params_from_variables().validate()
-        except _core.PassivityParameterError as err:
-            # raising is the only way to fail this call (pythonfmu ignores the return value): fmi2Fatal
-            self._refuse(f"PassivityController refused its parameters: {err}", err)
-        self._state = _core.initial_state()
-        self._publish(_core.initial_outputs(self._state))
-        super().exit_initialization_mode()
+    def _core_step(self, params, state, inputs, step_size):
+        return _core.passivity_step(params, state, dt=step_size, **inputs)
 
-    def do_step(self, current_time, step_size):
-        if not self._may_step(current_time):
-            return False
-        try:
-            state, out = _core.passivity_step(
-                self._params, self._state, v=self.v, f_ve=self.f_ve, f_hc=self.f_hc, dt=step_size,
-                f_reset_noise=self.f_reset_noise)
-        except _core.PassivityInputError as err:
-            # fmi2Discard: the state is untouched and the host may retry with good inputs
-            return self._discard(f"PassivityController step at t = {current_time!r} s refused: {err}")
-        self._state = state
-        self._publish(out)
-        return True
+    def _state_from_dict(self, params, saved):
+        return _core.PassivityState.from_dict(saved)
 
-    def _save_core(self):
-        return self._state.to_dict()
 
-    def _restore_core(self, saved):
-        self._params = self._params_from_variables()
-        self._state = _core.PassivityState.from_dict(saved)
+PassivityController = _glue.keep_first_class(globals(), PassivityController)

@@ -22,7 +22,7 @@ from tdpa.fmu_src import tdpa_passivity_core as pc_core
 NAME = "ExcaliburWall"
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE_CSV = REPO / "models" / NAME / "reference.csv"
-SPECS = {s.fmu_name: s for s in core.PARAMETER_SPECS}
+SPECS = {s.name: s for s in core.PARAMETER_SPECS}
 H0 = 1e-3  # the default experiment step, used for the initial measured velocity
 
 # issue 3: inputs and outputs of the FMU (name: causality, type, unit)
@@ -113,7 +113,7 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
     io = {n: (v.causality, v.type, v.unit) for n, v in variables.items() if v.causality != "parameter"}
     assert io == EXPECTED_IO
     params = {n: v for n, v in variables.items() if v.causality == "parameter"}
-    assert list(params) == [s.fmu_name for s in core.PARAMETER_SPECS]
+    assert list(params) == [s.name for s in core.PARAMETER_SPECS]
     defined = {u.name for u in md.unitDefinitions}
     for name, v in variables.items():
         assert v.description, name
