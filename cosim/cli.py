@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -22,10 +23,30 @@ def _models_dir(args) -> Path:
     return Path(args.models)
 
 
+class UsageError(ValueError):
+    """A user error: the message names the argument and its value (printed in one line, exit 2)."""
+
+
+def _writable_dir(option: str, path: Path | str) -> Path:
+    """``path`` as a folder this process can write into (created if missing), or a
+    :class:`UsageError` naming ``option`` and the path."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as err:
+        raise UsageError(f"{option} {path}: cannot create or write this folder ({err.strerror or err})") from None
+    return path
+
+
 def _ensure_built(models_dir: Path, force: bool = False) -> None:
     from .build import build_fmus
 
-    built = build_fmus(models_dir, force=force)
+    try:
+        built = build_fmus(models_dir, force=force)
+    except OSError as err:
+        raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
@@ -35,7 +56,7 @@ def _ensure_built(models_dir: Path, force: bool = False) -> None:
 
 def cmd_build(args) -> int:
     print(f"building FMUs into {args.models}/")
-    _ensure_built(_models_dir(args), force=args.force)
+    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force)
     return 0
 
 
@@ -53,6 +74,7 @@ def cmd_paper(args) -> int:
     from .paper import run_paper
 
     t0 = time.perf_counter()
+    _writable_dir("--out", args.out)
     _ensure_built(_models_dir(args))
     out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args), progress=lambda m: print("  " + m))
     print()
@@ -64,13 +86,14 @@ def cmd_paper(args) -> int:
 def cmd_run(args) -> int:
     from .experiments import run_scenario
     from .plots import four_panel_figure
-    from .scenarios import get_scenario, parse_set
+    from .scenarios import check_start_values, get_scenario, parse_set
 
     sc = get_scenario(args.scenario)
     overrides = parse_set(args.set)
+    # the FMUs' own checks, before anything is built
+    check_start_values({**sc.start_values, **overrides}, option="--set", given=overrides)
+    out_dir = _writable_dir("--out", args.out)
     _ensure_built(_models_dir(args))
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / f"{sc.name}.csv"
     run = run_scenario(sc, models_dir=_models_dir(args), overrides=overrides, coupling=args.coupling,
                        stop_time=args.stop_time, output_file=csv_path)
@@ -100,7 +123,7 @@ starts over). Ctrl-C stops the sweep and keeps the finished rows.
 
 
 def cmd_sweep(args) -> int:
-    from .scenarios import get_scenario, parse_set
+    from .scenarios import check_start_values, get_scenario, parse_set
     from .sweep import (SweepDefinitionError, grid_points, heat_maps, parse_grid, parse_point,
                         read_points_csv, run_sweep)
 
@@ -123,6 +146,11 @@ def cmd_sweep(args) -> int:
         points = [{**p, **fixed} for p in points]
     if args.workers is not None and args.workers < 0:
         raise ValueError("--workers must be >= 0")
+    # every point as the FMUs will check it, before anything is built
+    for point in points:
+        values = {n: v for n, v in point.items() if n != "scenario"}
+        check_start_values({**sc.start_values, **values}, option="--set" if set(fixed) & set(values) else "point",
+                           given=values)
     _ensure_built(_models_dir(args))
     out = Path(args.out) if args.out else Path("results") / f"sweep-{sc.name}.csv"
     res = run_sweep(points, out=out, scenario=sc, models_dir=_models_dir(args), workers=args.workers,
@@ -157,22 +185,28 @@ def build_parser() -> argparse.ArgumentParser:
         prog="tdpa", description="Time domain passivity control (Kim & Hannaford 2001) as FMI co-simulation.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--models", default="models", help="folder of the built FMUs (default: models)")
+    # --models is also accepted after the subcommand (tdpa build --models DIR)
+    models = argparse.ArgumentParser(add_help=False)
+    models.add_argument("--models", default=argparse.SUPPRESS, help="folder of the built FMUs (default: models)")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("build", help="build both FMUs into the models folder",
+    def add(name, **kw):
+        return sub.add_parser(name, parents=[models], **kw)
+
+    p = add("build", help="build both FMUs into the models folder",
                        epilog="example: tdpa build --force", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--force", action="store_true", help="rebuild even if the FMUs are up to date")
     p.set_defaults(func=cmd_build)
 
-    p = sub.add_parser("list", help="list the named scenarios")
+    p = add("list", help="list the named scenarios")
     p.set_defaults(func=cmd_list)
 
-    p = sub.add_parser("paper", help="the main job: the paper's experiments, figures and comparison table",
+    p = add("paper", help="the main job: the paper's experiments, figures and comparison table",
                        epilog="example: tdpa paper --out results", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.set_defaults(func=cmd_paper)
 
-    p = sub.add_parser("run", help="run one scenario and print its metrics",
+    p = add("run", help="run one scenario and print its metrics",
                        epilog="examples:\n  tdpa run fig6 --plot\n  tdpa run fig5 --set controller.eps=0.1 --set plant.k_wall=70e3",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario name (see tdpa list)")
@@ -185,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", action="store_true", help="also write the four-panel figure")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("sweep", help="run a scenario over a grid or list of parameter values (Dask)",
+    p = add("sweep", help="run a scenario over a grid or list of parameter values (Dask)",
                        epilog=SWEEP_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario name (see tdpa list); points may also sweep 'scenario'")
     p.add_argument("--grid", action="append", default=[], metavar="INSTANCE.VAR=V1,V2,...",
@@ -222,8 +256,16 @@ def main(argv=None) -> int:
         return args.func(args)
     except (KeyError, ValueError, CoSimulationError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
-        print(f"tdpa {args.command}: error: {msg}", file=sys.stderr)
+        print(f"tdpa {args.command}: error: {msg.splitlines()[0] if msg else type(exc).__name__}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        # a path the checks above did not foresee: still one line naming it
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"tdpa {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"tdpa {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

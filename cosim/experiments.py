@@ -9,7 +9,7 @@ import numpy as np
 
 from .master import FmuSpec, System, connect, simulate_system
 from .metrics import RunMetrics, run_metrics
-from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario
+from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario, split_name
 
 __all__ = ["FMU_FILES", "closed_loop_system", "ScenarioRun", "run_scenario", "x_wall_of"]
 
@@ -22,10 +22,7 @@ def closed_loop_system(models_dir: Path | str, start_values: Mapping[str, object
     models_dir = Path(models_dir)
     per_instance: dict[str, dict] = {name: {} for name in FMU_FILES}
     for key, value in (start_values or {}).items():
-        inst, _, var = key.partition(".")
-        if inst not in per_instance or not var:
-            raise KeyError(f"start value {key!r}: expected one of "
-                           f"{', '.join(n + '.<variable>' for n in FMU_FILES)}")
+        inst, var = split_name(key)
         per_instance[inst][var] = value
     fmus = [FmuSpec(path=models_dir / FMU_FILES[name], instance_name=name, start_values=per_instance[name])
             for name in ORDER]

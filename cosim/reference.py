@@ -14,6 +14,7 @@ import numpy as np
 
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
+from tdpa.scenarios import check_start_values, split_name
 
 __all__ = ["REFERENCE_COLUMNS", "split_start_values", "run_reference"]
 
@@ -28,22 +29,9 @@ REFERENCE_COLUMNS = (
 def split_start_values(start_values: Mapping[str, object]) -> tuple[plant_core.ExcaliburParams, pc_core.PassivityParams]:
     """``{"plant.k_wall": .., "controller.eps": ..}`` -> validated core parameter objects."""
     plant_vals, ctrl_vals = {}, {}
-    for key, value in start_values.items():
-        inst, var = key.split(".", 1)
-        if inst == "plant":
-            plant_vals[var] = value
-        elif inst == "controller":
-            ctrl_vals[var] = value
-        else:
-            raise KeyError(f"unknown instance {inst!r} in {key!r}; expected plant or controller")
-    known = {s.name for s in plant_core.PARAMETER_SPECS}
-    for var in plant_vals:
-        if var not in known:
-            raise KeyError(f"plant has no parameter {var!r}")
-    ctrl_fields = set(pc_core.PassivityParams.__dataclass_fields__)
-    for var in ctrl_vals:
-        if var not in ctrl_fields:
-            raise KeyError(f"controller has no parameter {var!r}")
+    for key, value in check_start_values(start_values).items():
+        inst, var = split_name(key)
+        (plant_vals if inst == "plant" else ctrl_vals)[var] = value
     p = plant_core.ExcaliburParams.from_fmu_values(plant_vals).validate()
     c = pc_core.PassivityParams(**ctrl_vals).validate()
     return p, c

@@ -7,19 +7,27 @@ PC on, reset off), so each scenario states only what differs. Nothing here runs 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Mapping
 
 __all__ = [
     "Scenario",
+    "StartValueError",
     "CONNECTIONS",
+    "INSTANCES",
     "ORDER",
     "F_MAX_N",
     "SAMPLE_TIME_S",
     "SCENARIOS",
     "TABLE1_CELLS",
     "get_scenario",
+    "check_start_values",
+    "check_value",
+    "parameter_kinds",
+    "parse_assignment",
     "parse_set",
+    "parse_value",
+    "split_name",
     "scenario_names",
 ]
 
@@ -140,9 +148,36 @@ def get_scenario(name: str) -> Scenario:
         raise KeyError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}") from None
 
 
-def parse_value(text: str) -> float | int | bool:
-    """``true``/``false`` -> bool, an integer literal -> int, else float (``70e3`` works)."""
-    low = text.strip().lower()
+# --------------------------------------------------------------------------------------------
+# "instance.variable" names and their values: the one parser and validator (the command line's
+# --set, a sweep's --grid/--point/--list, the start values of a run all go through here)
+# --------------------------------------------------------------------------------------------
+
+# instance -> the core module whose parameter table and validate() the instance's FMU uses
+INSTANCES: tuple[str, ...] = ("controller", "plant")
+
+
+class StartValueError(ValueError):
+    """A start value's ``instance.variable`` name or its value is invalid; the message names both
+    and says why. Raised before anything is built or run."""
+
+
+def split_name(name: str) -> tuple[str, str]:
+    """``"plant.k_wall"`` -> ``("plant", "k_wall")``; a :class:`StartValueError` unless the name is
+    ``instance.variable`` with one of :data:`INSTANCES`."""
+    text = str(name).strip()
+    inst, sep, var = text.partition(".")
+    if not sep or not inst or not var or "." in var:
+        raise StartValueError(f"{text!r} is not instance.variable (e.g. controller.eps or plant.k_wall)")
+    if inst not in INSTANCES:
+        raise StartValueError(f"{text!r}: unknown instance {inst!r}; the instances are {', '.join(INSTANCES)}")
+    return inst, var
+
+
+def parse_value(text: str, name: str | None = None) -> float | int | bool:
+    """``true``/``false`` -> bool, an integer literal -> int, else float (``70e3`` works); the
+    error names ``name`` when given."""
+    low = str(text).strip().lower()
     if low in ("true", "false"):
         return low == "true"
     try:
@@ -152,18 +187,101 @@ def parse_value(text: str) -> float | int | bool:
     try:
         return float(low)
     except ValueError:
-        raise ValueError(f"value {text!r} is not a number or true/false") from None
+        where = f"{name}: " if name else ""
+        raise StartValueError(f"{where}value {text!r} is not a number or true/false") from None
 
 
-def parse_set(items) -> dict[str, float | int | bool]:
-    """Parse ``["controller.eps=0.1", "plant.k_wall=70e3"]`` into start values."""
+def parse_assignment(item: str, option: str = "--set") -> tuple[str, str]:
+    """``"plant.k_wall=70e3"`` -> ``("plant.k_wall", "70e3")`` (the value text unparsed, so a sweep
+    can read ``lin:``/``log:`` axes); errors name ``option`` and the item."""
+    if "=" not in str(item):
+        raise StartValueError(f"{option} {item}: expected instance.variable=value")
+    name, text = str(item).split("=", 1)
+    try:
+        split_name(name)
+    except StartValueError as err:
+        raise StartValueError(f"{option} {item}: {err}") from None
+    return name.strip(), text.strip()
+
+
+def parse_set(items, option: str = "--set") -> dict[str, float | int | bool]:
+    """Parse ``["controller.eps=0.1", "plant.k_wall=70e3"]`` into start values (names and value
+    syntax checked; :func:`check_start_values` checks them against the models)."""
     out = {}
     for item in items or ():
-        if "=" not in item:
-            raise ValueError(f"--set {item!r}: expected instance.variable=value")
-        key, value = item.split("=", 1)
-        key = key.strip()
-        if key.count(".") != 1 or not all(key.split(".")):
-            raise ValueError(f"--set {item!r}: the name must be instance.variable, e.g. plant.k_wall")
-        out[key] = parse_value(value)
+        name, text = parse_assignment(item, option)
+        if name in out:
+            raise StartValueError(f"{option} {item}: {name} is given twice")
+        try:
+            out[name] = parse_value(text)
+        except StartValueError as err:
+            raise StartValueError(f"{option} {item}: {err}") from None
     return out
+
+
+def _cores():
+    from .fmu_src import tdpa_excalibur_core as plant_core
+    from .fmu_src import tdpa_passivity_core as pc_core
+    return pc_core, plant_core
+
+
+def parameter_kinds(instance: str) -> dict[str, str]:
+    """``{parameter: "Real" | "Integer" | "Boolean"}`` of an instance's FMU (from its core)."""
+    pc_core, plant_core = _cores()
+    if instance == "plant":
+        return {s.name: s.kind for s in plant_core.PARAMETER_SPECS}
+    kinds = {"float": "Real", "int": "Integer", "bool": "Boolean"}
+    return {f.name: kinds[str(f.type)] for f in fields(pc_core.PassivityParams)}
+
+
+def check_value(name: str, value) -> float | int | bool:
+    """``value`` for the parameter ``name`` (``instance.variable``) converted to its FMI type, or a
+    :class:`StartValueError` naming the key and value (unknown variable, wrong type)."""
+    inst, var = split_name(name)
+    kinds = parameter_kinds(inst)
+    if var not in kinds:
+        raise StartValueError(f"{name}: the {inst} has no parameter {var!r}; its parameters are "
+                              f"{', '.join(kinds)}")
+    kind = kinds[var]
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind == "Boolean" and (isinstance(value, bool) or (number and value in (0, 1))):
+        return bool(value)
+    if kind == "Integer" and number and float(value).is_integer():
+        return int(value)
+    if kind == "Real" and number:
+        return float(value)
+    raise StartValueError(f"{name} = {value!r}: not a valid {kind} value")
+
+
+def check_start_values(values: Mapping[str, object], option: str | None = None,
+                       given: Mapping[str, object] | None = None) -> dict[str, float | int | bool]:
+    """Check ``{"instance.variable": value}`` parameter start values as the FMUs will, before
+    anything is built: the names, the types, and the cores' ``validate()`` (what the FMUs call
+    in ``fmi2ExitInitializationMode``) over the FMUs' defaults. Returns the values converted to
+    their FMI types; raises :class:`StartValueError` naming the first bad key and value, as
+    ``option key=value`` when the key is one of ``given`` (the values the user gave)."""
+    pc_core, plant_core = _cores()
+    given = values if given is None else given
+    prefix = lambda key: f"{option} " if option and key in given else ""  # noqa: E731
+    out = {}
+    for name, value in values.items():
+        try:
+            out[name] = check_value(name, value)
+        except StartValueError as err:
+            raise StartValueError(f"{prefix(name)}{err}") from None
+    per_instance = {inst: {} for inst in INSTANCES}
+    for name, value in out.items():
+        inst, var = split_name(name)
+        per_instance[inst][var] = value
+    checks = (("plant", plant_core.ExcaliburParams, plant_core.PlantParameterError),
+              ("controller", pc_core.PassivityParams, pc_core.PassivityParameterError))
+    for inst, params, error in checks:
+        try:
+            params(**per_instance[inst]).validate()
+        except error as err:
+            key = f"{inst}.{err.name}"
+            named = f"{key}={values[key]!r}" if key in values else key
+            raise StartValueError(f"{prefix(key)}{named}: {err}") from None
+    return out
+
+

@@ -8,7 +8,8 @@ import pytest
 
 from tdpa import cli
 from tdpa.master import read_csv
-from tdpa.scenarios import SCENARIOS, TABLE1_CELLS, get_scenario, parse_set, parse_value
+from tdpa.scenarios import (SCENARIOS, TABLE1_CELLS, StartValueError, check_start_values, get_scenario,
+                            parse_assignment, parse_set, parse_value, split_name)
 
 
 @pytest.fixture(scope="module")
@@ -25,8 +26,45 @@ def test_parse_set_types_and_errors():
         parse_set(["controller.eps"])
     with pytest.raises(ValueError, match="instance.variable"):
         parse_set(["eps=0.1"])
-    with pytest.raises(ValueError, match="'abc' is not a number"):
+    with pytest.raises(ValueError, match=r"^--set plant.k_wall=abc: value 'abc' is not a number"):
         parse_set(["plant.k_wall=abc"])
+    with pytest.raises(StartValueError, match="given twice"):
+        parse_set(["plant.k_wall=1", "plant.k_wall=2"])
+
+
+@pytest.mark.parametrize("name, message", [
+    ("eps", "is not instance.variable"), ("plant.", "is not instance.variable"),
+    ("plant.a.b", "is not instance.variable"), ("robot.eps", "unknown instance 'robot'"),
+])
+def test_split_name_refuses_what_is_not_instance_variable(name, message):
+    with pytest.raises(StartValueError, match=message):
+        split_name(name)
+    assert split_name(" plant.k_wall ") == ("plant", "k_wall")
+    assert parse_assignment("controller.eps=log:1:2:3", "--grid") == ("controller.eps", "log:1:2:3")
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"controller.eps": -1}, "controller.eps=-1: parameter eps = -1.0 is invalid: must be >= 0 N"),
+    ({"controller.eps": float("nan")}, "parameter eps = nan is invalid"),
+    ({"plant.k_wal": 1.0}, "the plant has no parameter 'k_wal'"),
+    ({"plant.delay_samples": 1001}, "parameter delay_samples = 1001 is invalid: must be <= 1000"),
+    ({"plant.delay_samples": 2.5}, "plant.delay_samples = 2.5: not a valid Integer value"),
+    ({"controller.pairing": True}, "controller.pairing = True: not a valid Integer value"),
+    ({"controller.pc_enabled": 0.5}, "not a valid Boolean value"),
+    ({"plant.obj_x_start": 0.5}, "parameter obj_x_end = -0.01 is invalid: must be >= obj_x_start = 0.5 m"),
+])
+def test_start_values_are_checked_by_the_cores_validate(values, message):
+    with pytest.raises(StartValueError) as ei:
+        check_start_values(values)
+    assert message in str(ei.value)
+
+
+def test_start_values_at_the_boundary_pass_and_are_converted():
+    ok = check_start_values({"controller.eps": 0, "plant.delay_samples": 1000.0, "plant.n_substeps": 1000,
+                             "controller.reset_enabled": 1, "plant.k_wall": 0})
+    assert ok == {"controller.eps": 0.0, "plant.delay_samples": 1000, "plant.n_substeps": 1000,
+                  "controller.reset_enabled": True, "plant.k_wall": 0.0}
+    assert type(ok["plant.delay_samples"]) is int and type(ok["controller.eps"]) is float
 
 
 def test_table1_cells_are_the_papers_five():
@@ -63,6 +101,39 @@ def test_run_refuses_unknown_variable_and_bad_value(models_dir, tmp_path, capsys
     rc = cli.main(["--models", str(models_dir), "run", "fig5", "--set", "controller.eps=-1", "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert rc == 2 and "eps = -1.0 is invalid" in err
+
+
+# issue 12: every user error is one line naming the argument and the value, exit status 2
+@pytest.mark.parametrize("argv, line", [
+    (["paper", "--out", "/proc/x"], "tdpa paper: error: --out /proc/x: cannot create or write this folder"),
+    (["run", "fig6", "--out", "/proc/x"], "tdpa run: error: --out /proc/x: cannot create or write this folder"),
+    (["build", "--models", "/proc/m"], "tdpa build: error: --models /proc/m: cannot create or write this folder"),
+    (["--models", "/proc/m", "build"], "tdpa build: error: --models /proc/m: cannot create or write this folder"),
+    (["run", "fig6", "--set", "plant.k_wall=abc"],
+     "tdpa run: error: --set plant.k_wall=abc: value 'abc' is not a number or true/false"),
+    (["run", "fig6", "--set", "controller.eps=-1"],
+     "tdpa run: error: --set controller.eps=-1: parameter eps = -1.0 is invalid: must be >= 0 N"),
+    (["run", "fig6", "--set", "plant.delay_samples=1000000000"],
+     "tdpa run: error: --set plant.delay_samples=1000000000: parameter delay_samples = 1000000000 is invalid: "
+     "must be <= 1000"),
+    (["sweep", "fig6", "--grid", "controller.eps=0.1,-1", "--workers", "0"],
+     "tdpa sweep: error: point controller.eps=-1: parameter eps = -1.0 is invalid: must be >= 0 N"),
+    (["sweep", "fig6", "--grid", "controller.eps=0.1", "--set", "plant.n_substeps=0", "--workers", "0"],
+     "tdpa sweep: error: --set plant.n_substeps=0: parameter n_substeps = 0 is invalid: must be >= 1"),
+])
+def test_user_errors_are_one_line_with_exit_status_2_and_nothing_is_built(argv, line, tmp_path, capsys,
+                                                                          monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    models = tmp_path / "models"
+    full = argv if "--models" in argv else ["--models", str(models)] + argv
+    if "--out" not in full and full[full.index(argv[0])] in ("run", "paper"):
+        full += ["--out", str(tmp_path / "out")]
+    assert cli.main(full) == 2
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [captured.err.strip()] and captured.err.startswith(line), captured.err
+    assert "Traceback" not in captured.err and "Fatal py exception" not in captured.err
+    # refused before anything was built
+    assert not models.exists() or not any(models.glob("*.fmu"))
 
 
 def test_help_has_examples(capsys):
