@@ -43,7 +43,7 @@ Other pythonfmu 0.7.0 behaviour this relies on (checked with fmpy 0.3.32):
   created anew at each instantiation therefore leaked (about 18 KB a cycle with its methods),
   and its methods' references to the dict were what kept (b) from freeing the dict.
   ``keep_first_class`` binds the name back to the class of the first import and restores the
-  dict's reference, so only pythonfmu's own small lists remain (see the readme's measurement).
+  dict's reference, so only pythonfmu's own small leak remains (about 2.5 KB a cycle, README).
 - pythonfmu frees its interpreter handle twice at process exit (heap corruption, sometimes an
   abort after the host's work is done); ``finalize_binary_at_exit`` releases it first.
 """

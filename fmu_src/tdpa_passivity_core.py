@@ -51,6 +51,7 @@ __all__ = [
     "RESET_AFTER_UPDATE",
     "RESET_BEFORE_UPDATE",
     "INPUT_LIMIT",
+    "MIN_DAMPING",
     "PassivityParameterError",
     "PassivityInputError",
     "PassivityParams",
@@ -74,6 +75,9 @@ RESET_BEFORE_UPDATE = 1  # reset E(n-1), then the PO update (reading I2)
 # |input| above this is refused: far beyond any device (N, m/s), and small enough that the product
 # of two inputs and dT cannot overflow, so a huge input cannot pin the PO at +-1e300 for good
 INPUT_LIMIT = 1.0e100
+# the smallest positive double (C: DBL_TRUE_MIN): the damping used when -E / (dT v^2) underflows
+# to 0 with E < 0, so that a debt too small for the damping to represent is still paid
+MIN_DAMPING = 5e-324
 
 _PAIRING_NAMES = {PAIRING_PAPER: "paper", PAIRING_HELD: "held"}
 _RESET_NAMES = {RESET_ZERO: "zero", RESET_CREDIT_ONLY: "credit_only"}
@@ -275,6 +279,8 @@ def passivity_step(
     if params.pc_enabled and E < 0.0 and v != 0.0 and abs(v) > params.v_min:
         den = dt * v * v  # underflows to 0 for |v| below ~1e-160: a is then beyond any cap
         a = -E / den if den > 0.0 else params.a_max
+        if a == 0.0:
+            a = MIN_DAMPING  # -E / den underflowed: the least damping still dissipates >= -E
         if a > params.a_max:
             a = params.a_max
 

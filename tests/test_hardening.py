@@ -485,3 +485,17 @@ def test_instantiate_and_free_no_longer_keep_a_class_per_cycle(probe, model):
 def test_every_probe_is_tested():
     source = inspect.getsource(sys.modules[__name__])
     assert all(f'probe("{name}")' in source for name in PROBES)
+
+
+if __name__ == "__main__":
+    # the measurement README quotes: python tests/test_hardening.py
+    import tempfile
+
+    from tdpa.build import build_fmus
+
+    with tempfile.TemporaryDirectory() as tmp:
+        built = build_fmus(tmp, force=True)
+        sys.path.insert(0, str(TESTS))
+        for model, r in probe_instantiate_free_cycles({m: str(built[m]) for m in (CONTROLLER, PLANT)}).items():
+            print(f"{model}: {r['rss_kB_per_cycle']:.1f} kB RSS and {r['objects_per_cycle']:.2f} Python objects "
+                  f"a cycle over 500 instantiate/free cycles; {r['classes']} model class alive")
