@@ -51,7 +51,7 @@ __all__ = [
     "RESET_AFTER_UPDATE",
     "RESET_BEFORE_UPDATE",
     "INPUT_LIMIT",
-    "MIN_DAMPING",
+    "DBL_MIN",
     "PassivityParameterError",
     "PassivityInputError",
     "PassivityParams",
@@ -75,9 +75,9 @@ RESET_BEFORE_UPDATE = 1  # reset E(n-1), then the PO update (reading I2)
 # |input| above this is refused: far beyond any device (N, m/s), and small enough that the product
 # of two inputs and dT cannot overflow, so a huge input cannot pin the PO at +-1e300 for good
 INPUT_LIMIT = 1.0e100
-# the smallest positive double (C: DBL_TRUE_MIN): the damping used when -E / (dT v^2) underflows
-# to 0 with E < 0, so that a debt too small for the damping to represent is still paid
-MIN_DAMPING = 5e-324
+# the smallest positive normal double (C: DBL_MIN). A denominator dT v^2 or a damping below it has
+# lost digits (or is 0), and the PC would not pay the PO's debt to its precision: see step 4
+DBL_MIN = 2.2250738585072014e-308
 
 _PAIRING_NAMES = {PAIRING_PAPER: "paper", PAIRING_HELD: "held"}
 _RESET_NAMES = {RESET_ZERO: "zero", RESET_CREDIT_ONLY: "credit_only"}
@@ -277,10 +277,12 @@ def passivity_step(
     # 4. PC damping
     a = 0.0
     if params.pc_enabled and E < 0.0 and v != 0.0 and abs(v) > params.v_min:
-        den = dt * v * v  # underflows to 0 for |v| below ~1e-160: a is then beyond any cap
-        a = -E / den if den > 0.0 else params.a_max
-        if a == 0.0:
-            a = MIN_DAMPING  # -E / den underflowed: the least damping still dissipates >= -E
+        den = dt * v * v
+        # below the normal range (|v| < ~1e-153 at 1 kHz) den has lost digits or is 0: a is then
+        # beyond any cap, and -E / den would not pay the debt to the PO's precision
+        a = -E / den if den >= DBL_MIN else params.a_max
+        if a < DBL_MIN:
+            a = DBL_MIN  # -E / den is subnormal or 0: it has lost digits; the least normal damping over-pays
         if a > params.a_max:
             a = params.a_max
 

@@ -312,3 +312,23 @@ def test_reference_case_reaches_contact_and_saturation():
     limit = SPECS["f_max"].default
     assert np.any(ref["in_contact"] == 1) and np.any(ref["in_contact"] == 0)
     assert np.any(np.abs(ref["f_applied"]) == limit)
+
+
+def test_descriptions_and_readmes_cite_published_sources(built_fmus):
+    """Issue 14: no citation of a document a user does not have."""
+    for name in ("ExcaliburWall", "PassivityController"):
+        md = read_model_description(str(built_fmus[name]))
+        texts = [md.description or ""] + [v.description or "" for v in md.modelVariables]
+        texts.append((REPO / "models" / name / "readme.md").read_text())
+        assert not [t for t in texts if "tdpa-background" in t or "background sec" in t], name
+    md = read_model_description(str(built_fmus["ExcaliburWall"]))
+    assert "Adams, Moreyra & Hannaford 1999" in md.description
+    sources = " ".join(s.source for s in core.PARAMETER_SPECS)
+    assert "Kim & Hannaford 2001" in sources and "Colgate & Schenkel 1997" in sources
+
+
+def test_parameter_descriptions_state_the_ranges(built_fmus):
+    md = read_model_description(str(built_fmus["ExcaliburWall"]))
+    described = {v.name: v.description for v in md.modelVariables if v.causality == "parameter"}
+    assert "[0 ... 1000]" in described["delay_samples"] and "[1 ... 1000]" in described["n_substeps"]
+    assert "[0 ... 2147483647]" in described["noise_seed"] and "[> 0]" in described["m_device"]

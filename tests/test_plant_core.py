@@ -286,7 +286,7 @@ def test_one_sample_of_delay_cuts_the_limit_to_about_a_third():
     k0 = stab.stability_limit_N_per_m(DEFAULT)
     k1 = stab.stability_limit_N_per_m(replace(DEFAULT, delay_samples=1))
     assert k1 < 0.5 * k0
-    # background sec. 4: b > K T (1/2 + d) -> K < 2 b / (3 T) for d = 1
+    # Colgate & Schenkel 1997 with d samples of delay: b > K T (1/2 + d) -> K < 2 b / (3 T) for d = 1
     b = DEFAULT.b_device + DEFAULT.b_hand
     assert k1 == pytest.approx(2 * b / (3 * H), rel=0.05)
 

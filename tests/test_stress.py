@@ -185,12 +185,27 @@ def test_fmu_equals_the_core_on_random_samples(implementation, built_fmus, open_
 def test_an_underflowing_damping_still_pays_the_debt():
     """Found by the stress run: with the held pairing a force of 1e-308 N held into v = 1e100 m/s
     leaves E = -1.5e-211 J, and -E / (dT v^2) = 1.5e-408 underflows to 0, so the PC did nothing
-    and the guarantee failed. The core now uses the least positive damping, which over-pays."""
+    and the guarantee failed; a damping of 1.6e-317 (subnormal) missed the debt by 1e-7 of it.
+    The core now uses at least the least normal damping, which over-pays."""
     params = core.PassivityParams(pairing=core.PAIRING_HELD, f_max=1e300).validate()
     state = replace(core.initial_state(), f_out_prev=-1.483382572338134e-308)
     _, out = core.passivity_step(params, state, v=1e100, f_ve=2.225073858507201e-308, f_hc=-7.41691286169067e-309,
                                  dt=1e-3)
     assert out.E_obs == -1.483382572338134e-211
-    assert out.alpha == core.MIN_DAMPING
+    assert out.alpha == core.DBL_MIN
     assert out.E_obs + out.f_pc * 1e100 * 1e-3 >= 0.0
     assert _guarantee_violation(params, True, out, 1e100, 1e-3) is None
+
+
+def test_a_subnormal_dt_v2_takes_the_damping_cap():
+    """Found by the full stress run: v = -4.8e-157 m/s gives dT v^2 = 2.3e-316, a subnormal with
+    a few digits left, and -E / (dT v^2) then missed the debt by 7e-9 of it. Below the normal
+    range the damping is the cap, as for dT v^2 = 0."""
+    params = core.PassivityParams(pairing=core.PAIRING_HELD, f_max=1e300).validate()
+    state = replace(core.initial_state(), f_out_prev=88.64646429662758)
+    v = -4.7650300504619686e-157
+    _, out = core.passivity_step(params, state, v=v, f_ve=-3.133437049498587e-150, f_hc=4.820589634663011e-96,
+                                 dt=1e-3)
+    assert out.E_obs < 0 and 0.0 < 1e-3 * v * v < core.DBL_MIN
+    assert out.alpha == params.a_max
+    assert out.E_obs + out.f_pc * v * 1e-3 >= 0.0
