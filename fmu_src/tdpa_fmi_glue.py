@@ -33,6 +33,11 @@ one line and fails the call the way that call can fail safely:
   the class cannot name), so ``_fmu_state_from_bytes`` never raises: a blob that is not a state
   of this model decodes to a refused state, and ``fmi2SetFMUstate`` of it is refused naming why.
 
+Time: the instance keeps its own time, the ``startTime`` of ``fmi2SetupExperiment``, then the
+``currentCommunicationPoint + communicationStepSize`` of each accepted step, saved and restored
+with the FMU state. ``fmi2DoStep`` at any other ``currentCommunicationPoint`` (relative tolerance
+``TIME_TOLERANCE``; the native C FMU uses the same rule) is discarded naming both times.
+
 Other pythonfmu 0.7.0 behaviour this relies on (checked with fmpy 0.3.32):
 - ``self.log`` messages reach the host only when it instantiated with ``loggingOn``.
 - ``fmi2Reset`` re-runs ``__init__``: the instance is as after ``fmi2Instantiate``, parameters
@@ -412,6 +417,9 @@ class CheckedSlave(Fmi2Slave):
         if time_mismatch(self._time, current_time):
             raise self._refusal(f"{where} refused: currentCommunicationPoint = {current_time!r} s is not the "
                                 f"instance's time {self._time!r} s (the end of its last accepted step)")
+        if not math.isfinite(current_time + step_size):
+            raise self._refusal(f"{where} refused: communicationStepSize = {step_size!r} s would end the step "
+                                f"at t = {current_time + step_size!r} s")
         try:
             state, outputs = self._core_step(self._params, self._state,
                                              {name: getattr(self, name) for name in self._input_names}, step_size)
