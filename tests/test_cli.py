@@ -141,3 +141,8 @@ def test_help_has_examples(capsys):
         cli.main(["--help"])
     out = capsys.readouterr().out
     assert "tdpa paper" in out and "tdpa run fig6 --plot" in out
+
+
+def test_every_scenario_passes_the_start_value_check():
+    for name, sc in SCENARIOS.items():
+        assert set(check_start_values(sc.start_values)) == set(sc.start_values), name

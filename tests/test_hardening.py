@@ -187,7 +187,7 @@ def probe_exception_while_storing_a_result(paths):
             def __getattr__(self, name):
                 raise RuntimeError(f"output {name} unreadable")
 
-        def half(*args, **kwargs):
+        def half(*args, real=real, **kwargs):
             state, _ = real(*args, **kwargs)
             return state, Unreadable()
 

@@ -156,7 +156,7 @@ def test_fmu_equals_the_core_on_random_samples(implementation, built_fmus, open_
     state = params_seen = None
     t = 0.0
     counts = {"accepted": 0, "refused": 0}
-    for params, guard, v, f_ve, f_hc, noise, dt in samples(seed=34, n=FMU_SAMPLES):
+    for params, _guard, v, f_ve, f_hc, noise, dt in samples(seed=34, n=FMU_SAMPLES):
         if params is not params_seen:
             if params_seen is not None:
                 inst.fmu.reset()
