@@ -49,6 +49,8 @@ Other pythonfmu 0.7.0 behaviour this relies on (checked with fmpy 0.3.32):
   and its methods' references to the dict were what kept (b) from freeing the dict.
   ``keep_first_class`` binds the name back to the class of the first import and restores the
   dict's reference, so only pythonfmu's own small leak remains (about 2.5 KB a cycle, README).
+- pythonfmu adds the resources folder to ``sys.path`` at every ``fmi2Instantiate``;
+  ``_drop_repeated_path`` keeps one entry.
 - pythonfmu frees its interpreter handle twice at process exit (heap corruption, sometimes an
   abort after the host's work is done); ``finalize_binary_at_exit`` releases it first.
 """
@@ -248,6 +250,7 @@ class CheckedSlave(Fmi2Slave):
         self._publish(outputs)
         self._register_variables(self.VARIABLES)
         finalize_binary_at_exit(self.resources, self._name)
+        _drop_repeated_path(self.resources)
 
     # ------------------------------------------------------------------ adapter hooks
 
@@ -536,6 +539,24 @@ class CheckedSlave(Fmi2Slave):
                                f"({type(err).__name__}: {err})"}
         return decoded if isinstance(decoded, dict) else {"refused": f"the serialised state is not one of "
                                                                      f"{cls.__name__} (not a JSON object)"}
+
+
+def _drop_repeated_path(resources) -> None:
+    """pythonfmu 0.7.0 puts the resources folder at the front of ``sys.path`` at every
+    ``fmi2Instantiate`` and never takes it out: keep its first entry only, so that ``sys.path``
+    (which every import searches) does not grow by one folder per instantiation."""
+    if not resources:
+        return
+    keep = []
+    seen = False
+    for entry in sys.path:
+        if entry == resources:
+            if seen:
+                continue
+            seen = True
+        keep.append(entry)
+    if len(keep) != len(sys.path):
+        sys.path[:] = keep
 
 
 def _is_finite_number(value) -> bool:

@@ -328,7 +328,7 @@ def probe_instantiate_free_cycles(paths):
             _open(path).free()
         module = sys.modules[model]
         gc.collect()
-        objects0, dict_refs0 = len(gc.get_objects()), sys.getrefcount(module.__dict__)
+        objects0, dict_refs0, path0 = len(gc.get_objects()), sys.getrefcount(module.__dict__), len(sys.path)
         rss0 = int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
         n = 500
         for _ in range(n):
@@ -337,7 +337,7 @@ def probe_instantiate_free_cycles(paths):
         rss1 = int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
         classes = [o for o in gc.get_objects() if isinstance(o, type) and o.__name__ == model]
         out[model] = dict(objects_per_cycle=(len(gc.get_objects()) - objects0) / n, classes=len(classes),
-                          dict_refs=sys.getrefcount(module.__dict__) - dict_refs0,
+                          dict_refs=sys.getrefcount(module.__dict__) - dict_refs0, path=len(sys.path) - path0,
                           rss_kB_per_cycle=(rss1 - rss0) / n / 1024, runs=_plain(path, model) == _plain(path, model))
     return out
 
@@ -477,6 +477,7 @@ def test_instantiate_and_free_no_longer_keep_a_class_per_cycle(probe, model):
     r = probe("instantiate_free_cycles")[model]
     assert r["classes"] == 1  # was one new model class (and its methods) per fmi2Instantiate
     assert r["dict_refs"] == 0  # pythonfmu's release of the module dict is given back
+    assert r["path"] == 0  # pythonfmu's sys.path entry per instantiation is dropped
     # what remains is pythonfmu's own MRO list per instantiation (see the glue's docstring)
     assert r["objects_per_cycle"] <= 1.5
     assert r["runs"] is True
