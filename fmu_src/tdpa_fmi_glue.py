@@ -239,6 +239,14 @@ class CheckedSlave(Fmi2Slave):
         self._fmi_state = "instantiated"
         self._time = 0.0
         self._step_warned = False
+        try:
+            self._set_up()
+        except BaseException as err:  # noqa: BLE001 - an exception here would corrupt pythonfmu's fmi2Reset
+            self._fatal = "fmi2Instantiate"
+            self.log(f"{self._name}: fmi2Instantiate failed: {type(err).__name__}: {err}; the instance refuses "
+                     f"every further call", Fmi2Status.fatal)
+
+    def _set_up(self):
         _, self._input_names, self._parameter_names, self._output_names = interface_tables(self.VARIABLES)
         for name, kind, causality, _, _ in self.VARIABLES:
             if causality == "input":

@@ -213,6 +213,34 @@ def probe_exception_while_storing_a_result(paths):
     return out
 
 
+def probe_exception_while_instantiating(paths):
+    """An exception inside fmi2Instantiate (here from the core's initial state): the instance
+    exists, reports fatal once and refuses every call; fmi2Reset (once the cause is gone) and
+    fmi2FreeInstance are safe."""
+    out = {}
+    for model, path in paths.items():
+        plain = _plain(path, model)
+        core = sys.modules[f"_{model}_core"]
+        real = core.initial_state
+
+        def broken(*args, **kwargs):
+            raise MemoryError("no memory for the initial state")
+
+        core.initial_state = broken
+        inst = _open(path)
+        core.initial_state = real
+        statuses = [inst.call(inst.fmu.setupExperiment, startTime=0.0), inst.call(inst.fmu.getReal, [0])]
+        fatal = [text for status, _, text in inst.messages if status == fmi2Fatal
+                 and not text.startswith("Fatal py exception encountered")]
+        refusals = _last_error(inst)
+        inst.fmu.reset()
+        assert inst.initialize() == fmi2OK
+        rows = _run(inst, model)
+        inst.free()
+        out[model] = dict(statuses=statuses, fatal=fatal, refusals=refusals, after_reset=rows == plain)
+    return out
+
+
 def probe_huge_controller_inputs(paths):
     path = paths[CONTROLLER]
     out = {}
@@ -413,6 +441,17 @@ def test_an_exception_while_storing_is_fatal_once_then_everything_is_refused(pro
     assert r["later"] == [fmi2Discard, fmi2Fatal, fmi2Fatal, fmi2Fatal, fmi2Fatal]
     assert len(r["refusals"]) == 5
     assert all("the instance is unusable after the fatal error in fmi2DoStep" in e for e in r["refusals"])
+    assert r["after_reset"] is True
+
+
+@pytest.mark.parametrize("model", [CONTROLLER, PLANT])
+def test_an_exception_while_instantiating_is_fatal_once_and_reset_is_safe(probe, model):
+    r = probe("exception_while_instantiating")[model]
+    assert r["statuses"] == [fmi2Fatal, fmi2Fatal]
+    assert r["fatal"][0] == (f"{model}: fmi2Instantiate failed: MemoryError: no memory for the initial state; "
+                             "the instance refuses every further call")
+    assert all("unusable after the fatal error in fmi2Instantiate" in e for e in r["refusals"][1:])
+    assert r["refusals"][0] == r["fatal"][0] and len(r["refusals"]) == 3  # the fatal line, two refusals
     assert r["after_reset"] is True
 
 
