@@ -33,7 +33,7 @@ from xml.etree import ElementTree as ET
 
 from .experiments import FMU_FILES
 from .files import atomic_output
-from .scenarios import CONNECTIONS, ORDER, get_scenario
+from .scenarios import CONNECTIONS, ORDER, get_scenario, split_name
 
 __all__ = [
     "SSP_NAME",
@@ -101,10 +101,7 @@ def _read_md(path: Path):
 def _split(parameters: Mapping[str, object]) -> dict[str, dict[str, object]]:
     per_instance: dict[str, dict[str, object]] = {name: {} for name in ORDER}
     for key, value in parameters.items():
-        inst, _, var = key.partition(".")
-        if inst not in per_instance or not var:
-            raise KeyError(f"parameter {key!r}: expected one of "
-                           f"{', '.join(n + '.<variable>' for n in ORDER)}")
+        inst, var = split_name(key)
         per_instance[inst][var] = value
     return per_instance
 
