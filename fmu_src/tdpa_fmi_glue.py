@@ -207,8 +207,10 @@ def _guarded(fmi_function: str, *, step: bool = False):
                     self.log(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; the instance "
                              f"may be half-written and refuses every further call", Fmi2Status.fatal)
                 elif not isinstance(err, _Refused):
-                    self.log(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; nothing was "
-                             f"changed", Fmi2Status.error)
+                    # a step stores nothing before its core returned; a setter may have set some values
+                    what = "nothing was changed" if step else "the instance stays usable"
+                    self.log(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; {what}",
+                             Fmi2Status.error)
                 if step and not fatal:
                     return False
                 raise_to_host(self, err if isinstance(err, Exception) else _Refused(repr(err)))
