@@ -7,6 +7,7 @@ PC on, reset off), so each scenario states only what differs. Nothing here runs 
 """
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field, fields, replace
 from typing import Mapping
 
@@ -240,8 +241,9 @@ def check_value(name: str, value) -> float | int | bool:
     inst, var = split_name(name)
     kinds = parameter_kinds(inst)
     if var not in kinds:
-        raise StartValueError(f"{name}: the {inst} has no parameter {var!r}; its parameters are "
-                              f"{', '.join(kinds)}")
+        close = difflib.get_close_matches(var, kinds, n=1)
+        hint = f"did you mean {close[0]!r}?" if close else f"its parameters are {', '.join(kinds)}"
+        raise StartValueError(f"{name.strip()!r}: the {inst} has no parameter {var!r}; {hint}")
     kind = kinds[var]
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if kind == "Boolean" and (isinstance(value, bool) or (number and value in (0, 1))):

@@ -26,7 +26,8 @@ One sample ``n`` of the series PC with impedance causality (Hannaford & Ryu 2002
    noise source is connected; Table 1 reading I3). With ``reset_order = 1`` the reset clears
    ``E(n-1)`` *before* step 2 instead (Table 1 reading I2), so this sample's energy is kept.
 4. ``a(n) = -E(n) / (dT v(n)^2)`` if the PC is enabled, ``E(n) < 0`` and ``|v(n)| > v_min``; else 0;
-   capped at ``a_max``.
+   capped at ``a_max``. In floating point: ``dT v^2`` below ``DBL_MIN`` gives ``a = a_max``, and
+   ``a`` is at least ``DBL_MIN``, so that a subnormal never loses the digits that pay the debt.
 5. ``f_out(n) = clip(f2(n) + a(n) v(n), -f_max, f_max)``. The PC force actually delivered is
    ``f_pc = f_out - clip(f2)``; the dissipation that clipping ate stays owed because the next PO
    update credits only ``f_pc v dT``.
