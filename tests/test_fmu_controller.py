@@ -458,9 +458,10 @@ def test_the_glue_is_bundled_into_both_fmus_and_part_of_their_hash(built_fmus, t
 
 @pytest.mark.parametrize("name", build.FMU_NAMES)
 def test_pythonfmu_finds_the_adapter_class(name):
-    """pythonfmu's C++ wrapper takes the first match of this regex in the script's source as the
-    model class; its builder takes the non-abstract Fmi2Slave subclass with the longest MRO, so
-    the glue's CheckedSlave (bound to the name Fmi2Slave, abstract) must not compete."""
+    """Older pythonfmu wrappers take the first match of this regex in the script's source as the
+    model class, 0.7.0's the class deepest below Fmi2Slave in the re-executed source, and its
+    builder the non-abstract Fmi2Slave subclass with the longest MRO: the glue's CheckedSlave
+    (bound to the name Fmi2Slave, abstract) must compete in none of them."""
     source = (SRC / f"{name}.py").read_text()
     assert re.findall(r"^class (\w+)\(\s*Fmi2Slave\s*\)\s*:", source, re.MULTILINE) == [name]
     adapter = build._load_adapter(name)
