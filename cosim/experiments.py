@@ -9,7 +9,7 @@ import numpy as np
 
 from .master import FmuSpec, System, connect, simulate_system
 from .metrics import RunMetrics, run_metrics
-from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario
+from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario, split_name
 
 __all__ = ["FMU_FILES", "CONTROLLER_FILES", "fmu_files", "loop_fmu_files", "loop_system", "closed_loop_system", "ScenarioRun", "run_scenario",
            "x_wall_of"]
@@ -48,10 +48,7 @@ def loop_system(fmu_files: Mapping[str, Path | str],
     """
     per_instance: dict[str, dict] = {name: {} for name in ORDER}
     for key, value in (start_values or {}).items():
-        inst, _, var = key.partition(".")
-        if inst not in per_instance or not var:
-            raise KeyError(f"start value {key!r}: expected one of "
-                           f"{', '.join(n + '.<variable>' for n in ORDER)}")
+        inst, var = split_name(key)
         per_instance[inst][var] = value
     fmus = [FmuSpec(path=fmu_files[name], instance_name=name, start_values=per_instance[name])
             for name in ORDER]

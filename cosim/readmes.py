@@ -43,10 +43,7 @@ def controller_readme_text() -> str:
     defaults = pc_core.PassivityParams()
     rows = []
     for name, kind, causality, unit, description in adapter.VARIABLES:
-        if causality == "parameter":
-            start = _fmt(getattr(defaults, name))
-        else:
-            start = "0" if causality == "input" else ""
+        start = _fmt(getattr(defaults, name)) if causality == "parameter" else ("0" if causality == "input" else "")
         rows.append((name, kind, causality, unit, description, start))
     case = controller_reference_case()
     text = [
@@ -83,12 +80,18 @@ def controller_readme_text() -> str:
         "",
         "## Behaviour",
         "",
-        "- A NaN or infinite input: the step returns `fmi2Discard`, logs an error naming the input and",
-        "  its value (with logging on) and leaves the state unchanged.",
+        "- A NaN or infinite input, an input beyond 1e100 in magnitude, or a sample whose state or",
+        "  outputs would not be finite: the step returns `fmi2Discard`, logs an error naming the",
+        "  variable and its value (with logging on) and leaves the state unchanged.",
+        "- `currentCommunicationPoint` must be the instance's time (the start time, then the end of the",
+        "  last accepted step) to a relative 1e-9; otherwise `fmi2Discard` naming both times.",
+        "- One warning is logged when the step size differs from 1 ms: `tau` and the PO's `dT` follow it.",
         "- Invalid parameters (`eps < 0`, `tau < 0`, `f_max <= 0`, `v_min < 0`, `a_max < 0`, unknown",
-        "  `pairing` or `reset_mode`): `fmi2ExitInitializationMode` logs the parameter and value and",
-        "  fails (`fmi2Fatal`: pythonfmu 0.7.0 maps every Python exception to fatal).",
-        "- FMU state get/set/serialise covers all variables and the whole PO/PC state.",
+        "  `pairing`, `reset_mode`, `reset_signal` or `reset_order`): `fmi2ExitInitializationMode` logs",
+        "  the parameter and value and fails (`fmi2Fatal`: pythonfmu 0.7.0 maps every Python exception",
+        "  to fatal); the instance stays in initialisation mode.",
+        "- FMU state get/set/serialise covers all variables, the time and the whole PO/PC state; a state",
+        "  of another model or version, or with any bad field, is refused whole, nothing overwritten.",
         "- `fmi2Reset` returns to the state after instantiation (parameters at their start values);",
         "  the host reapplies its parameters before `fmi2ExitInitializationMode`.",
         "",
@@ -137,8 +140,7 @@ def plant_readme_text() -> str:
     ]
     for name, kind, causality, unit, description in adapter.VARIABLES:
         if causality != "parameter":
-            lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} "
-                         f"| {_cell(description)} |")
+            lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {_cell(description)} |")
     lines += [
         "",
         "Outputs after initialisation are those of the initial state, with the previous encoder sample",
@@ -150,24 +152,33 @@ def plant_readme_text() -> str:
         "|---|---|---|---|---|",
     ]
     for s in plant_core.PARAMETER_SPECS:
-        lines.append(f"| `{s.fmu_name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} "
-                     f"| {_cell(s.description)} "
+        lines.append(f"| `{s.name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} | {_cell(s.description)} "
                      f"| {_cell(s.source)} |")
     lines += [
         "",
         "## Behaviour",
         "",
-        "- A NaN or infinite `f_cmd`: the step returns `fmi2Discard`, logs an error naming `f_cmd` and",
-        "  its value (with logging on) and leaves the state unchanged.",
-        "- Invalid parameters: `fmi2ExitInitializationMode` logs the parameter, its value and the",
-        "  requirement, and fails (`fmi2Fatal`).",
-        "- FMU state get/set/serialise covers all variables and the whole plant state; `fmi2Reset`",
-        "  returns to the state after instantiation (the host reapplies its parameters).",
+        "- A NaN or infinite `f_cmd`, a step longer than the RK4 sub-steps can integrate",
+        "  (`max_step_size`: their step times the fastest eigenvalue of the plant, friction at its",
+        "  steepest, within 2.5; 43 ms with the defaults) or one whose state or outputs would not be",
+        "  finite: the step returns `fmi2Discard`, logs an error naming the variable and its value",
+        "  (with logging on) and leaves the state unchanged.",
+        "- `currentCommunicationPoint` must be the instance's time (the start time, then the end of the",
+        "  last accepted step) to a relative 1e-9; otherwise `fmi2Discard` naming both times.",
+        "- One warning is logged for a step above 10 ms, where the sampled wall no longer stands for",
+        "  the 1 kHz device.",
+        "- Invalid parameters (the ranges are in the table; the integers are bounded so that memory and",
+        "  time per step stay bounded): `fmi2ExitInitializationMode` logs the parameter, its value and",
+        "  the requirement, and fails (`fmi2Fatal`); the instance stays in initialisation mode. Reals",
+        "  have lower bounds only: an extreme finite value is caught by the step's finiteness check.",
+        "- FMU state get/set/serialise covers all variables, the time and the whole plant state",
+        "  (the delay line is a ring buffer, saved in order); a state of another model or version, or",
+        "  with any bad field, is refused whole. `fmi2Reset` returns to the state after instantiation",
+        "  (the host reapplies its parameters).",
         "",
         "## Reference result",
         "",
-        f"`reference.csv`: the core alone with default parameters, {len(case['f_cmd'])} steps of "
-        f"{case['h']:g} s,",
+        f"`reference.csv`: the core alone with default parameters, {len(case['f_cmd'])} steps of {case['h']:g} s,",
         "`f_cmd` from `tdpa.build.plant_reference_case()` (a sine, a burst beyond the actuator",
         "limit, a negative hold, then zero).",
         "",

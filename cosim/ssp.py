@@ -33,7 +33,7 @@ from xml.etree import ElementTree as ET
 
 from .experiments import FMU_FILES
 from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash, xml_literal
-from .scenarios import CONNECTIONS, ORDER, STOP_TIME_S, get_scenario
+from .scenarios import CONNECTIONS, ORDER, STOP_TIME_S, get_scenario, split_name
 
 __all__ = [
     "SSP_NAME",
@@ -76,7 +76,7 @@ def fig6_parameters() -> dict[str, float | bool]:
     from tdpa.fmu_src.tdpa_excalibur_core import PARAMETER_SPECS
     from tdpa.fmu_src.tdpa_passivity_core import PassivityParams
 
-    k_wall = next(s.default for s in PARAMETER_SPECS if s.fmu_name == "k_wall")
+    k_wall = next(s.default for s in PARAMETER_SPECS if s.name == "k_wall")
     return {"plant.k_wall": float(k_wall), "controller.pc_enabled": PassivityParams().pc_enabled,
             **get_scenario("fig6").start_values}
 
@@ -94,10 +94,7 @@ def _read_md(path: Path):
 def _split(parameters: Mapping[str, object]) -> dict[str, dict[str, object]]:
     per_instance: dict[str, dict[str, object]] = {name: {} for name in ORDER}
     for key, value in parameters.items():
-        inst, _, var = key.partition(".")
-        if inst not in per_instance or not var:
-            raise KeyError(f"parameter {key!r}: expected one of "
-                           f"{', '.join(n + '.<variable>' for n in ORDER)}")
+        inst, var = split_name(key)
         per_instance[inst][var] = value
     return per_instance
 

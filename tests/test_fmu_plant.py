@@ -22,7 +22,7 @@ from tdpa.fmu_src import tdpa_passivity_core as pc_core
 NAME = "ExcaliburWall"
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE_CSV = REPO / "models" / NAME / "reference.csv"
-SPECS = {s.fmu_name: s for s in core.PARAMETER_SPECS}
+SPECS = {s.name: s for s in core.PARAMETER_SPECS}
 H0 = 1e-3  # the default experiment step, used for the initial measured velocity
 
 # issue 3: inputs and outputs of the FMU (name: causality, type, unit)
@@ -113,7 +113,7 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
     io = {n: (v.causality, v.type, v.unit) for n, v in variables.items() if v.causality != "parameter"}
     assert io == EXPECTED_IO
     params = {n: v for n, v in variables.items() if v.causality == "parameter"}
-    assert list(params) == [s.fmu_name for s in core.PARAMETER_SPECS]
+    assert list(params) == [s.name for s in core.PARAMETER_SPECS]
     defined = {u.name for u in md.unitDefinitions}
     for name, v in variables.items():
         assert v.description, name
@@ -313,3 +313,23 @@ def test_reference_case_reaches_contact_and_saturation():
     limit = SPECS["f_max"].default
     assert np.any(ref["in_contact"] == 1) and np.any(ref["in_contact"] == 0)
     assert np.any(np.abs(ref["f_applied"]) == limit)
+
+
+def test_descriptions_and_readmes_cite_published_sources(built_fmus):
+    """Issue 14: no citation of a document a user does not have."""
+    for name in ("ExcaliburWall", "PassivityController"):
+        md = read_model_description(str(built_fmus[name]))
+        texts = [md.description or ""] + [v.description or "" for v in md.modelVariables]
+        texts.append((REPO / "models" / name / "readme.md").read_text())
+        assert not [t for t in texts if "tdpa-background" in t or "background sec" in t], name
+    md = read_model_description(str(built_fmus["ExcaliburWall"]))
+    assert "Adams, Moreyra & Hannaford 1999" in md.description
+    sources = " ".join(s.source for s in core.PARAMETER_SPECS)
+    assert "Kim & Hannaford 2001" in sources and "Colgate & Schenkel 1997" in sources
+
+
+def test_parameter_descriptions_state_the_ranges(built_fmus):
+    md = read_model_description(str(built_fmus["ExcaliburWall"]))
+    described = {v.name: v.description for v in md.modelVariables if v.causality == "parameter"}
+    assert "[0 ... 1000]" in described["delay_samples"] and "[1 ... 1000]" in described["n_substeps"]
+    assert "[0 ... 2147483647]" in described["noise_seed"] and "[> 0]" in described["m_device"]
