@@ -36,6 +36,8 @@ CHUNK = 500  # samples per random parameter set
 # name -> how to find that controller FMU among the session's built FMUs (one line per FMU)
 CONTROLLER_FMUS = {
     "pythonfmu": lambda built: built["PassivityController"],
+    # tdpa build writes it next to the pythonfmu one when a C compiler is there
+    "native": lambda built: built["PassivityController"].with_name("PassivityControllerNative.fmu"),
 }
 
 OUTPUTS = [f.name for f in fields(core.PassivityOutputs)]
@@ -149,6 +151,8 @@ def test_the_guarantee_check_fails_on_a_broken_pc():
 @pytest.mark.parametrize("implementation", list(CONTROLLER_FMUS))
 def test_fmu_equals_the_core_on_random_samples(implementation, built_fmus, open_fmu):
     path = CONTROLLER_FMUS[implementation](built_fmus)
+    if not path.exists():
+        pytest.skip(f"{path.name} was not built (no C compiler?)")
     inst = open_fmu(path, logging_on=False)
     vrs = [inst.vr(name) for name in INPUTS]
     real_out = [inst.vr(name) for name in OUTPUTS if inst.variables[name].type == "Real"]

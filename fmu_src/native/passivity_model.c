@@ -149,8 +149,11 @@ int passivity_step(const PassivityParams *p, const PassivityState *state, double
     /* 4. PC damping */
     a = 0.0;
     if (p->pc_enabled && E < 0.0 && v != 0.0 && fabs(v) > p->v_min) {
-        den = dt * v * v; /* underflows to 0 for |v| below ~1e-160: a is then beyond any cap */
-        a = den > 0.0 ? -E / den : p->a_max;
+        den = dt * v * v;
+        /* below the normal range (|v| < ~1e-153 at 1 kHz) den has lost digits or is 0: a is then
+           beyond any cap, and -E / den would not pay the debt to the PO's precision */
+        a = den >= DBL_MIN ? -E / den : p->a_max;
+        if (a < DBL_MIN) a = DBL_MIN; /* -E / den is subnormal or 0: the least normal damping over-pays */
         if (a > p->a_max) a = p->a_max;
     }
 
