@@ -10,6 +10,7 @@ EPILOG = """examples:
   tdpa build                          build models/PassivityController.fmu and models/ExcaliburWall.fmu
   tdpa paper                          the main job: all experiments, figures and the comparison table in results/
   tdpa paper --out /tmp/paper         the same into another folder
+  tdpa paper --quick                  a smoke run: every table, small parameter maps
   tdpa list                           the named scenarios
   tdpa run fig6 --plot                one scenario, its metrics, CSV and four-panel figure
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
@@ -54,7 +55,8 @@ def cmd_paper(args) -> int:
 
     t0 = time.perf_counter()
     _ensure_built(_models_dir(args))
-    out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args), progress=lambda m: print("  " + m))
+    out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args), progress=lambda m: print("  " + m),
+                    quick=args.quick)
     print()
     print(out["markdown"])
     print(f"wrote {len(out['paths'])} files into {args.out}/ in {time.perf_counter() - t0:.1f} s")
@@ -170,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("paper", help="the main job: the paper's experiments, figures and comparison table",
                        epilog="example: tdpa paper --out results", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run: the same runs and tables, the parameter maps on 3 x 3 and 2 x 1 grids")
     p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("run", help="run one scenario and print its metrics",

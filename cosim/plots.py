@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["four_panel_figure", "heat_map"]
+__all__ = ["four_panel_figure", "overlay_figure", "heat_map"]
 
 
 def _pyplot():
@@ -28,7 +28,9 @@ def four_panel_figure(result, path_stem: Path | str, *, title: str, x_wall_m: fl
     """
     plt = _pyplot()
     t = np.asarray(result["time"])
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(7.5, 8.5), constrained_layout=True)
+    # fixed margins: constrained_layout measured every text box and was half the job's plotting time
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(7.5, 8.5))
+    fig.subplots_adjust(left=0.12, right=0.98, top=0.93, bottom=0.06, hspace=0.25)
     ax = axes[0]
     ax.plot(t, (np.asarray(result["plant.x"]) - x_wall_m) * 1e3, lw=0.8, color="C0")
     ax.axhline(0.0, color="k", lw=0.6, ls=":")
@@ -62,6 +64,50 @@ def four_panel_figure(result, path_stem: Path | str, *, title: str, x_wall_m: fl
     return written
 
 
+def overlay_figure(results: Mapping[str, object], onsets_s: Mapping[str, float | None], path: Path | str, *,
+                   title: str, x_wall_m: float = 0.0, t_max_s: float | None = 1.5) -> Path:
+    """Runs overlaid on shared axes: (a) position, (b) PO energy, (c) PC force, each run's PC
+    onset (``onsets_s``, same keys as ``results``) a dashed vertical line in its colour.
+
+    ``t_max_s`` limits the time axis to the contact transient (None: the whole run).
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8.0, 7.5))
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.9, bottom=0.07, hspace=0.22)
+    styles = [dict(color="C0", lw=1.1), dict(color="C3", lw=0.9, alpha=0.85)]
+    for (label, result), st in zip(results.items(), styles):
+        t = np.asarray(result["time"])
+        axes[0].plot(t, (np.asarray(result["plant.x"]) - x_wall_m) * 1e3, label=label, **st)
+        axes[1].plot(t, np.asarray(result["controller.E_obs"]) * 1e3, **st)
+        axes[2].plot(t, result["controller.f_pc"], **st)
+        onset = onsets_s.get(label)
+        for ax in axes:
+            if onset is not None:
+                ax.axvline(onset, color=st["color"], ls="--", lw=1.0)
+        if onset is not None:
+            axes[2].annotate(f"PC onset {onset:.3f} s", xy=(onset, 0.0), xytext=(4, 0),
+                             textcoords="offset points", color=st["color"], fontsize=8,
+                             va="bottom", rotation=90)
+    for ax in (axes[0], axes[1]):
+        ax.axhline(0.0, color="k", lw=0.6, ls=":")
+    axes[0].set_ylabel("position [mm]\n(into wall +)")
+    axes[0].set_title("(a) position", loc="left", fontsize=9)
+    axes[0].legend(loc="lower right", fontsize=7)
+    axes[1].set_ylabel("PO energy [mJ]")
+    axes[1].set_title("(b) PO energy (reset: the red curve returns to 0 in each flight)", loc="left", fontsize=9)
+    axes[2].set_ylabel("PC force [N]")
+    axes[2].set_title("(c) PC force", loc="left", fontsize=9)
+    axes[2].set_xlabel("time [s]")
+    if t_max_s is not None:
+        axes[2].set_xlim(0.0, t_max_s)
+    fig.suptitle(title, fontsize=10)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
 def heat_map(values: np.ndarray, x_ticks: Sequence[float], y_ticks: Sequence[float], path: Path | str, *,
              title: str, x_label: str, y_label: str, colorbar_label: str,
              marks: Sequence[tuple[float, float, str]] = (), log_x: bool = True, log_y: bool = True,
@@ -70,7 +116,8 @@ def heat_map(values: np.ndarray, x_ticks: Sequence[float], y_ticks: Sequence[flo
     ``marks`` are ``(x, y, label)`` cells outlined (e.g. the paper's Table 1 cells)."""
     plt = _pyplot()
     vals = np.asarray(values, dtype=float)
-    fig, ax = plt.subplots(figsize=(7.5, 5.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.93, bottom=0.15)
     im = ax.imshow(vals, origin="lower", aspect="auto", cmap="viridis")
     ax.set_xticks(range(len(x_ticks)), [f"{v:g}" for v in x_ticks], rotation=45, fontsize=8)
     ax.set_yticks(range(len(y_ticks)), [f"{v:g}" for v in y_ticks], fontsize=8)

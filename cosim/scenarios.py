@@ -18,6 +18,9 @@ __all__ = [
     "SAMPLE_TIME_S",
     "SCENARIOS",
     "TABLE1_CELLS",
+    "RESET_NOISE_N",
+    "READINGS",
+    "READING_CELLS",
     "get_scenario",
     "parse_set",
     "scenario_names",
@@ -78,6 +81,30 @@ TABLE1_CELLS: tuple[tuple[str, float, int, str], ...] = (
     ("case3", 1e-1, 100, "too much resetting (no resetting even during contact; PC could not operate)"),
     ("case4", 1e-1, 1, "too much resetting (resets on single noisy samples; no faster stable contact)"),
 )
+
+
+# Table 1's Case 1 ("the resetting was continuous and the PC was operating all the time") cannot
+# happen under the literal reading (f_ve is exactly 0 in free motion, so the reset fires in every
+# flight and the PC is off there). The candidate readings, as start values over any scenario;
+# the default (no overrides) stays the literal one.
+ENCODER_COUNT_M = 8e-6  # Sec. IV: "The HI senses position in 0.008mm increments"
+K_WALL_N_PER_M = 90e3  # Sec. IV: "very high stiffness (k = 90 kN/m)"
+# I3's noise amplitude: a tenth of the force of one encoder count at the wall (0.72 N), i.e. a
+# force-computation noise well below the smallest force the wall itself can produce. Chosen from
+# that argument before any run, not tuned.
+RESET_NOISE_N = 0.1 * ENCODER_COUNT_M * K_WALL_N_PER_M
+READINGS: dict[str, tuple[str, Mapping[str, float | int | bool]]] = {
+    "literal": ("the reset tests |f_ve| after the PO update (the paper's order and words; the default)", {}),
+    "I1": ("the reset tests |f_ve + f_hc| (the force the computer sends, friction compensation included)",
+           {"controller.reset_signal": 1}),
+    "I2": ("the reset clears the PO before this sample's update (keeps the sample's energy)",
+           {"controller.reset_order": 1}),
+    "I3": (f"seeded uniform noise of +-{RESET_NOISE_N:.3g} N on the force the reset tests",
+           {"plant.reset_noise": RESET_NOISE_N}),
+}
+# the scenarios every reading is run on: the five Table 1 cells and Figs. 4-6
+READING_CELLS: tuple[str, ...] = ("table1-case1", "table1-case2", "table1-good", "table1-case3",
+                                  "table1-case4", "fig4", "fig5", "fig6")
 
 
 def _table1() -> dict[str, Scenario]:
