@@ -18,6 +18,7 @@ recording gives the same metrics): ``time``, ``plant.in_contact``, ``plant.f_ve`
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+
 import numpy as np
 
 __all__ = [
@@ -77,7 +78,8 @@ PRIMARY: dict[str, tuple[str, str]] = {
 }
 
 
-def contact_episodes(in_contact: np.ndarray, time: np.ndarray, *, gap_s: float = EPISODE_GAP_S) -> list[tuple[int, int]]:
+def contact_episodes(in_contact: np.ndarray, time: np.ndarray, *,
+                     gap_s: float = EPISODE_GAP_S) -> list[tuple[int, int]]:
     """Contact episodes as ``(first_row, last_row)`` pairs, inclusive.
 
     Measures the contacts of "the PO ... grew to more and more negative values with each
@@ -95,7 +97,7 @@ def contact_episodes(in_contact: np.ndarray, time: np.ndarray, *, gap_s: float =
     breaks = np.flatnonzero((rows[1:] - rows[:-1] > 1) & (gaps >= gap_s - 1e-12))
     starts = np.concatenate(([rows[0]], rows[breaks + 1]))
     ends = np.concatenate((rows[breaks], [rows[-1]]))
-    return [(int(a), int(b)) for a, b in zip(starts, ends)]
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
 
 
 def visible_bounces(episodes: list[tuple[int, int]], x: np.ndarray, *, x_wall_m: float = 0.0,
@@ -111,7 +113,7 @@ def visible_bounces(episodes: list[tuple[int, int]], x: np.ndarray, *, x_wall_m:
         return []
     depth = x_wall_m - np.asarray(x, dtype=float)  # > 0: away from the wall
     out = [episodes[0]]
-    for (a0, b0), (a1, b1) in zip(episodes[:-1], episodes[1:]):
+    for (_a0, b0), (a1, b1) in zip(episodes[:-1], episodes[1:], strict=True):
         flight = depth[b0 + 1:a1]
         if flight.size and float(flight.max()) >= height_m:
             out.append((a1, b1))
@@ -133,7 +135,7 @@ def force_pulses(episodes: list[tuple[int, int]], force: np.ndarray, *,
     f = np.abs(np.asarray(force, dtype=float))
     peaks = [float(f[a:b + 1].max()) for a, b in episodes]
     level = fraction * peaks[0]
-    return [ep for ep, p in zip(episodes, peaks) if p >= level]
+    return [ep for ep, p in zip(episodes, peaks, strict=True) if p >= level]
 
 
 def bounces_before(row: int | None, bounces: list[tuple[int, int]]) -> int | None:

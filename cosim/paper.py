@@ -31,6 +31,7 @@ from .scenarios import F_MAX_N, READING_CELLS, READINGS, SAMPLE_TIME_S, SCENARIO
 
 __all__ = ["PAPER_RUNS", "ComparisonRow", "TOLERANCE", "verdict_number", "verdict_yes_no",
            "comparison_rows", "write_comparison", "cell_matches", "readings_rows", "sensitivity_rows",
+           "map_grids", "maps_summary",
            "run_maps", "run_paper", "EPS_MAP_FRACTIONS", "TAU_MAP_S", "APPROACH_V_MPS", "APPROACH_GAP_M"]
 
 PAPER_RUNS: tuple[str, ...] = ("fig4", "fig5", "fig6", *(f"table1-{c[0]}" for c in TABLE1_CELLS),
@@ -54,7 +55,8 @@ def verdict_number(measured: float | None, paper: float, *, trend_holds: bool) -
     """``"matches"`` when ``measured`` is within ``TOLERANCE`` (25 %) of ``paper``; else
     ``"same trend"`` when the ordering claim behind the number holds (``trend_holds``); else
     ``"differs"`` (also when nothing was measured)."""
-    if measured is not None and math.isfinite(measured) and abs(measured - paper) <= TOLERANCE * abs(paper) + 1e-12:
+    if measured is not None and math.isfinite(measured) \
+            and abs(measured - paper) <= TOLERANCE * abs(paper) + 1e-12:
         return "matches"
     return "same trend" if trend_holds and measured is not None else "differs"
 
@@ -89,13 +91,13 @@ def _po_trend(m: RunMetrics) -> tuple[bool, bool, str]:
     contact": (holds, holds for most contacts, measured text)."""
     po = list(m.po_end_of_episode_J)
     after = po[m.passive_bounces:]
-    pairs = list(zip(after[:-1], after[1:]))
+    pairs = list(zip(after[:-1], after[1:], strict=True))
     dec = sum(1 for a, b in pairs if b < a)
     starts_positive = bool(po) and po[0] > 0.0
     ends_negative = bool(po) and po[-1] < 0.0
     holds = starts_positive and ends_negative and bool(pairs) and dec == len(pairs)
     most = starts_positive and ends_negative and bool(pairs) and dec >= 0.5 * len(pairs)
-    head = ", ".join(f"{e * 1e3:+.1f}" for e in po[:8])
+    head = ", ".join(f"{e * 1e3:+.2f}" for e in po[:8])
     text = (f"{head}{', ...' if len(po) > 8 else ''} mJ; after bounce {m.passive_bounces} it falls at "
             f"{dec} of {len(pairs)} contacts; last {po[-1] * 1e3:.1f} mJ" if po else "no contact")
     return holds, most, text
@@ -194,7 +196,8 @@ def comparison_rows(metrics: Mapping[str, RunMetrics]) -> list[ComparisonRow]:
         f"{_yn(f6.resets_after_first_bounces == 2)} ({f6.resets} resets in all)",
         verdict_yes_no(f6.resets_after_first_bounces == 2, True))
     adv = pc_onset_advance(f5, f6)
-    add("fig6 vs fig5", "PC onset advance by the reset", "about 0.2 s", "n/a" if adv is None else f"{adv:.3f} s",
+    add("fig6 vs fig5", "PC onset advance by the reset", "about 0.2 s",
+        "n/a" if adv is None else f"{adv:.3f} s",
         verdict_number(adv, 0.2, trend_holds=adv is not None and adv > 0.0))
     add("fig6 vs fig5", "fewer bounces with reset", "yes (8 vs 13)", f"{_yn(f6.bounces < f5.bounces)} "
         f"({f6.bounces} vs {f5.bounces})", verdict_yes_no(f6.bounces < f5.bounces, True))
@@ -203,7 +206,8 @@ def comparison_rows(metrics: Mapping[str, RunMetrics]) -> list[ComparisonRow]:
         f"{_fmt_s(f5.stable_contact_s)})", verdict_yes_no(_faster(f6.scalars(), f5.scalars()), True))
     bn, br = metrics.get("buildup-noreset"), metrics.get("buildup-reset")
     if bn is not None and br is not None:
-        delayed = br.pc_onset_s is not None and (bn.pc_onset_s is None or bn.pc_onset_s - br.pc_onset_s >= 0.1)
+        delayed = br.pc_onset_s is not None and (bn.pc_onset_s is None
+                                                 or bn.pc_onset_s - br.pc_onset_s >= 0.1)
         add("buildup", "PC onset at the wall delayed by banked energy without reset", "yes",
             f"{_yn(delayed)}: {_fmt_s(bn.pc_onset_s)} vs {_fmt_s(br.pc_onset_s)} with reset; settles: "
             f"{_yn(bn.settled)} vs {_yn(br.settled)}", verdict_yes_no(delayed, True))
@@ -318,8 +322,11 @@ def _write_readings(by_reading: Mapping[str, Mapping[str, Mapping]], out_dir: Pa
         summary.append(f"| {reading} | " + " | ".join(marks[c] for c in READING_CELLS) + " |")
     tests = "\n".join(f"- `{c}`: {CELL_DESCRIPTIONS[c]} -> {CELL_TESTS[c]}" for c in READING_CELLS)
     readings = "\n".join(f"- **{k}**: {d}" for k, (d, _v) in READINGS.items())
+    same = ", ".join(c for c in READING_CELLS if c not in _reset_cells())
     preamble = ("Does each cell behave as the paper describes it (yes/no), per reading:\n\n"
                 + "\n".join(summary) + "\n\nReadings:\n\n" + readings
+                + f"\n\n{same}: the reset is off, so every reading is the literal run (a test shows it "
+                "sample for sample); they are not run again."
                 + "\n\nThe test applied to each cell:\n\n" + tests + "\n\nThe runs:\n")
     md_header = ("reading", "cell", "settles", "bounces", "PC on in free motion [% of samples]",
                  "mean free-motion abs(f_pc) [N]", "resets", "stable contact from [s]", "paper", "matches")
@@ -386,7 +393,7 @@ def _sweep_robust(points, executor, say, **kwargs):
         say(f"the Dask run failed ({type(e).__name__}: {e}); finishing serially")
         res = run_sweep(points, executor=SerialExecutor(), resume=True, progress=False, **kwargs)
         if res.interrupted:
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt from None
         return res
 
 
@@ -394,7 +401,8 @@ def _map_axes(quick: bool) -> tuple[list[float], list[float], list[float], list[
     if quick:
         return ([f * F_MAX_N for f in QUICK_EPS_FRACTIONS], list(QUICK_TAU_S), list(QUICK_V_MPS),
                 list(QUICK_GAP_M))
-    return [f * F_MAX_N for f in EPS_MAP_FRACTIONS], list(TAU_MAP_S), list(APPROACH_V_MPS), list(APPROACH_GAP_M)
+    return ([f * F_MAX_N for f in EPS_MAP_FRACTIONS], list(TAU_MAP_S), list(APPROACH_V_MPS),
+            list(APPROACH_GAP_M))
 
 
 def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: bool, quick: bool) -> dict:
@@ -402,13 +410,14 @@ def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: b
     out: dict = {}
     if readings:
         pts = []
-        for name, (_d, values) in READINGS.items():
+        for _name, (_d, values) in READINGS.items():
             if not values:  # the literal reading is the main runs themselves
                 continue
-            for cell in READING_CELLS:
+            for cell in _reset_cells():
                 pts.append({"scenario": cell, "controller.reset_signal": 0, "controller.reset_order": 0,
                             "plant.reset_noise": 0.0, **values})
-        res = _sweep_robust(pts, executor, say, out=out_dir / "table1_readings_runs.csv", models_dir=models_dir)
+        res = _sweep_robust(pts, executor, say, out=out_dir / "table1_readings_runs.csv",
+                            models_dir=models_dir)
         say(f"readings: {res.total} runs {res.executor} in {res.wall_s:.1f} s")
         out["readings"] = res
     if maps:
@@ -426,13 +435,20 @@ def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: b
     return out
 
 
+def _reset_cells() -> list[str]:
+    """The reading cells with the reset on. The readings change only the reset rule, so with the
+    reset off (fig4, fig5) every reading is the literal run, sample for sample (shown by
+    tests/test_closed_loop.py::test_readings_do_not_change_a_run_without_reset): not run again."""
+    return [c for c in READING_CELLS if SCENARIOS[c].start_values.get("controller.reset_enabled", False)]
+
+
 def _readings_by_cell(res, literal: Mapping[str, Mapping]) -> dict[str, dict[str, Mapping]]:
     """``{reading: {cell: metrics}}`` from the readings sweep and the literal main runs."""
     by: dict[str, dict[str, Mapping]] = {"literal": {c: literal[c] for c in READING_CELLS}}
     for name, (_d, values) in READINGS.items():
         if not values:
             continue
-        runs = {}
+        runs = {c: literal[c] for c in READING_CELLS if c not in _reset_cells()}
         for r in res.rows:
             if all(_same(r.get(k), v) for k, v in values.items()):
                 if r.get("error"):
@@ -449,6 +465,45 @@ def _same(a, b) -> bool:
         return a == b
 
 
+def map_grids(eps_rows: Sequence[Mapping], app_rows: Sequence[Mapping], eps_values: Sequence[float],
+              tau_values: Sequence[float], v_values: Sequence[float],
+              gap_values: Sequence[float]) -> tuple[dict, dict]:
+    """The two maps as grids from their sweep rows: ``(eps_tau, approach)``, values as lists
+    indexed ``[i_tau][i_eps]`` and ``[i_gap][i_v]``, None where the metric is undefined."""
+    from .sweep import grid_values
+
+    ok_rows = [r for r in eps_rows if not r.get("error")]
+
+    def grid(rows, x, y, metric, xs, ys):
+        vals = grid_values(rows, x, y, metric, xs, ys)
+        return [[None if not math.isfinite(v) else (bool(v) if metric == "settled" else v) for v in row]
+                for row in vals.tolist()]
+
+    eps_tau: dict = {"eps_N": list(eps_values), "tau_s": list(tau_values)}
+    for m in ("bounces", "pc_onset_s", "free_motion_pc_energy_J", "settled", "resets", "stable_contact_s"):
+        eps_tau[m] = grid(ok_rows, "controller.eps", "controller.tau", m, eps_values, tau_values)
+    by = {(r["scenario"], float(r["plant.v_approach"]), float(r["plant.gap"])): r
+          for r in app_rows if not r.get("error")}
+    adv: list[list[float | None]] = []
+    for g in gap_values:
+        row = []
+        for v in v_values:
+            a, b = by.get(("fig5", v, g)), by.get(("fig6", v, g))
+            ok = a and b and a["pc_onset_s"] is not None and b["pc_onset_s"] is not None
+            row.append(a["pc_onset_s"] - b["pc_onset_s"] if ok else None)
+        adv.append(row)
+    approach: dict = {"v_approach_mps": list(v_values), "gap_m": list(gap_values), "pc_onset_advance_s": adv,
+                      "cells_advance_ge_100ms": [(v, g) for iy, g in enumerate(gap_values)
+                                                 for ix, v in enumerate(v_values)
+                                                 if adv[iy][ix] is not None
+                                                 and adv[iy][ix] >= ADVANCE_CLAIM_S - 1e-9]}
+    for sc in ("fig5", "fig6"):
+        for m in ("pc_onset_s", "bounces", "settled"):
+            approach[f"{sc}_{m}"] = [[(by.get((sc, v, g)) or {}).get(m) for v in v_values]
+                                     for g in gap_values]
+    return eps_tau, approach
+
+
 def _draw_maps(eps, app, out_dir: Path, say, quick: bool) -> dict:
     """Heat maps and the summaries of the two map sweeps."""
     from .sweep import grid_values
@@ -458,28 +513,15 @@ def _draw_maps(eps, app, out_dir: Path, say, quick: bool) -> dict:
     marks = [(frac * F_MAX_N, n * SAMPLE_TIME_S, case) for case, frac, n, _ in TABLE1_CELLS]
     ok_rows = [r for r in eps.rows if not r.get("error")]
     for metric, (stem, title, cbar, scale, fmt) in EPS_TAU_HEAT_MAPS.items():
-        vals = grid_values(ok_rows, "controller.eps", "controller.tau", metric, eps_values, tau_values) * scale
+        vals = grid_values(ok_rows, "controller.eps", "controller.tau", metric, eps_values, tau_values)
+        vals = vals * scale
         paths.append(heat_map(vals, eps_values, tau_values, out_dir / f"eps_tau_map-{stem}.png",
                               title=f"fig6 (PC + reset), eps x tau: {title}", x_label="controller.eps [N]",
                               y_label="controller.tau [s]", colorbar_label=cbar, marks=marks, fmt=fmt))
-
-    def grid(rows, x, y, metric, xs, ys):
-        vals = grid_values(rows, x, y, metric, xs, ys)
-        return [[None if not math.isfinite(v) else (bool(v) if metric == "settled" else v) for v in row]
-                for row in vals.tolist()]
-
-    eps_tau = {"csv": eps.table_path, "eps_N": eps_values, "tau_s": tau_values,
-               "marks": marks, "png": [p for p in paths if p.name.startswith("eps_tau_map-")]}
-    for m in ("bounces", "pc_onset_s", "free_motion_pc_energy_J", "settled", "resets", "stable_contact_s"):
-        eps_tau[m] = grid(ok_rows, "controller.eps", "controller.tau", m, eps_values, tau_values)
-
-    by = {(r["scenario"], r["plant.v_approach"], r["plant.gap"]): r for r in app.rows if not r.get("error")}
-    advance = np.full((len(gap_values), len(v_values)), np.nan)
-    for iy, g in enumerate(gap_values):
-        for ix, v in enumerate(v_values):
-            a, b = by.get(("fig5", v, g)), by.get(("fig6", v, g))
-            if a and b and a["pc_onset_s"] is not None and b["pc_onset_s"] is not None:
-                advance[iy, ix] = a["pc_onset_s"] - b["pc_onset_s"]
+    eps_tau, approach = map_grids(eps.rows, app.rows, eps_values, tau_values, v_values, gap_values)
+    eps_tau.update({"csv": eps.table_path, "marks": marks,
+                    "png": [p for p in paths if p.name.startswith("eps_tau_map-")]})
+    advance = np.array([[np.nan if a is None else a for a in row] for row in approach["pc_onset_advance_s"]])
     png = heat_map(advance * 1e3, v_values, [g * 1e3 for g in gap_values],
                    out_dir / "approach_map-pc_onset_advance.png",
                    title="PC onset advance of fig6 (reset) over fig5 (no reset); red: the defaults",
@@ -487,15 +529,7 @@ def _draw_maps(eps, app, out_dir: Path, say, quick: bool) -> dict:
                    colorbar_label="PC onset advance [ms]", marks=[(0.2, 3.0, "default")],
                    log_x=False, log_y=False, fmt="{:.0f}")
     paths.append(png)
-    adv = [[None if not math.isfinite(x) else float(x) for x in row] for row in advance.tolist()]
-    approach = {"csv": app.table_path, "png": png, "v_approach_mps": v_values,
-                "gap_m": gap_values, "pc_onset_advance_s": adv,
-                "cells_advance_ge_100ms": [(v, g) for iy, g in enumerate(gap_values)
-                                           for ix, v in enumerate(v_values)
-                                           if adv[iy][ix] is not None and adv[iy][ix] >= ADVANCE_CLAIM_S - 1e-9]}
-    for sc in ("fig5", "fig6"):
-        for m in ("pc_onset_s", "bounces", "settled"):
-            approach[f"{sc}_{m}"] = [[(by.get((sc, v, g)) or {}).get(m) for v in v_values] for g in gap_values]
+    approach.update({"csv": app.table_path, "png": png})
     n_ok = len(approach["cells_advance_ge_100ms"])
     say(f"approach map: PC onset advance >= {ADVANCE_CLAIM_S * 1e3:.0f} ms in {n_ok} of "
         f"{advance.size} (v, gap) cells")
@@ -508,33 +542,40 @@ def _draw_maps(eps, app, out_dir: Path, say, quick: bool) -> dict:
 def maps_summary(eps_tau: Mapping, approach: Mapping) -> str:
     """The maps' findings as Markdown sentences (README's map text is this, verbatim)."""
     eps_N, tau_s = eps_tau["eps_N"], eps_tau["tau_s"]
-    bounces = eps_tau["bounces"]
 
-    def col(i_eps):
-        return "/".join("-" if b is None else f"{b:.0f}" for b in (row[i_eps] for row in bounces))
+    def col(metric, i_eps, fmt):
+        return "/".join("-" if v is None else fmt.format(v) for v in (row[i_eps] for row in eps_tau[metric]))
 
-    settled_cols = [all(bool(row[i]) for row in eps_tau["settled"]) for i in range(len(eps_N))]
-    same = [i for i in range(len(eps_N)) if col(i) == col(0)]
-    lines = [
-        f"eps x tau map ({len(eps_N)} x {len(tau_s)} fig6 runs): bounces (force pulses) "
-        f"{col(0)} for tau = {'/'.join(f'{t * 1e3:g}' for t in tau_s)} ms at eps = {eps_N[0]:g} N; "
-        f"the same at every eps up to {eps_N[same[-1]]:g} N; "
-        + "; ".join(f"at eps = {eps_N[i]:g} N: {col(i)}"
-                    f"{' (settles everywhere)' if settled_cols[i] else ' (does not always settle)'}"
-                    for i in range(len(eps_N)) if i not in same) + ".",
-    ]
-    adv = approach["pc_onset_advance_s"]
-    cells = sum(1 for row in adv for a in row if a is not None)
+    groups: dict[str, list[int]] = {}
+    for i in range(len(eps_N)):
+        groups.setdefault(col("bounces", i, "{:.0f}"), []).append(i)
+    taus = "/".join(f"{t * 1e3:g}" for t in tau_s)
+    parts = []
+    for bounces, idx in groups.items():
+        settles = all(bool(eps_tau["settled"][j][i]) for i in idx for j in range(len(tau_s)))
+        parts.append(f"at eps = {', '.join(f'{eps_N[i]:g}' for i in idx)} N: bounces {bounces}, PC onset "
+                     f"{col('pc_onset_s', idx[0], '{:.3f}')} s"
+                     + ("" if settles else " (the contact does not settle in every cell)"))
+    lines = [f"eps x tau map ({len(eps_N)} x {len(tau_s)} fig6 runs; tau = {taus} ms): "
+             + "; ".join(parts) + "."]
+    adv = [a for row in approach["pc_onset_advance_s"] for a in row if a is not None]
     n_ok = len(approach["cells_advance_ge_100ms"])
-    lo = min((a for row in adv for a in row if a is not None), default=float("nan"))
-    hi = max((a for row in adv for a in row if a is not None), default=float("nan"))
-    lines.append(f"approach map ({len(approach['v_approach_mps'])} speeds x {len(approach['gap_m'])} gaps): "
-                 f"PC onset advance of fig6 over fig5 >= {ADVANCE_CLAIM_S * 1e3:.0f} ms in {n_ok} of "
-                 f"{cells} cells; it ranges from {lo * 1e3:.0f} to {hi * 1e3:.0f} ms.")
+
+    def span(metric):
+        vals = [v for row in approach[metric] for v in row if v is not None]
+        return f"{min(vals):.3f}-{max(vals):.3f} s" if vals else "never"
+
+    if adv:
+        lines.append(
+            f"approach map ({len(approach['v_approach_mps'])} speeds x {len(approach['gap_m'])} start gaps): "
+            f"PC onset {span('fig6_pc_onset_s')} with reset, {span('fig5_pc_onset_s')} without; the advance "
+            f"is {min(adv) * 1e3:.0f} to {max(adv) * 1e3:.0f} ms, at least {ADVANCE_CLAIM_S * 1e3:.0f} ms "
+            f"in {n_ok} of {len(adv)} cells.")
     return "\n\n".join(lines) + "\n"
 
 
-def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "models", workers: int | None = None,
+def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "models",
+             workers: int | None = None,
              progress: Callable[[str], None] | None = None, quick: bool = False) -> dict:
     """The two parameter maps of the main job, written into ``out_dir``.
 
@@ -598,7 +639,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         maps: also run the eps x tau map and the approach-speed x gap map (see :func:`run_maps`).
         map_workers: Dask worker processes for the readings and maps (None: one per core; 0: serial).
         readings: also run Table 1's readings I1..I3.
-        quick: small maps (3 x 3 and 2 x 1); every table is the full job's.
+        quick: small maps (3 x 3 and 2 x 1) and no SVG figures; every table is the full job's.
 
     Returns:
         ``{"runs": {name: ScenarioRun}, "rows": [ComparisonRow], "markdown": str,
@@ -633,18 +674,22 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             write_csv(csv_path, run.result)
             paths.append(csv_path)
             if figures and name in FIGURES:
-                paths += four_panel_figure(run.result, out_dir / name, title=FIGURES[name])
+                paths += four_panel_figure(run.result, out_dir / name, title=FIGURES[name],
+                                           formats=("png",) if quick else ("png", "svg"))
             m = run.metrics
             say(f"{name}: bounces {m.bounces}, settled {m.settled}, PC onset {_fmt_s(m.pc_onset_s)}")
         metrics = {name: r.metrics for name, r in done.items()}
-        (out_dir / "metrics.json").write_text(json.dumps({n: m.as_dict() for n, m in metrics.items()}, indent=1))
+        (out_dir / "metrics.json").write_text(json.dumps({n: m.as_dict() for n, m in metrics.items()},
+                                                         indent=1))
         paths.append(out_dir / "metrics.json")
         rows = comparison_rows(metrics)
         md_path, csv_path, md = write_comparison(rows, out_dir)
         paths += [md_path, csv_path]
-        tables = {n: definition_table(done[n].result, x_wall_m=x_wall_of(done[n].scenario.start_values),
-                                      pc_enabled=bool(done[n].scenario.start_values.get("controller.pc_enabled", True)))
-                  for n in SENSITIVITY_RUNS}
+        tables = {}
+        for n in SENSITIVITY_RUNS:
+            sv = done[n].scenario.start_values
+            tables[n] = definition_table(done[n].result, x_wall_m=x_wall_of(sv),
+                                         pc_enabled=bool(sv.get("controller.pc_enabled", True)))
         s_md_path, s_csv_path, s_md = _write_sensitivity(tables, out_dir)
         paths += [s_md_path, s_csv_path]
         if figures:
@@ -652,12 +697,14 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             paths.append(overlay_figure({FIGURES[n]: done[n].result for n in ("fig5", "fig6")},
                                         {FIGURES[n]: onsets[n] for n in ("fig5", "fig6")},
                                         out_dir / "fig5_vs_fig6.png",
-                                        title="Fig. 5 (no reset) and Fig. 6 (reset) overlaid; dashed: PC onset"))
+                                        title="Fig. 5 (no reset) and Fig. 6 (reset) overlaid; "
+                                              "dashed: PC onset"))
         if executor is not None:
             if background is not None:
                 sweeps = background.result()
             else:
-                sweeps = _sweeps(out_dir, models_dir, executor, say, maps=maps, readings=readings, quick=quick)
+                sweeps = _sweeps(out_dir, models_dir, executor, say, maps=maps, readings=readings,
+                                 quick=quick)
         else:
             sweeps = {}
     finally:

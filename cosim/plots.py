@@ -75,7 +75,7 @@ def overlay_figure(results: Mapping[str, object], onsets_s: Mapping[str, float |
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8.0, 7.5))
     fig.subplots_adjust(left=0.11, right=0.98, top=0.9, bottom=0.07, hspace=0.22)
     styles = [dict(color="C0", lw=1.1), dict(color="C3", lw=0.9, alpha=0.85)]
-    for (label, result), st in zip(results.items(), styles):
+    for (label, result), st in zip(results.items(), styles, strict=False):
         t = np.asarray(result["time"])
         axes[0].plot(t, (np.asarray(result["plant.x"]) - x_wall_m) * 1e3, label=label, **st)
         axes[1].plot(t, np.asarray(result["controller.E_obs"]) * 1e3, **st)
@@ -94,7 +94,8 @@ def overlay_figure(results: Mapping[str, object], onsets_s: Mapping[str, float |
     axes[0].set_title("(a) position", loc="left", fontsize=9)
     axes[0].legend(loc="lower right", fontsize=7)
     axes[1].set_ylabel("PO energy [mJ]")
-    axes[1].set_title("(b) PO energy (reset: the red curve returns to 0 in each flight)", loc="left", fontsize=9)
+    axes[1].set_title("(b) PO energy (reset: the red curve returns to 0 in each flight)", loc="left",
+                      fontsize=9)
     axes[2].set_ylabel("PC force [N]")
     axes[2].set_title("(c) PC force", loc="left", fontsize=9)
     axes[2].set_xlabel("time [s]")

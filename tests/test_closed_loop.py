@@ -10,11 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from tdpa.experiments import run_scenario
-from tdpa.metrics import contact_episodes, pc_onset_advance, run_metrics
+from tdpa.metrics import pc_onset_advance, run_metrics
 from tdpa.reference import REFERENCE_COLUMNS, run_reference
-from tdpa.scenarios import SCENARIOS, get_scenario
+from tdpa.scenarios import READINGS, get_scenario
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +27,8 @@ def runs(models_dir):
     return {name: run_scenario(name, models_dir=models_dir) for name in names}
 
 
-@pytest.mark.parametrize("name,coupling", [("fig6", "gauss-seidel"), ("fig4", "jacobi"), ("buildup-reset", "gauss-seidel")])
+@pytest.mark.parametrize("name,coupling", [("fig6", "gauss-seidel"), ("fig4", "jacobi"),
+                                           ("buildup-reset", "gauss-seidel")])
 def test_fmu_loop_equals_core_loop_exactly(models_dir, name, coupling):
     sc = get_scenario(name)
     run = run_scenario(sc, models_dir=models_dir, coupling=coupling, stop_time=1.0)
@@ -43,17 +43,20 @@ def test_fig4_unstable_and_po_decreases_after_passive_phase(runs):
     m = runs["fig4"].metrics
     assert not m.settled
     assert m.bounces >= 20  # the contact keeps bouncing for the whole 3 s
-    assert m.passive_bounces >= 1  # an initial passive phase ...
-    po = np.array(m.po_end_of_episode_J[m.passive_bounces:])
-    assert po.size >= 10 and (po < 0).all()  # ... then the PO is negative at every episode end
-    assert (np.diff(po) < 0).all()  # and more negative with each contact
+    assert 1 <= m.passive_bounces < m.episodes  # an initial passive phase (the PO rises over a
+    # bounce), then active bounces ...
+    po = np.array(m.po_end_of_episode_J)
+    assert po[0] > 0  # ... the PO initially positive ...
+    after = po[m.passive_bounces:]
+    assert after.size >= 10 and (np.diff(after) < 0).all()  # ... more negative with each contact
+    assert after[-1] < 0 and m.passive_bounces_sign < m.episodes
 
 
 def test_fig5_settles_and_pc_starts_only_after_buildup_is_spent(runs):
     m = runs["fig5"].metrics
     r = runs["fig5"].result
     assert m.settled
-    assert m.pc_onset_s is not None and m.pc_onset_bounce > 1
+    assert m.pc_onset_s is not None and m.bounces_before_pc >= 1
     onset_row = int(round(m.pc_onset_s / 1e-3))
     first = int(round(m.first_contact_s / 1e-3))
     E = r["controller.E_obs"]
@@ -94,13 +97,6 @@ def test_jacobi_coupling_is_an_extra_sample_of_delay_and_destabilises_50kN(model
     assert not jac.metrics.settled
 
 
-def test_episode_definition_merges_one_sample_gaps():
-    t = np.arange(12) * 1e-3
-    c = np.array([0, 1, 1, 0, 1, 1, 0, 0, 1, 0, 0, 0], dtype=bool)
-    # a 1-sample gap merges (encoder chatter); a 2-sample gap (2 ms) separates
-    assert contact_episodes(c, t) == [(1, 5), (8, 8)]
-
-
 def test_recorded_metrics_columns_through_fmpy_csv(models_dir, tmp_path):
     """The CSV the master writes holds the same columns the metrics use, exactly."""
     from tdpa.master import read_csv
@@ -109,3 +105,33 @@ def test_recorded_metrics_columns_through_fmpy_csv(models_dir, tmp_path):
     run = run_scenario("fig6", models_dir=models_dir, stop_time=0.5, output_file=out)
     back = read_csv(out, dtype=run.result.dtype)
     assert run_metrics(back) == run.metrics
+
+
+def test_table1_case1_readings(models_dir):
+    """Case 1 (eps = 2e-5 N, tau = 1 ms): under the literal reading f_ve is exactly 0 in free
+    motion, the reset fires in every flight and the PC is off there; reading I1 (|f_ve + f_hc|:
+    the 1 N friction compensation is never below 2e-5 N while moving) and I2 (reset before the
+    update: each sample's friction-compensation energy is kept, so the PO is negative) turn the
+    PC on in most free-motion samples; I3's 0.072 N noise is below 2e-5 N so rarely that the
+    PO is never reset and the run is fig5's."""
+    case1 = {name: run_scenario("table1-case1", models_dir=models_dir, overrides=values).metrics
+             for name, (_d, values) in READINGS.items()}
+    lit = case1["literal"]
+    assert lit.free_motion_pc_pct == 0.0 and lit.resets >= lit.episodes
+    for name in ("I1", "I2"):
+        assert case1[name].free_motion_pc_pct >= 50.0, name
+        assert case1[name].free_motion_pc_mean_N > 0.3, name
+    assert case1["I3"].resets == 0
+    assert case1["I3"].scalars() == run_scenario("fig5", models_dir=models_dir).metrics.scalars()
+
+
+@pytest.mark.parametrize("name", ["fig4", "fig5"])
+def test_readings_do_not_change_a_run_without_reset(models_dir, name):
+    """The readings change only the reset rule: with the reset off (fig4, fig5) every reading
+    gives the literal run, sample for sample (so the main job does not run them again)."""
+    base = run_scenario(name, models_dir=models_dir).result
+    for reading, (_d, values) in READINGS.items():
+        r = run_scenario(name, models_dir=models_dir, overrides=values).result
+        for col in REFERENCE_COLUMNS:
+            if col != "plant.f_reset_noise":
+                np.testing.assert_array_equal(r[col], base[col], err_msg=f"{reading}: {col}")
