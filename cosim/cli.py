@@ -55,8 +55,12 @@ def cmd_paper(args) -> int:
 
     t0 = time.perf_counter()
     _ensure_built(_models_dir(args))
-    out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args), progress=lambda m: print("  " + m),
-                    quick=args.quick)
+    try:
+        out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args),
+                        progress=lambda m: print("  " + m), quick=args.quick)
+    except KeyboardInterrupt:
+        print(f"tdpa paper: interrupted; the files written so far are in {args.out}/", file=sys.stderr)
+        return 130
     print()
     print(out["markdown"])
     print(f"wrote {len(out['paths'])} files into {args.out}/ in {time.perf_counter() - t0:.1f} s")

@@ -17,6 +17,8 @@ import csv
 import json
 import math
 import os
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
@@ -376,8 +378,9 @@ def _map_executor(workers: int | None, say: Callable[[str], None]):
         return SerialExecutor()
 
 
-def _sweep_robust(points, executor, say, **kwargs):
-    """run_sweep on ``executor``; if the cluster fails mid-way, finish serially (resuming)."""
+def _sweep_robust(points, executor, say, abort: threading.Event | None = None, **kwargs):
+    """run_sweep on ``executor``; if the cluster fails mid-way, finish serially (resuming),
+    unless ``abort`` is set (the main job is stopping and closed the cluster itself)."""
     from .sweep import SerialExecutor, SweepDefinitionError, run_sweep
 
     try:
@@ -388,7 +391,7 @@ def _sweep_robust(points, executor, say, **kwargs):
     except (SweepDefinitionError, KeyboardInterrupt):
         raise
     except Exception as e:
-        if isinstance(executor, SerialExecutor):
+        if isinstance(executor, SerialExecutor) or (abort is not None and abort.is_set()):
             raise
         say(f"the Dask run failed ({type(e).__name__}: {e}); finishing serially")
         res = run_sweep(points, executor=SerialExecutor(), resume=True, progress=False, **kwargs)
@@ -405,7 +408,8 @@ def _map_axes(quick: bool) -> tuple[list[float], list[float], list[float], list[
             list(APPROACH_GAP_M))
 
 
-def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: bool, quick: bool) -> dict:
+def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: bool, quick: bool,
+            abort: threading.Event | None = None) -> dict:
     """The metric-only runs, on ``executor``: the readings (I1..I3 x cells) and the two maps."""
     out: dict = {}
     if readings:
@@ -416,7 +420,7 @@ def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: b
             for cell in _reset_cells():
                 pts.append({"scenario": cell, "controller.reset_signal": 0, "controller.reset_order": 0,
                             "plant.reset_noise": 0.0, **values})
-        res = _sweep_robust(pts, executor, say, out=out_dir / "table1_readings_runs.csv",
+        res = _sweep_robust(pts, executor, say, abort, out=out_dir / "table1_readings_runs.csv",
                             models_dir=models_dir)
         say(f"readings: {res.total} runs {res.executor} in {res.wall_s:.1f} s")
         out["readings"] = res
@@ -425,11 +429,11 @@ def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: b
         eps_points = [{"controller.eps": e, "controller.tau": t} for e in eps_values for t in tau_values]
         app_points = [{"scenario": s, "plant.v_approach": v, "plant.gap": g}
                       for s in ("fig5", "fig6") for v in v_values for g in gap_values]
-        eps = _sweep_robust(eps_points, executor, say, out=out_dir / "eps_tau_map.csv", scenario="fig6",
-                            models_dir=models_dir)
+        eps = _sweep_robust(eps_points, executor, say, abort, out=out_dir / "eps_tau_map.csv",
+                            scenario="fig6", models_dir=models_dir)
         say(f"eps x tau map: {eps.total} fig6 runs {eps.executor} in {eps.wall_s:.1f} s")
-        app = _sweep_robust(app_points, executor, say, out=out_dir / "approach_map.csv", scenario="fig5",
-                            models_dir=models_dir)
+        app = _sweep_robust(app_points, executor, say, abort, out=out_dir / "approach_map.csv",
+                            scenario="fig5", models_dir=models_dir)
         say(f"approach map: {app.total} fig5/fig6 runs {app.executor} in {app.wall_s:.1f} s")
         out["eps_tau"], out["approach"] = eps, app
     return out
@@ -648,18 +652,24 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
     say = progress or (lambda m: None)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    from .sweep import dask_available
+
     background = None
     pool = None
-    executor = None
-    if maps or readings:
-        executor = _map_executor(map_workers, say)
-        from .sweep import SerialExecutor
+    executors: list = []  # the executor of the sweeps, once started
+    abort = threading.Event()
 
-        if not isinstance(executor, SerialExecutor):
-            # the worker processes run the metric-only sweeps while this process runs the main runs
-            pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="tdpa-sweeps")
-            background = pool.submit(_sweeps, out_dir, models_dir, executor, say, maps=maps,
-                                     readings=readings, quick=quick)
+    def sweeps_on_workers() -> dict:
+        executors.append(_map_executor(map_workers, say))  # starting the cluster takes a while
+        if abort.is_set():
+            raise RuntimeError("the main job stopped")
+        return _sweeps(out_dir, models_dir, executors[0], say, maps=maps, readings=readings, quick=quick,
+                       abort=abort)
+
+    if (maps or readings) and map_workers != 0 and dask_available():
+        # the worker processes run the metric-only sweeps while this process runs the main runs
+        pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="tdpa-sweeps")
+        background = pool.submit(sweeps_on_workers)
     try:
         done: dict[str, ScenarioRun] = {}
         by_key: dict[tuple, ScenarioRun] = {}
@@ -699,19 +709,29 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
                                         out_dir / "fig5_vs_fig6.png",
                                         title="Fig. 5 (no reset) and Fig. 6 (reset) overlaid; "
                                               "dashed: PC onset"))
-        if executor is not None:
-            if background is not None:
-                sweeps = background.result()
-            else:
-                sweeps = _sweeps(out_dir, models_dir, executor, say, maps=maps, readings=readings,
-                                 quick=quick)
+        if background is not None:
+            sweeps = background.result()
+        elif maps or readings:  # no Dask: the sweeps run serially, after the main runs
+            executors.append(_map_executor(0, say))
+            sweeps = _sweeps(out_dir, models_dir, executors[0], say, maps=maps, readings=readings,
+                             quick=quick)
         else:
             sweeps = {}
+    except BaseException:
+        abort.set()  # Ctrl-C or a failed run: stop the workers instead of finishing the sweeps
+        raise
     finally:
         if pool is not None:
+            if abort.is_set():
+                # close the cluster first, so a sweep still running in the background ends at once
+                # (the thread may still be starting it: wait for that, then close)
+                while not background.done() and not executors:
+                    time.sleep(0.05)
+                for ex in executors:
+                    ex.close()
             pool.shutdown(wait=True, cancel_futures=True)
-        if executor is not None:
-            executor.close()
+        for ex in executors:
+            ex.close()
     r_md = None
     if readings:
         by_reading = _readings_by_cell(sweeps["readings"], {n: m.scalars() for n, m in metrics.items()})
