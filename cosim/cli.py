@@ -11,6 +11,7 @@ EPILOG = """examples:
   tdpa paper                          the main job: all experiments, figures and the comparison table in results/
   tdpa paper --out /tmp/paper         the same into another folder
   tdpa paper --quick                  a smoke run: every table, small parameter maps
+  tdpa paper --update-readme README.md   the main job, then README's generated tables and figures
   tdpa list                           the named scenarios
   tdpa run fig6 --plot                one scenario, its metrics, CSV and four-panel figure
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
@@ -53,6 +54,11 @@ def cmd_list(args) -> int:
 def cmd_paper(args) -> int:
     from .paper import run_paper
 
+    if args.update_readme is not None:
+        if args.quick:
+            raise ValueError("--update-readme needs the full maps: drop --quick")
+        if not Path(args.update_readme).is_file():
+            raise ValueError(f"--update-readme: no such file {args.update_readme!r}")
     t0 = time.perf_counter()
     _ensure_built(_models_dir(args))
     try:
@@ -64,6 +70,12 @@ def cmd_paper(args) -> int:
     print()
     print(out["markdown"])
     print(f"wrote {len(out['paths'])} files into {args.out}/ in {time.perf_counter() - t0:.1f} s")
+    if args.update_readme:
+        from .paper import update_readme
+
+        written = update_readme(Path(args.out), Path(args.update_readme))
+        print(f"pasted the tables into {args.update_readme} and copied {len(written) - 1} files "
+              "into docs/figures/")
     return 0
 
 
@@ -178,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--quick", action="store_true",
                    help="smoke run: the same runs and tables, the parameter maps on 3 x 3 and 2 x 1 grids")
+    p.add_argument("--update-readme", metavar="README", default=None,
+                   help="then paste the generated tables into README's generated blocks and copy its "
+                        "figures into docs/figures/ (full runs only)")
     p.set_defaults(func=cmd_paper)
 
     p = sub.add_parser("run", help="run one scenario and print its metrics",
