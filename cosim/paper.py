@@ -29,7 +29,7 @@ from .experiments import ScenarioRun, run_scenario, x_wall_of
 from .master import write_csv
 from .metrics import PRIMARY, RunMetrics, definition_table, pc_onset_advance
 from .plots import four_panel_figure, heat_map, overlay_figure
-from .scenarios import F_MAX_N, READING_CELLS, READINGS, SAMPLE_TIME_S, SCENARIOS, TABLE1_CELLS
+from .scenarios import READING_CELLS, READINGS, SAMPLE_TIME_S, SCENARIOS, TABLE1_CELLS, eps_of
 
 __all__ = ["PAPER_RUNS", "ComparisonRow", "TOLERANCE", "verdict_number", "verdict_yes_no",
            "comparison_rows", "write_comparison", "cell_matches", "readings_rows", "sensitivity_rows",
@@ -402,9 +402,9 @@ def _sweep_robust(points, executor, say, abort: threading.Event | None = None, *
 
 def _map_axes(quick: bool) -> tuple[list[float], list[float], list[float], list[float]]:
     if quick:
-        return ([f * F_MAX_N for f in QUICK_EPS_FRACTIONS], list(QUICK_TAU_S), list(QUICK_V_MPS),
+        return ([eps_of(f) for f in QUICK_EPS_FRACTIONS], list(QUICK_TAU_S), list(QUICK_V_MPS),
                 list(QUICK_GAP_M))
-    return ([f * F_MAX_N for f in EPS_MAP_FRACTIONS], list(TAU_MAP_S), list(APPROACH_V_MPS),
+    return ([eps_of(f) for f in EPS_MAP_FRACTIONS], list(TAU_MAP_S), list(APPROACH_V_MPS),
             list(APPROACH_GAP_M))
 
 
@@ -514,7 +514,7 @@ def _draw_maps(eps, app, out_dir: Path, say, quick: bool) -> dict:
 
     eps_values, tau_values, v_values, gap_values = _map_axes(quick)
     paths: list[Path] = [eps.table_path, app.table_path]
-    marks = [(frac * F_MAX_N, n * SAMPLE_TIME_S, case) for case, frac, n, _ in TABLE1_CELLS]
+    marks = [(eps_of(frac), n * SAMPLE_TIME_S, case) for case, frac, n, _ in TABLE1_CELLS]
     ok_rows = [r for r in eps.rows if not r.get("error")]
     for metric, (stem, title, cbar, scale, fmt) in EPS_TAU_HEAT_MAPS.items():
         vals = grid_values(ok_rows, "controller.eps", "controller.tau", metric, eps_values, tau_values)

@@ -18,6 +18,7 @@ __all__ = [
     "SAMPLE_TIME_S",
     "SCENARIOS",
     "TABLE1_CELLS",
+    "eps_of",
     "RESET_NOISE_N",
     "READINGS",
     "READING_CELLS",
@@ -107,6 +108,12 @@ READING_CELLS: tuple[str, ...] = ("table1-case1", "table1-case2", "table1-good",
                                   "table1-case4", "fig4", "fig5", "fig6")
 
 
+def eps_of(fraction: float) -> float:
+    """Table 1's force threshold ``fraction x F_MAX`` [N], rounded to 12 significant digits
+    (``1e-7 * 200`` is 1.9999999999999998e-05 in binary floating point: 2e-05 here)."""
+    return float(f"{fraction * F_MAX_N:.12g}")
+
+
 def _table1() -> dict[str, Scenario]:
     out = {}
     for case, eps_frac, tau_samples, outcome in TABLE1_CELLS:
@@ -115,7 +122,7 @@ def _table1() -> dict[str, Scenario]:
             name=name,
             description=f"PC + reset, eps = {eps_frac:g} x Fmax, tau = {tau_samples} x T (Table 1)",
             start_values={"controller.reset_enabled": True,
-                          "controller.eps": eps_frac * F_MAX_N,
+                          "controller.eps": eps_of(eps_frac),
                           "controller.tau": tau_samples * SAMPLE_TIME_S},
             paper={"outcome": outcome},
         )

@@ -113,7 +113,7 @@ def test_quick_maps_agree_with_the_full_maps_readme_shows(main_job):
         map_grids,
         maps_summary,
     )
-    from tdpa.scenarios import F_MAX_N
+    from tdpa.scenarios import eps_of
     from tdpa.sweep import read_table
 
     work, _ = main_job
@@ -124,7 +124,7 @@ def test_quick_maps_agree_with_the_full_maps_readme_shows(main_job):
             assert metrics == full[key], (name, key)
     eps_rows = read_table(REPO / "docs" / "figures" / "eps_tau_map.csv")[1]
     app_rows = read_table(REPO / "docs" / "figures" / "approach_map.csv")[1]
-    grids = map_grids(eps_rows, app_rows, [f * F_MAX_N for f in EPS_MAP_FRACTIONS], TAU_MAP_S,
+    grids = map_grids(eps_rows, app_rows, [eps_of(f) for f in EPS_MAP_FRACTIONS], TAU_MAP_S,
                       APPROACH_V_MPS, APPROACH_GAP_M)
     text = maps_summary(*grids).strip()
     assert len(eps_rows) == len(EPS_MAP_FRACTIONS) * len(TAU_MAP_S)
