@@ -144,12 +144,14 @@ SCENARIOS: dict[str, Scenario] = {
     "fig5": Scenario(
         "fig5", "PC on, no reset: stable after the PO build-up is spent (Fig. 5)",
         {},
-        paper={"settled": "yes", "bounces": "about 13", "pc_onset_bounce": "after about 8 bounces"}),
+        paper={"settled": "yes", "bounces": "about 13", "bounces_before_pc": "after about 8 bounces",
+               "passive_bounces": "1 (the first bounce behaves passively)"}),
     "fig6": Scenario(
         "fig6", "PC + reset (eps = 0.2 N, tau = 10 ms): shorter transient (Fig. 6)",
         dict(PAPER_RESET),
         paper={"settled": "yes", "bounces": "about 8",
-               "pc_onset_advance_s": "about 0.2 s sooner than Fig. 5"}),
+               "pc_onset_advance_s": "about 0.2 s sooner than Fig. 5",
+               "resets": "after the first and second bounce"}),
     **_table1(),
     "buildup-noreset": Scenario(
         "buildup-noreset", "Damped object worked first, then the wall; PC without reset (Sec. III.1)",
