@@ -11,6 +11,8 @@ EPILOG = """examples:
   tdpa build                          build models/PassivityController.fmu and models/ExcaliburWall.fmu
   tdpa paper                          the main job: all experiments, figures and the comparison table in results/
   tdpa paper --out /tmp/paper         the same into another folder
+  tdpa paper --quick                  a smoke run: every table, small parameter maps
+  tdpa paper --update-readme README.md   the main job, then README's generated tables and figures
   tdpa list                           the named scenarios
   tdpa run fig6 --plot                one scenario, its metrics, CSV and four-panel figure
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
@@ -93,14 +95,30 @@ def cmd_list(args) -> int:
 def cmd_paper(args) -> int:
     from .paper import run_paper
 
+    if args.update_readme is not None:
+        if args.quick:
+            raise ValueError("--update-readme needs the full maps: drop --quick")
+        if not Path(args.update_readme).is_file():
+            raise ValueError(f"--update-readme: no such file {args.update_readme!r}")
     t0 = time.perf_counter()
     _writable_dir("--out", args.out)
     _ensure_built(_models_dir(args))
-    out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args), progress=lambda m: print("  " + m),
-                    controller=_controller(args))
+    try:
+        out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args),
+                        progress=lambda m: print("  " + m), quick=args.quick,
+                        controller=_controller(args))
+    except KeyboardInterrupt:
+        print(f"tdpa paper: interrupted; the files written so far are in {args.out}/", file=sys.stderr)
+        return 130
     print()
     print(out["markdown"])
     print(f"wrote {len(out['paths'])} files into {args.out}/ in {time.perf_counter() - t0:.1f} s")
+    if args.update_readme:
+        from .paper import update_readme
+
+        written = update_readme(Path(args.out), Path(args.update_readme))
+        print(f"pasted the tables into {args.update_readme} and copied {len(written) - 1} files "
+              "into docs/figures/")
     return 0
 
 
@@ -244,6 +262,11 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog="example: tdpa paper --out results", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="results", help="output folder (default: results)")
     _add_controller_option(p)
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run: the same runs and tables, the parameter maps on 3 x 3 and 2 x 1 grids")
+    p.add_argument("--update-readme", metavar="README", default=None,
+                   help="then paste the generated tables into README's generated blocks and copy its "
+                        "figures into docs/figures/ (full runs only)")
     p.set_defaults(func=cmd_paper)
 
     p = add("run", help="run one scenario and print its metrics",

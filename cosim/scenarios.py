@@ -22,6 +22,10 @@ __all__ = [
     "SAMPLE_TIME_S",
     "SCENARIOS",
     "TABLE1_CELLS",
+    "eps_of",
+    "RESET_NOISE_N",
+    "READINGS",
+    "READING_CELLS",
     "get_scenario",
     "check_start_values",
     "check_value",
@@ -47,6 +51,7 @@ def round_value(value):
     if isinstance(value, float) and math.isfinite(value):
         return float(f"{value:.{SIGNIFICANT_DIGITS}g}")
     return value
+
 
 # The closed loop of Fig. 2 / Section IV: the PO observes VE + HC + PC.
 CONNECTIONS: tuple[str, ...] = (
@@ -102,6 +107,36 @@ TABLE1_CELLS: tuple[tuple[str, float, int, str], ...] = (
 )
 
 
+# Table 1's Case 1 ("the resetting was continuous and the PC was operating all the time") cannot
+# happen under the literal reading (f_ve is exactly 0 in free motion, so the reset fires in every
+# flight and the PC is off there). The candidate readings, as start values over any scenario;
+# the default (no overrides) stays the literal one.
+ENCODER_COUNT_M = 8e-6  # Sec. IV: "The HI senses position in 0.008mm increments"
+K_WALL_N_PER_M = 90e3  # Sec. IV: "very high stiffness (k = 90 kN/m)"
+# I3's noise amplitude: a tenth of the force of one encoder count at the wall (0.72 N), i.e. a
+# force-computation noise well below the smallest force the wall itself can produce. Chosen from
+# that argument before any run, not tuned.
+RESET_NOISE_N = 0.1 * ENCODER_COUNT_M * K_WALL_N_PER_M
+READINGS: dict[str, tuple[str, Mapping[str, float | int | bool]]] = {
+    "literal": ("the reset tests |f_ve| after the PO update (the paper's order and words; the default)", {}),
+    "I1": ("the reset tests |f_ve + f_hc| (the force the computer sends, friction compensation included)",
+           {"controller.reset_signal": 1}),
+    "I2": ("the reset clears the PO before this sample's update (keeps the sample's energy)",
+           {"controller.reset_order": 1}),
+    "I3": (f"seeded uniform noise of +-{RESET_NOISE_N:.3g} N on the force the reset tests",
+           {"plant.reset_noise": RESET_NOISE_N}),
+}
+# the scenarios every reading is run on: the five Table 1 cells and Figs. 4-6
+READING_CELLS: tuple[str, ...] = ("table1-case1", "table1-case2", "table1-good", "table1-case3",
+                                  "table1-case4", "fig4", "fig5", "fig6")
+
+
+def eps_of(fraction: float) -> float:
+    """Table 1's force threshold ``fraction x F_MAX`` [N], rounded to 12 significant digits
+    (``1e-7 * 200`` is 1.9999999999999998e-05 in binary floating point: 2e-05 here)."""
+    return round_value(fraction * F_MAX_N)
+
+
 def _table1() -> dict[str, Scenario]:
     out = {}
     for case, eps_frac, tau_samples, outcome in TABLE1_CELLS:
@@ -110,7 +145,7 @@ def _table1() -> dict[str, Scenario]:
             name=name,
             description=f"PC + reset, eps = {eps_frac:g} x Fmax, tau = {tau_samples} x T (Table 1)",
             start_values={"controller.reset_enabled": True,
-                          "controller.eps": round_value(eps_frac * F_MAX_N),
+                          "controller.eps": eps_of(eps_frac),
                           "controller.tau": tau_samples * SAMPLE_TIME_S},
             paper={"outcome": outcome},
         )
@@ -132,12 +167,14 @@ SCENARIOS: dict[str, Scenario] = {
     "fig5": Scenario(
         "fig5", "PC on, no reset: stable after the PO build-up is spent (Fig. 5)",
         {},
-        paper={"settled": "yes", "bounces": "about 13", "pc_onset_bounce": "after about 8 bounces"}),
+        paper={"settled": "yes", "bounces": "about 13", "bounces_before_pc": "after about 8 bounces",
+               "passive_bounces": "1 (the first bounce behaves passively)"}),
     "fig6": Scenario(
         "fig6", "PC + reset (eps = 0.2 N, tau = 10 ms): shorter transient (Fig. 6)",
         dict(PAPER_RESET),
         paper={"settled": "yes", "bounces": "about 8",
-               "pc_onset_advance_s": "about 0.2 s sooner than Fig. 5"}),
+               "pc_onset_advance_s": "about 0.2 s sooner than Fig. 5",
+               "resets": "after the first and second bounce"}),
     **_table1(),
     "buildup-noreset": Scenario(
         "buildup-noreset", "Damped object worked first, then the wall; PC without reset (Sec. III.1)",
