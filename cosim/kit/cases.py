@@ -1,0 +1,212 @@
+"""What the kit feeds a controller FMU: configurations, input sequences, and the reference core's
+answers to them.
+
+The expected outputs always come from ``tdpa.fmu_src.tdpa_passivity_core``, the module the
+project's FMUs are built from; nothing here restates its equations.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from tdpa.fmu_src import tdpa_passivity_core as core
+
+__all__ = [
+    "INPUTS",
+    "OUTPUTS",
+    "PARAMETERS",
+    "REQUIRED",
+    "INTERFACE",
+    "GROUPS",
+    "OPT_IN_GROUPS",
+    "Config",
+    "CONFIGS",
+    "Sample",
+    "Sequence",
+    "random_sequence",
+    "scenario_sequences",
+    "core_run",
+]
+
+INPUTS = ("v", "f_ve", "f_hc", "f_reset_noise")
+OUTPUTS = tuple(f.name for f in dataclasses.fields(core.PassivityOutputs))
+PARAMETERS = tuple(f.name for f in dataclasses.fields(core.PassivityParams))
+# without these the kit cannot say anything about the algorithm
+REQUIRED = ("v", "f_ve", "f_out", "E_obs")
+
+_UNITS = {"v": "m/s", "f_ve": "N", "f_hc": "N", "f_reset_noise": "N", "f_out": "N", "E_obs": "J",
+          "alpha": "N.s/m", "f_pc": "N", "E_pc": "J", "E_undelivered": "J", "eps": "N", "tau": "s",
+          "f_max": "N", "v_min": "m/s", "a_max": "N.s/m"}
+
+
+def _kind(value) -> str:
+    return "Boolean" if isinstance(value, bool) else ("Integer" if isinstance(value, int) else "Real")
+
+
+def _interface() -> dict:
+    """kit name -> (causality, type, unit or None); types of parameters and outputs from the core."""
+    table = {name: ("input", "Real", _UNITS[name]) for name in INPUTS}
+    probe = core.initial_outputs(core.initial_state())
+    for name in OUTPUTS:
+        kind = _kind(getattr(probe, name))
+        table[name] = ("output", kind, _UNITS.get(name) if kind == "Real" else None)
+    defaults = core.PassivityParams()
+    for name in PARAMETERS:
+        kind = _kind(getattr(defaults, name))
+        table[name] = ("parameter", kind, _UNITS.get(name) if kind == "Real" else None)
+    return table
+
+
+INTERFACE = _interface()
+
+# a configuration group is tested when the FMU has its variables (or when asked for by name)
+GROUPS = {
+    "base": (),
+    "pc": ("pc_enabled",),
+    "reset": ("reset_enabled", "eps", "tau"),
+    "pairing": ("pairing",),
+    "reset_mode": ("reset_mode", "reset_enabled"),
+    "reset_signal": ("reset_signal", "reset_enabled", "f_hc"),
+    "reset_order": ("reset_order", "reset_enabled"),
+    "noise": ("f_reset_noise", "reset_enabled"),
+    "clip": ("f_max",),
+    "v_min": ("v_min",),
+    "a_max": ("a_max",),
+    # opt-in: the FMU refuses an fmi2DoStep whose currentCommunicationPoint is not its own time
+    "time": (),
+}
+OPT_IN_GROUPS = ("time",)
+
+
+@dataclass(frozen=True)
+class Config:
+    """One parameter configuration: overrides over the core's defaults."""
+
+    name: str
+    groups: tuple[str, ...]
+    overrides: dict = field(default_factory=dict)
+    noise: bool = False  # drive f_reset_noise
+
+    def params(self) -> core.PassivityParams:
+        return core.PassivityParams(**self.overrides).validate()
+
+    def describe(self) -> str:
+        parts = [f"{k}={v}" for k, v in self.overrides.items()] + (["f_reset_noise driven"] if self.noise else [])
+        return f"{self.name} ({', '.join(parts) or 'core defaults'})"
+
+
+_R = {"reset_enabled": True}
+CONFIGS: tuple[Config, ...] = (
+    Config("defaults", ("base",)),
+    Config("pc_off", ("pc",), {"pc_enabled": False}),
+    Config("reset", ("reset",), {**_R, "eps": 0.2, "tau": 0.01}),
+    Config("reset_eps0.5_tau5ms", ("reset",), {**_R, "eps": 0.5, "tau": 0.005}),
+    Config("reset_eps2_tau1ms", ("reset",), {**_R, "eps": 2.0, "tau": 0.001}),
+    Config("reset_eps0.05_tau20ms", ("reset",), {**_R, "eps": 0.05, "tau": 0.02}),
+    Config("reset_tau0", ("reset",), {**_R, "eps": 0.3, "tau": 0.0}),
+    Config("pc_off_reset", ("pc", "reset"), {"pc_enabled": False, **_R, "eps": 0.2, "tau": 0.01}),
+    Config("held", ("pairing",), {"pairing": core.PAIRING_HELD}),
+    Config("held_reset", ("pairing", "reset"), {"pairing": core.PAIRING_HELD, **_R, "eps": 0.5, "tau": 0.005}),
+    Config("credit_only", ("reset_mode", "reset"), {**_R, "reset_mode": core.RESET_CREDIT_ONLY}),
+    Config("held_credit_only", ("pairing", "reset_mode", "reset"),
+           {"pairing": core.PAIRING_HELD, **_R, "reset_mode": core.RESET_CREDIT_ONLY, "tau": 0.005}),
+    Config("reset_signal_f_ve_plus_f_hc", ("reset_signal", "reset"),
+           {**_R, "reset_signal": core.RESET_SIGNAL_F_VE_PLUS_F_HC}),
+    Config("reset_before_update", ("reset_order", "reset"), {**_R, "reset_order": core.RESET_BEFORE_UPDATE}),
+    Config("reset_noise", ("noise", "reset"), {**_R, "eps": 0.5}, noise=True),
+    Config("clip_f_max20", ("clip",), {"f_max": 20.0}),
+    Config("clip_reset", ("clip", "reset"), {"f_max": 40.0, **_R, "eps": 0.2, "tau": 0.01}),
+    Config("v_min", ("v_min",), {"v_min": 0.01}),
+    Config("a_max", ("a_max",), {"a_max": 500.0}),
+)
+
+
+@dataclass(frozen=True)
+class Sample:
+    v: float
+    f_ve: float
+    f_hc: float
+    f_reset_noise: float
+    dt: float
+
+    def inputs(self) -> dict:
+        return {"v": self.v, "f_ve": self.f_ve, "f_hc": self.f_hc, "f_reset_noise": self.f_reset_noise}
+
+
+@dataclass(frozen=True)
+class Sequence:
+    name: str
+    samples: tuple[Sample, ...]
+
+
+def random_sequence(seed: int, n: int, *, eps: float, dt: float = 1e-3, with_hc: bool = True,
+                    noise: bool = False, v_nonzero: bool = False) -> Sequence:
+    """Seeded samples in alternating quiet and contact blocks.
+
+    Quiet blocks (|f_ve| < eps, the reset rule's ground) hold now and then a sample with |f_ve|
+    exactly eps and no other force, so ``<`` and ``<=`` give different resets; half of them have
+    no f_hc, so the f_ve + f_hc reading can reset too. Contact blocks have forces beyond 200 N
+    now and then (clipping) and, unless ``v_nonzero``, some samples with v = 0.
+    """
+    rng = np.random.default_rng(seed)
+    out: list[Sample] = []
+    quiet = bool(rng.integers(2))
+    while len(out) < n:
+        hc_block = with_hc and (not quiet or rng.random() < 0.5)
+        for _ in range(int(rng.integers(3, 30))):
+            v = float(rng.normal(0.0, 0.2))
+            if v_nonzero:
+                v = math.copysign(max(abs(v), 1e-3), v)
+            elif rng.random() < 0.05:
+                v = 0.0
+            f_hc = -math.copysign(1.0, v) if (hc_block and v != 0.0 and rng.random() < 0.7) else 0.0
+            f_noise = float(rng.uniform(-0.5, 0.5) * eps) if noise else 0.0
+            if quiet:
+                if rng.random() < 0.15:  # the boundary of the rule, with nothing else added
+                    f_ve, f_hc, f_noise = float(math.copysign(eps, rng.normal())), 0.0, 0.0
+                else:
+                    f_ve = float(rng.uniform(-0.9, 0.9) * eps)
+            else:
+                f_ve = float(abs(rng.normal(0.0, 90.0)))
+            out.append(Sample(v, f_ve, f_hc, f_noise, dt))
+        quiet = not quiet
+    return Sequence(f"random(seed={seed}, n={n}, dT={dt:g} s)", tuple(out[:n]))
+
+
+@lru_cache(maxsize=None)
+def scenario_sequences(stop_time_s: float = 0.8) -> tuple[Sequence, ...]:
+    """v, f_ve, f_hc the controller saw in the paper's closed loops fig5, fig4 and fig6 (in this
+    order), run on the cores alone (``tdpa.reference.run_reference``, no FMI), over their first
+    ``stop_time_s``."""
+    from tdpa.reference import run_reference
+    from tdpa.scenarios import get_scenario
+
+    seqs = []
+    for name in ("fig5", "fig4", "fig6"):
+        sc = get_scenario(name)
+        rec = run_reference(sc.start_values, stop_time=stop_time_s, step_size=sc.step_size_s)
+        # row k+1 holds the plant outputs the controller sampled in step k
+        samples = tuple(Sample(float(r["plant.v"]), float(r["plant.f_ve"]), float(r["plant.f_hc"]), 0.0,
+                               sc.step_size_s) for r in rec[1:])
+        seqs.append(Sequence(f"{name} closed loop (reference run, first {stop_time_s:g} s)", samples))
+    return tuple(seqs)
+
+
+def core_run(params: core.PassivityParams, samples, state=None) -> list:
+    """The reference core over ``samples``: a list of output dicts, or, at a sample the core
+    refuses, the :class:`core.PassivityInputError` in its place (and the state kept)."""
+    state = core.initial_state() if state is None else state
+    outs = []
+    for s in samples:
+        try:
+            state, o = core.passivity_step(params, state, v=s.v, f_ve=s.f_ve, f_hc=s.f_hc, dt=s.dt,
+                                           f_reset_noise=s.f_reset_noise)
+        except core.PassivityInputError as err:
+            outs.append(err)
+            continue
+        outs.append(dataclasses.asdict(o))
+    return outs

@@ -1,0 +1,152 @@
+"""One controller FMU instance driven through ``fmpy.fmi2.FMU2Slave``, variables by the kit's names.
+
+The kit speaks the reference core's names (``v``, ``f_ve``, ``f_out``, ``eps``, ...); a name map
+turns them into the FMU's own. Every FMI call returns its status instead of raising, and the
+messages the FMU logs are kept, so a check can say what the FMU answered.
+"""
+from __future__ import annotations
+
+from ctypes import byref
+from dataclasses import dataclass
+
+from fmpy.fmi1 import FMICallException, calloc, free
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2OK,
+)
+from fmpy.logging import addLoggerProxy
+
+__all__ = ["STATUS_NAMES", "status_name", "FmuFacts", "Instance"]
+
+STATUS_NAMES = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
+
+
+def status_name(status: int) -> str:
+    return STATUS_NAMES.get(status, f"status {status}")
+
+
+@dataclass(frozen=True)
+class FmuFacts:
+    """What the kit needs to know about an FMU to drive it (picklable, so a probe process gets it)."""
+
+    unzip_dir: str
+    guid: str
+    model_identifier: str
+    names: dict  # kit name -> FMU variable name, for the variables the FMU has
+    value_references: dict  # kit name -> value reference
+    types: dict  # kit name -> "Real" | "Integer" | "Boolean"
+    can_get_set_state: bool
+    can_serialize_state: bool
+    fixed: tuple = ()  # kit names of the parameters with variability fixed
+
+
+class Instance:
+    """One instance (``fmi2Instantiate`` with logging on).
+
+    ``set``/``get`` take kit names; calls return an FMI status (``fmi2OK`` = 0) and never raise
+    on a non-OK status. ``messages`` holds what the FMU logged, as ``(status, text)``.
+    """
+
+    def __init__(self, facts: FmuFacts, instance_name: str = "kit"):
+        self.facts = facts
+        self.messages: list[tuple[int, str]] = []
+
+        def on_log(env, name, status, category, message):
+            self.messages.append((status, message.decode(errors="replace") if message else ""))
+
+        self._logger = fmi2CallbackLoggerTYPE(on_log)  # kept alive as long as the instance
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(self._callbacks))  # formats the variadic message, as fmpy does
+        self.fmu = FMU2Slave(guid=facts.guid, unzipDirectory=facts.unzip_dir,
+                             modelIdentifier=facts.model_identifier, instanceName=instance_name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self._freed = False
+        self.time = 0.0
+        vr, ty = facts.value_references, facts.types
+        self._out = {k: [n for n in ("f_out", "E_obs", "alpha", "f_pc", "E_pc", "E_undelivered",
+                                     "reset_count", "reset_active") if n in vr and ty[n] == k]
+                     for k in ("Real", "Integer", "Boolean")}
+        self._out_vrs = {k: [vr[n] for n in names] for k, names in self._out.items()}
+
+    # ------------------------------------------------------------------ calls with a status
+
+    @staticmethod
+    def call(f, *args, **kwargs) -> int:
+        try:
+            f(*args, **kwargs)
+        except FMICallException as err:
+            return err.status
+        return fmi2OK
+
+    def last_error(self) -> str:
+        """The last message the FMU logged with status error or worse ('' if none)."""
+        errors = [text for status, text in self.messages if status >= 2]
+        return errors[-1] if errors else ""
+
+    def set(self, values: dict) -> int:
+        """Set variables by kit name; the first non-OK status, or fmi2OK."""
+        for name, value in values.items():
+            vr, kind = [self.facts.value_references[name]], self.facts.types[name]
+            if kind == "Real":
+                status = self.call(self.fmu.setReal, vr, [float(value)])
+            elif kind == "Integer":
+                status = self.call(self.fmu.setInteger, vr, [int(value)])
+            else:
+                status = self.call(self.fmu.setBoolean, vr, [bool(value)])
+            if status != fmi2OK:
+                return status
+        return fmi2OK
+
+    def outputs(self) -> dict:
+        """The controller outputs the FMU has, by kit name."""
+        out = {}
+        names, vrs = self._out, self._out_vrs
+        if vrs["Real"]:
+            out.update(zip(names["Real"], self.fmu.getReal(vrs["Real"])))
+        if vrs["Integer"]:
+            out.update(zip(names["Integer"], self.fmu.getInteger(vrs["Integer"])))
+        if vrs["Boolean"]:
+            out.update(zip(names["Boolean"], (bool(b) for b in self.fmu.getBoolean(vrs["Boolean"]))))
+        return out
+
+    def initialize(self, parameters: dict, start_time: float = 0.0) -> tuple[int, str]:
+        """setupExperiment, parameters, enter and exit initialisation mode.
+
+        Returns ``(status, stage)``: the first non-OK status and the call that gave it, or
+        ``(fmi2OK, "")``.
+        """
+        self.time = start_time
+        for stage, action in (
+            ("fmi2SetupExperiment", lambda: self.call(self.fmu.setupExperiment, startTime=start_time)),
+            ("fmi2Set (parameters)", lambda: self.set(parameters)),
+            ("fmi2EnterInitializationMode", lambda: self.call(self.fmu.enterInitializationMode)),
+            ("fmi2ExitInitializationMode", lambda: self.call(self.fmu.exitInitializationMode)),
+        ):
+            status = action()
+            if status != fmi2OK:
+                return status, stage
+        return fmi2OK, ""
+
+    def step(self, inputs: dict, dt: float) -> int:
+        """Set ``inputs``, fmi2DoStep from the instance's time over ``dt``; the time advances
+        only on fmi2OK (the host retries a refused step from the same point)."""
+        status = self.set(inputs)
+        if status != fmi2OK:
+            return status
+        status = self.call(self.fmu.doStep, currentCommunicationPoint=self.time, communicationStepSize=dt)
+        if status == fmi2OK:
+            self.time += dt
+        return status
+
+    def free(self) -> None:
+        """fmi2FreeInstance only: the library stays loaded (the probe process ends soon)."""
+        if not self._freed:
+            self._freed = True
+            self.fmu.fmi2FreeInstance(self.fmu.component)

@@ -1,0 +1,224 @@
+"""Run the kit on one FMU: the model description here, every other check in a process of its own.
+
+An FMU that crashes (a segmentation fault in its library, an abort) takes down only the probe
+process of that check; the check is then reported failed with the signal and the last probe the
+process announced. ``python -m tdpa.kit.runner JOB RESULT`` is that probe process.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import cases
+from .checks import CHECK_NAMES, FAIL, PASS, SKIP, Kit, Options, Result, model_description, select_configs
+
+__all__ = ["Report", "run_kit", "parse_map", "parse_configs"]
+
+
+def parse_map(text: str | None) -> dict:
+    """``"v=velocity,f_ve=F_env"`` -> ``{"v": "velocity", "f_ve": "F_env"}`` (kit name = FMU name)."""
+    out = {}
+    for item in (text or "").replace(";", ",").split(","):
+        item = item.strip()
+        if not item:
+            continue
+        kit_name, sep, fmu_name = item.partition("=")
+        if not sep or not kit_name.strip() or not fmu_name.strip():
+            raise ValueError(f"--map item {item!r}: expected KIT_NAME=FMU_NAME, e.g. v=velocity")
+        if kit_name.strip() not in cases.INTERFACE:
+            raise ValueError(f"--map item {item!r}: {kit_name.strip()!r} is not a kit name; "
+                             f"known: {', '.join(cases.INTERFACE)}")
+        out[kit_name.strip()] = fmu_name.strip()
+    return out
+
+
+def parse_configs(text: str | None) -> tuple | None:
+    """``"pc,reset,pairing"`` -> the group names; ``None``/``"auto"``: every group the FMU has
+    the variables for."""
+    if text is None or text.strip() in ("", "auto"):
+        return None
+    groups = tuple(g.strip() for g in text.split(",") if g.strip())
+    unknown = [g for g in groups if g not in cases.GROUPS]
+    if unknown:
+        raise ValueError(f"--configs: unknown group(s) {', '.join(unknown)}; known: {', '.join(cases.GROUPS)}")
+    return groups
+
+
+@dataclass
+class Report:
+    fmu: str
+    results: list = field(default_factory=list)
+    configs: list = field(default_factory=list)  # names of the configurations covered
+    duration_s: float = 0.0
+
+    @property
+    def passed(self) -> bool:
+        return not any(r.status == FAIL for r in self.results)
+
+    def counts(self) -> dict:
+        return {s: sum(r.status == s for r in self.results) for s in (PASS, FAIL, SKIP)}
+
+    def result(self, check: str) -> Result:
+        return next(r for r in self.results if r.check == check)
+
+    def failed(self) -> list[str]:
+        return [r.check for r in self.results if r.status == FAIL]
+
+    def to_dict(self) -> dict:
+        return {"fmu": self.fmu, "passed": self.passed, "counts": self.counts(), "configs": self.configs,
+                "duration_s": round(self.duration_s, 3), "checks": [r.to_dict() for r in self.results]}
+
+
+def _facts(fmu_path: str, unzip_dir: str, md, found: dict):
+    from .driver import FmuFacts
+
+    cs = md.coSimulation
+    return FmuFacts(
+        unzip_dir=unzip_dir, guid=md.guid, model_identifier=cs.modelIdentifier,
+        names={k: v.name for k, v in found.items()},
+        value_references={k: v.valueReference for k, v in found.items()},
+        types={k: v.type for k, v in found.items()},
+        can_get_set_state=bool(cs.canGetAndSetFMUstate), can_serialize_state=bool(cs.canSerializeFMUstate),
+        fixed=tuple(k for k, v in found.items() if v.causality == "parameter" and v.variability == "fixed"))
+
+
+def _signal_name(code: int) -> str:
+    try:
+        return signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+
+
+def _run_isolated(job: dict, timeout_s: float) -> Result:
+    """One check in a fresh ``python -m tdpa.kit.runner`` process."""
+    with tempfile.TemporaryDirectory(prefix="tdpa_kit_") as tmp:
+        job_file, result_file = Path(tmp) / "job.json", Path(tmp) / "result.json"
+        job_file.write_text(json.dumps(job))
+        t0 = time.perf_counter()
+        try:
+            done = subprocess.run([sys.executable, "-m", "tdpa.kit.runner", str(job_file), str(result_file)],
+                                  capture_output=True, text=True, timeout=timeout_s, errors="replace")
+        except subprocess.TimeoutExpired as err:
+            probes = [ln for ln in (err.stderr or b"").decode(errors="replace").splitlines()
+                      if ln.startswith("kit-probe:")] if isinstance(err.stderr, bytes) else []
+            last = probes[-1][len("kit-probe:"):].strip() if probes else "?"
+            return Result(job["check"], FAIL, f"no answer within {timeout_s:g} s (last probe: {last})",
+                          duration_s=time.perf_counter() - t0)
+        elapsed = time.perf_counter() - t0
+        if result_file.exists():
+            data = json.loads(result_file.read_text())
+            data["duration_s"] = elapsed
+            return Result(**data)
+        probes = [ln for ln in done.stderr.splitlines() if ln.startswith("kit-probe:")]
+        last = probes[-1][len("kit-probe:"):].strip() if probes else "before the first probe"
+        how = (f"crashed ({_signal_name(done.returncode)})" if done.returncode < 0
+               else f"exited with status {done.returncode} without a result")
+        tail = [ln for ln in done.stderr.strip().splitlines() if not ln.startswith("kit-probe:")][-3:]
+        return Result(job["check"], FAIL, f"the probe process {how} during: {last}", details=tail,
+                      duration_s=elapsed)
+
+
+def run_kit(fmu_path, *, names: dict | None = None, options: Options | None = None, checks=None,
+            timeout_s: float = 600.0, progress=None) -> Report:
+    """Run the conformance checks on the controller FMU at ``fmu_path``.
+
+    Args:
+        names: kit name -> FMU variable name, for an FMU whose names differ (see :func:`parse_map`).
+        options: tolerances, configuration groups, sequence lengths (:class:`Options`).
+        checks: names of the checks to run (default: all, :data:`CHECK_NAMES`).
+        timeout_s: per check, before it is failed as hanging.
+        progress: called with each :class:`Result` as it is known.
+
+    Returns:
+        a :class:`Report`; ``report.passed`` is False when any check failed.
+    """
+    from fmpy import extract, read_model_description
+
+    options = options or Options()
+    names = dict(names or {})
+    wanted = tuple(CHECK_NAMES if checks is None else checks)
+    unknown = [c for c in wanted if c not in CHECK_NAMES]
+    if unknown:
+        raise ValueError(f"unknown check(s) {', '.join(unknown)}; known: {', '.join(CHECK_NAMES)}")
+    t0 = time.perf_counter()
+    fmu_path = str(fmu_path)
+    report = Report(fmu=fmu_path)
+
+    def add(result: Result):
+        report.results.append(result)
+        if progress:
+            progress(result)
+
+    if not Path(fmu_path).is_file():
+        add(Result("model_description", FAIL, f"no FMU file at {fmu_path}"))
+        md, found = None, {}
+    else:
+        try:
+            md = read_model_description(fmu_path)
+        except Exception as err:  # not a zip, no or broken XML: one line, no traceback
+            md = None
+            add(Result("model_description", FAIL, f"cannot read the model description of {fmu_path}: {err}"))
+            found = {}
+        else:
+            md_result, found = model_description(fmu_path, names, md)
+    configs, problems = select_configs(set(found), options.configs)
+    if md is not None:
+        if problems:
+            md_result = Result("model_description", FAIL, problems[0],
+                               details=problems[1:] + ([md_result.summary] if md_result.status == FAIL else []))
+        if "model_description" in wanted:
+            add(md_result)
+    report.configs = [c.name for c in configs]
+    usable = md is not None and md.coSimulation is not None and set(cases.REQUIRED) <= set(found)
+    groups = set(options.configs) | {"base"} if options.configs is not None else {
+        g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= set(found)}
+    with tempfile.TemporaryDirectory(prefix="tdpa_kit_fmu_") as unzip_dir:
+        if usable:
+            extract(fmu_path, unzipdir=unzip_dir)
+            facts = _facts(fmu_path, unzip_dir, md, found)
+        for check in wanted:
+            if check == "model_description":
+                continue
+            if not usable:
+                add(Result(check, SKIP, "the FMU cannot be driven: see model_description"))
+                continue
+            job = {"check": check, "facts": dataclasses.asdict(facts), "options": dataclasses.asdict(options),
+                   "configs": report.configs, "groups": sorted(groups)}
+            add(_run_isolated(job, timeout_s))
+    report.duration_s = time.perf_counter() - t0
+    return report
+
+
+def _worker(job_file: str, result_file: str) -> None:
+    from . import checks
+    from .driver import FmuFacts
+
+    job = json.loads(Path(job_file).read_text())
+    facts = FmuFacts(**{**job["facts"], "fixed": tuple(job["facts"]["fixed"])})
+    opts = job["options"]
+    options = Options(**{**opts, "configs": tuple(opts["configs"]) if opts["configs"] is not None else None})
+    by_name = {c.name: c for c in cases.CONFIGS}
+    kit = Kit(facts, options, [by_name[n] for n in job["configs"]], set(job["groups"]))
+    t0 = time.perf_counter()
+    result = checks.run_check(job["check"], kit)
+    result.duration_s = time.perf_counter() - t0
+    tmp = result_file + ".part"
+    with open(tmp, "w") as f:
+        json.dump(result.to_dict(), f, default=repr)
+    os.replace(tmp, result_file)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # no exit handlers, no library destructors: what an FMU does at process exit is not under test
+    os._exit(0)
+
+
+if __name__ == "__main__":
+    _worker(sys.argv[1], sys.argv[2])
