@@ -152,6 +152,37 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+CHECK_EPILOG = """examples:
+  tdpa check models/PassivityController.fmu
+  tdpa check my_controller.fmu --map v=velocity,f_ve=F_env,f_hc=F_hc,f_out=F_cmd
+  tdpa check my_controller.fmu --configs pc,reset,clip --rtol 1e-12 --json > report.json
+  tdpa check models/PassivityControllerNative.fmu --configs auto,time --checks numbers,lifecycle
+
+Exit status: 0 when no check failed, 1 when one did, 2 on a usage error.
+"""
+
+
+def cmd_check(args) -> int:
+    """The conformance kit (tdpa.kit) on one controller FMU."""
+    from .kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
+    from .kit.report import format_result
+
+    names, groups = parse_map(args.map), parse_configs(args.configs)
+    checks = tuple(c.strip() for c in args.checks.split(",") if c.strip()) if args.checks else None
+    unknown = [c for c in checks or () if c not in CHECK_NAMES]
+    if unknown:
+        raise ValueError(f"--checks: unknown check(s) {', '.join(unknown)}; known: {', '.join(CHECK_NAMES)}")
+    if not Path(args.fmu).is_file():
+        raise ValueError(f"no FMU file at {args.fmu}")
+    options = Options(rtol=args.rtol, atol=args.atol, configs=groups)
+    if not args.json:
+        print(f"tdpa check {args.fmu}", flush=True)
+    progress = None if args.json else (lambda r: print("\n".join(format_result(r)), flush=True))
+    report = run_kit(args.fmu, names=names, options=options, checks=checks, progress=progress)
+    print(report_json(report) if args.json else format_report(report).splitlines()[-1])
+    return 0 if report.passed else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tdpa", description="Time domain passivity control (Kim & Hannaford 2001) as FMI co-simulation.",
@@ -210,6 +241,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="heat maps (bounces, PC onset, free-motion PC dissipation, settled) over the first two swept axes")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("check", help="conformance kit: is a passivity-controller FMU correct and well behaved?",
+                       epilog=CHECK_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("fmu", help="the controller FMU to check")
+    p.add_argument("--map", default=None, metavar="KIT=FMU,...",
+                   help="the FMU's names for the kit's variables, e.g. v=velocity,f_ve=F_env,f_out=F_cmd")
+    p.add_argument("--configs", default=None, metavar="GROUP,...",
+                   help="configuration groups the FMU supports (default auto: all it has variables for): "
+                        "pc, reset, pairing, reset_mode, reset_signal, reset_order, noise, clip, v_min, a_max; "
+                        "opt-in: time (a wrong currentCommunicationPoint is refused)")
+    p.add_argument("--checks", default=None, metavar="NAME,...", help="run only these checks (default: all)")
+    p.add_argument("--rtol", type=float, default=0.0, help="relative tolerance of the numbers check (default 0: exact)")
+    p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance of the numbers check (default 0)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=cmd_check)
     return parser
 
 

@@ -125,15 +125,24 @@ def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict
     return Result("model_description", PASS, summary), found
 
 
+def covered_groups(found: set, asked) -> set:
+    """The configuration groups to cover: ``asked`` (``None`` or ``"auto"`` in it: every group
+    the FMU has the variables for, opt-in ones excepted), always with ``base``."""
+    groups = {"base"}
+    if asked is None or "auto" in asked:
+        groups |= {g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= found}
+    return groups | (set(asked or ()) - {"auto"})
+
+
 def select_configs(found: set, asked) -> tuple[list[Config], list[str]]:
     """The configurations to run and the problems with ``asked`` (group names the FMU lacks
     variables for)."""
     problems = []
-    if asked is None:
-        groups = {g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= found}
-    else:
-        groups = set(asked) | {"base"}
+    groups = covered_groups(found, asked)
+    if asked is not None:
         for g in asked:
+            if g == "auto":
+                continue
             if g not in cases.GROUPS:
                 problems.append(f"unknown configuration group {g!r} (known: {', '.join(cases.GROUPS)})")
             else:

@@ -18,9 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import cases
-from .checks import CHECK_NAMES, FAIL, PASS, SKIP, Kit, Options, Result, model_description, select_configs
+from .checks import (CHECK_NAMES, FAIL, PASS, SKIP, Kit, Options, Result, covered_groups, model_description,
+                     select_configs)
 
-__all__ = ["Report", "run_kit", "parse_map", "parse_configs"]
+__all__ = ["Report", "Prepared", "run_kit", "parse_map", "parse_configs"]
 
 
 def parse_map(text: str | None) -> dict:
@@ -42,13 +43,13 @@ def parse_map(text: str | None) -> dict:
 
 def parse_configs(text: str | None) -> tuple | None:
     """``"pc,reset,pairing"`` -> the group names; ``None``/``"auto"``: every group the FMU has
-    the variables for."""
+    the variables for; ``"auto,time"``: those and the opt-in group ``time``."""
     if text is None or text.strip() in ("", "auto"):
         return None
     groups = tuple(g.strip() for g in text.split(",") if g.strip())
-    unknown = [g for g in groups if g not in cases.GROUPS]
+    unknown = [g for g in groups if g not in cases.GROUPS and g != "auto"]
     if unknown:
-        raise ValueError(f"--configs: unknown group(s) {', '.join(unknown)}; known: {', '.join(cases.GROUPS)}")
+        raise ValueError(f"--configs: unknown group(s) {', '.join(unknown)}; known: auto, {', '.join(cases.GROUPS)}")
     return groups
 
 
@@ -126,6 +127,63 @@ def _run_isolated(job: dict, timeout_s: float) -> Result:
                       duration_s=elapsed)
 
 
+class Prepared:
+    """One FMU made ready for the checks: its model description judged, its variables found,
+    the configurations chosen, the FMU extracted once for all probe processes. ``close()``
+    removes the extraction folder."""
+
+    def __init__(self, fmu_path, *, names: dict | None = None, options: Options | None = None,
+                 timeout_s: float = 600.0):
+        from fmpy import extract, read_model_description
+
+        self.fmu = str(fmu_path)
+        self.options = options or Options()
+        self.timeout_s = timeout_s
+        names = dict(names or {})
+        md, found = None, {}
+        if not Path(self.fmu).is_file():
+            self.md_result = Result("model_description", FAIL, f"no FMU file at {self.fmu}")
+        else:
+            try:
+                md = read_model_description(self.fmu)
+            except Exception as err:  # not a zip, no or broken XML: one line, no traceback
+                self.md_result = Result("model_description", FAIL,
+                                        f"cannot read the model description of {self.fmu}: {err}")
+            else:
+                self.md_result, found = model_description(self.fmu, names, md)
+        asked = self.options.configs
+        configs, problems = select_configs(set(found), asked)
+        if md is not None and problems:
+            r = self.md_result
+            self.md_result = Result("model_description", FAIL, problems[0],
+                                    details=problems[1:] + ([r.summary] + r.details if r.status == FAIL else []))
+        self.configs = [c.name for c in configs]
+        self.groups = covered_groups(set(found), asked)
+        self.usable = md is not None and md.coSimulation is not None and set(cases.REQUIRED) <= set(found)
+        self._tmp = None
+        if self.usable:
+            self._tmp = tempfile.TemporaryDirectory(prefix="tdpa_kit_fmu_")
+            extract(self.fmu, unzipdir=self._tmp.name)
+            self.facts = _facts(self.fmu, self._tmp.name, md, found)
+
+    def run(self, check: str) -> Result:
+        """The result of one check (``model_description`` was judged on construction)."""
+        if check not in CHECK_NAMES:
+            raise ValueError(f"unknown check {check!r}; known: {', '.join(CHECK_NAMES)}")
+        if check == "model_description":
+            return self.md_result
+        if not self.usable:
+            return Result(check, SKIP, "the FMU cannot be driven: see model_description")
+        job = {"check": check, "facts": dataclasses.asdict(self.facts), "options": dataclasses.asdict(self.options),
+               "configs": self.configs, "groups": sorted(self.groups)}
+        return _run_isolated(job, self.timeout_s)
+
+    def close(self) -> None:
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+
 def run_kit(fmu_path, *, names: dict | None = None, options: Options | None = None, checks=None,
             timeout_s: float = 600.0, progress=None) -> Report:
     """Run the conformance checks on the controller FMU at ``fmu_path``.
@@ -140,59 +198,21 @@ def run_kit(fmu_path, *, names: dict | None = None, options: Options | None = No
     Returns:
         a :class:`Report`; ``report.passed`` is False when any check failed.
     """
-    from fmpy import extract, read_model_description
-
-    options = options or Options()
-    names = dict(names or {})
-    wanted = tuple(CHECK_NAMES if checks is None else checks)
-    unknown = [c for c in wanted if c not in CHECK_NAMES]
+    wanted = CHECK_NAMES if checks is None else tuple(c for c in CHECK_NAMES if c in checks)
+    unknown = [c for c in checks or () if c not in CHECK_NAMES]
     if unknown:
         raise ValueError(f"unknown check(s) {', '.join(unknown)}; known: {', '.join(CHECK_NAMES)}")
     t0 = time.perf_counter()
-    fmu_path = str(fmu_path)
-    report = Report(fmu=fmu_path)
-
-    def add(result: Result):
-        report.results.append(result)
-        if progress:
-            progress(result)
-
-    if not Path(fmu_path).is_file():
-        add(Result("model_description", FAIL, f"no FMU file at {fmu_path}"))
-        md, found = None, {}
-    else:
-        try:
-            md = read_model_description(fmu_path)
-        except Exception as err:  # not a zip, no or broken XML: one line, no traceback
-            md = None
-            add(Result("model_description", FAIL, f"cannot read the model description of {fmu_path}: {err}"))
-            found = {}
-        else:
-            md_result, found = model_description(fmu_path, names, md)
-    configs, problems = select_configs(set(found), options.configs)
-    if md is not None:
-        if problems:
-            md_result = Result("model_description", FAIL, problems[0],
-                               details=problems[1:] + ([md_result.summary] if md_result.status == FAIL else []))
-        if "model_description" in wanted:
-            add(md_result)
-    report.configs = [c.name for c in configs]
-    usable = md is not None and md.coSimulation is not None and set(cases.REQUIRED) <= set(found)
-    groups = set(options.configs) | {"base"} if options.configs is not None else {
-        g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= set(found)}
-    with tempfile.TemporaryDirectory(prefix="tdpa_kit_fmu_") as unzip_dir:
-        if usable:
-            extract(fmu_path, unzipdir=unzip_dir)
-            facts = _facts(fmu_path, unzip_dir, md, found)
+    prepared = Prepared(fmu_path, names=names, options=options, timeout_s=timeout_s)
+    report = Report(fmu=prepared.fmu, configs=prepared.configs)
+    try:
         for check in wanted:
-            if check == "model_description":
-                continue
-            if not usable:
-                add(Result(check, SKIP, "the FMU cannot be driven: see model_description"))
-                continue
-            job = {"check": check, "facts": dataclasses.asdict(facts), "options": dataclasses.asdict(options),
-                   "configs": report.configs, "groups": sorted(groups)}
-            add(_run_isolated(job, timeout_s))
+            result = prepared.run(check)
+            report.results.append(result)
+            if progress:
+                progress(result)
+    finally:
+        prepared.close()
     report.duration_s = time.perf_counter() - t0
     return report
 
