@@ -242,17 +242,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("check", help="conformance kit: is a passivity-controller FMU correct and well behaved?",
+    p = sub.add_parser("check", help="conformance kit: is a controller FMU correct and well behaved?",
                        epilog=CHECK_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("fmu", help="the controller FMU to check")
     p.add_argument("--map", default=None, metavar="KIT=FMU,...",
                    help="the FMU's names for the kit's variables, e.g. v=velocity,f_ve=F_env,f_out=F_cmd")
     p.add_argument("--configs", default=None, metavar="GROUP,...",
-                   help="configuration groups the FMU supports (default auto: all it has variables for): "
-                        "pc, reset, pairing, reset_mode, reset_signal, reset_order, noise, clip, v_min, a_max; "
-                        "opt-in: time (a wrong currentCommunicationPoint is refused)")
-    p.add_argument("--checks", default=None, metavar="NAME,...", help="run only these checks (default: all)")
-    p.add_argument("--rtol", type=float, default=0.0, help="relative tolerance of the numbers check (default 0: exact)")
+                   help="configuration groups the FMU supports (default auto: all it has variables for): pc, "
+                        "reset, pairing, reset_mode, reset_signal, reset_order, noise, clip, v_min, a_max; "
+                        "opt-in: time (a wrong currentCommunicationPoint is refused), e.g. auto,time")
+    p.add_argument("--checks", default=None, metavar="NAME,...",
+                   help="run only these checks (default: all)")
+    p.add_argument("--rtol", type=float, default=0.0,
+                   help="relative tolerance of the numbers check (default 0: exact)")
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance of the numbers check (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_check)

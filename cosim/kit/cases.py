@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 __all__ = [

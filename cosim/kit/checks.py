@@ -14,11 +14,10 @@ import sys
 from dataclasses import dataclass, field
 
 from fmpy.fmi2 import fmi2OK
-
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 from . import cases
-from .cases import CONFIGS, INTERFACE, OUTPUTS, PARAMETERS, REQUIRED, Config, Sample, Sequence
+from .cases import CONFIGS, INTERFACE, PARAMETERS, REQUIRED, Config, Sample
 from .driver import FmuFacts, Instance, status_name
 
 __all__ = ["CHECK_NAMES", "DESCRIPTIONS", "Result", "Options", "Kit", "model_description", "CHECKS"]
@@ -185,7 +184,6 @@ class Kit:
 
     def open(self, label: str = "kit") -> Instance:
         self._count += 1
-        probe(f"instantiate {label}")
         inst = Instance(self.facts, f"{label}{self._count}")
         self._instances.append(inst)
         return inst
@@ -235,7 +233,7 @@ class Kit:
                 bitwise: bool = False, inst: Instance | None = None):
         """Raise :class:`_Failure` at the first sample where ``actual`` differs from ``expected``."""
         same = _bits_equal if bitwise else self.equal
-        for n, (e, a, s) in enumerate(zip(expected, actual, samples), start=first):
+        for n, (e, a, s) in enumerate(zip(expected, actual, samples, strict=True), start=first):
             where = dict(config=_describe(config), sequence=sequence, sample=n, inputs=self.inputs(s) | {"dT": s.dt})
             if isinstance(e, Exception):
                 if isinstance(a, int):
@@ -300,6 +298,13 @@ def numbers(kit: Kit) -> Result:
             samples = kit.adapt(seq.samples)
             probe(f"numbers: {cfg.name} on {seq.name}")
             inst = kit.start(cfg)
+            initial, got = dataclasses.asdict(core.initial_outputs(core.initial_state())), inst.outputs()
+            differs = [k for k in got if not kit.equal(initial[k], got[k])]
+            if differs:
+                raise _Failure("after initialisation: " + ", ".join(
+                    f"{k} = {_fmt(got[k])}, core {_fmt(initial[k])}" for k in differs[:3]),
+                    dict(config=cfg.describe(), sequence="outputs after fmi2ExitInitializationMode",
+                         expected=_subset(initial, got), actual=got, differs=differs))
             kit.compare(cases.core_run(params, samples), kit.run(inst, samples), samples,
                         config=cfg, sequence=seq.name, inst=inst)
             inst.free()
@@ -330,7 +335,7 @@ def passivity(kit: Kit) -> Result:
             probe(f"passivity: {cfg.name} on {seq.name}")
             inst = kit.start(params)
             outs = kit.run(inst, samples)
-            for n, (s, o) in enumerate(zip(samples, outs)):
+            for n, (s, o) in enumerate(zip(samples, outs, strict=True)):
                 where = dict(config=f"{cfg.describe()} with f_max = {params.f_max:g}", sequence=seq.name,
                              sample=n, inputs=kit.inputs(s) | {"dT": s.dt})
                 if isinstance(o, int):
@@ -381,7 +386,12 @@ def bad_input(kit: Kit) -> Result:
     seq = cases.random_sequence(41, 80, eps=params.eps, with_hc="f_hc" in kit.has)
     samples = kit.adapt(seq.samples)
     head, tail = samples[:40], samples[40:]
-    expected = cases.core_run(params, samples)[40:]
+    # the yardstick is the FMU's own undisturbed run (its numbers are the numbers check's business)
+    probe("bad_input: undisturbed run")
+    inst = kit.start(cfg)
+    undisturbed = kit.run(inst, samples)
+    inst.free()
+    _all_ok(undisturbed, inst, "the undisturbed run")
     tried = []
     for label, bad in _bad_input_probes(kit):
         bad_sample = dataclasses.replace(tail[0], **bad)
@@ -390,19 +400,27 @@ def bad_input(kit: Kit) -> Result:
             continue  # the core takes it: not a bad input
         probe(f"bad_input: {label}")
         inst = kit.start(cfg)
-        kit.compare(cases.core_run(params, head), kit.run(inst, head), head, config=cfg, sequence=seq.name, inst=inst)
+        kit.run(inst, head)
         status = inst.step(kit.inputs(bad_sample), bad_sample.dt)
         where = dict(config=cfg.describe(), sequence=seq.name, sample=40, inputs=kit.inputs(bad_sample))
         if status == fmi2OK:
             raise _Failure(f"{label} at sample 40 was accepted (fmi2OK); the core refuses it: {refused}",
                            dict(where, expected="a non-OK status", actual=status_name(status) + ", outputs "
                                 + str(inst.outputs())))
-        kit.compare(expected, kit.run(inst, tail), tail, config=cfg,
-                    sequence=f"{seq.name}, retried after {label} was refused", first=40, inst=inst)
+        kit.compare(undisturbed[40:], kit.run(inst, tail), tail, config=cfg, bitwise=True,
+                    sequence=f"{seq.name}, retried after {label} was refused, against the undisturbed run",
+                    first=40, inst=inst)
         tried.append(f"{label}: {status_name(status)}")
         inst.free()
     return Result("bad_input", PASS, f"{len(tried)} bad inputs refused with a non-OK status, each good retry "
-                  f"continued exactly like an undisturbed run", details=tried)
+                  f"continued exactly like the undisturbed run", details=tried)
+
+
+def _all_ok(outs, inst: Instance, what: str) -> None:
+    for n, o in enumerate(outs):
+        if isinstance(o, int):
+            raise _Failure(f"{what}: fmi2DoStep gave {status_name(o)} at sample {n}: "
+                           f"{inst.last_error() or 'no message'}")
 
 
 # value candidates per parameter, valid and invalid; which is which the core decides
@@ -465,14 +483,13 @@ def state(kit: Kit) -> Result:
     seq = cases.random_sequence(77, 160, eps=params.eps, with_hc="f_hc" in kit.has)
     samples = kit.adapt(seq.samples)
     head, tail = samples[:80], samples[80:]
-    expected = cases.core_run(params, samples)[80:]
     probe("state: get, run on, set, run again")
     inst = kit.start(cfg)
     kit.run(inst, head)
     t_snap, at_snap = inst.time, inst.outputs()
     snap = inst.fmu.getFMUstate()
     first = kit.run(inst, tail)
-    kit.compare(expected, first, tail, config=cfg, sequence=seq.name, first=80, inst=inst)
+    _all_ok(first, inst, "the run on from the saved state")
     done = ["getFMUstate/setFMUstate"]
 
     def again(target: Instance, what: str):
@@ -515,32 +532,39 @@ def lifecycle(kit: Kit) -> Result:
     pa, pb = cfg_a.params(), cfg_b.params()
     sa = kit.adapt(cases.random_sequence(51, 120, eps=pa.eps, with_hc="f_hc" in kit.has).samples)
     sb = kit.adapt(cases.random_sequence(52, 120, eps=pb.eps, with_hc="f_hc" in kit.has).samples)
-    ea, eb = cases.core_run(pa, sa), cases.core_run(pb, sb)
 
     probe("lifecycle: run, fmi2Reset, run again")
     inst = kit.start(cfg_a)
-    kit.compare(ea, kit.run(inst, sa), sa, config=cfg_a, sequence="first run", inst=inst)
+    ea = kit.run(inst, sa)  # the yardsticks here are the FMU's own runs; the core is the numbers check's
+    _all_ok(ea, inst, "the first run")
     status = inst.call(inst.fmu.reset)
     if status != fmi2OK:
         raise _Failure(f"fmi2Reset gave {status_name(status)}: {inst.last_error() or 'no message'}")
     status, stage = inst.initialize(kit.parameters(cfg_a))
     if status != fmi2OK:
         raise _Failure(f"after fmi2Reset, {stage} gave {status_name(status)}: {inst.last_error() or 'no message'}")
-    kit.compare(ea, kit.run(inst, sa), sa, config=cfg_a, sequence="run after fmi2Reset", inst=inst)
+    kit.compare(ea, kit.run(inst, sa), sa, config=cfg_a, sequence="run after fmi2Reset, against the first run",
+                bitwise=True, inst=inst)
     inst.free()
     done.append("fmi2Reset then the same run: equal to the first")
 
     probe("lifecycle: two interleaved instances")
+    alone = kit.start(cfg_b, "b_alone")
+    eb = kit.run(alone, sb)
+    _all_ok(eb, alone, "instance b alone")
+    alone.free()
     a, b = kit.start(cfg_a, "a"), kit.start(cfg_b, "b")
     oa, ob = [], []
-    for s, r in zip(sa, sb):
+    for s, r in zip(sa, sb, strict=True):
         oa += kit.run(a, (s,))
         ob += kit.run(b, (r,))
-    kit.compare(ea, oa, sa, config=cfg_a, sequence="instance a, interleaved with b", inst=a)
-    kit.compare(eb, ob, sb, config=cfg_b, sequence="instance b, interleaved with a", inst=b)
+    kit.compare(ea, oa, sa, config=cfg_a, sequence="instance a interleaved with b, against a alone",
+                bitwise=True, inst=a)
+    kit.compare(eb, ob, sb, config=cfg_b, sequence="instance b interleaved with a, against b alone",
+                bitwise=True, inst=b)
     a.free()
     b.free()
-    done.append(f"two instances ({cfg_a.name}, {cfg_b.name}) stepped in turn: each equal to the core")
+    done.append(f"two instances ({cfg_a.name}, {cfg_b.name}) stepped in turn: each as when run alone")
 
     illegal = []
 
@@ -592,8 +616,8 @@ def lifecycle(kit: Kit) -> Result:
             i.set(kit.inputs(sa[5]))
             status = i.call(i.fmu.doStep, currentCommunicationPoint=i.time + 0.5, communicationStepSize=1e-3)
             if status != fmi2OK:  # refused: the right time must then continue undisturbed
-                kit.compare(ea[5:], kit.run(i, sa[5:]), sa[5:], config=cfg_a,
-                            sequence="continued after a refused wrong currentCommunicationPoint", first=5, inst=i)
+                kit.compare(ea[5:], kit.run(i, sa[5:]), sa[5:], config=cfg_a, bitwise=True, inst=i, first=5,
+                            sequence="continued after a refused wrong currentCommunicationPoint")
             return status
 
         expect_refusal("fmi2DoStep at currentCommunicationPoint = own time + 0.5 s", wrong_time)
@@ -606,34 +630,42 @@ def lifecycle(kit: Kit) -> Result:
 def step_sizes(kit: Kit) -> Result:
     if "reset" not in kit.groups or not {"reset_enabled", "eps", "tau"} <= kit.has:
         return Result("step_sizes", SKIP, "the FMU has no reset rule the kit can configure (reset_enabled, eps, tau)")
+    judged = [n for n in ("reset_active", "reset_count") if n in kit.has]
+    if not judged:
+        return Result("step_sizes", SKIP, "the FMU publishes neither reset_active nor reset_count")
     facts = []
     for dt in (1e-3, 2e-3):
         for tau in (0.01, 0.006):
             params = core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau).validate()
-            # contact (the PO moves), then a quiet stretch long enough for the reset, twice
-            rnd = cases.random_sequence(61, 40, eps=0.2, dt=dt, with_hc="f_hc" in kit.has).samples
+            # contact (the PO moves), then a quiet stretch long enough for the reset, twice; then
+            # the random blocks, whose quiet stretches are of every length
+            rnd = cases.random_sequence(61, 150, eps=0.2, dt=dt, with_hc="f_hc" in kit.has).samples
             quiet = tuple(Sample(0.05 * (-1) ** k, 0.05, 0.0, 0.0, dt) for k in range(25))
             contact = tuple(dataclasses.replace(s, f_ve=abs(s.f_ve) + 5.0) for s in rnd[:15])
-            samples = kit.adapt(contact + quiet + contact + quiet)
+            samples = kit.adapt(contact + quiet + contact + quiet + rnd)
             label = f"dT = {dt * 1e3:g} ms, tau = {tau * 1e3:g} ms"
+            config = f"reset_enabled, eps = 0.2 N, {label}"
             probe(f"step_sizes: {label}")
             inst = kit.start(params)
             outs = kit.run(inst, samples)
-            kit.compare(cases.core_run(params, samples), outs, samples, config=f"reset_enabled, eps = 0.2 N, {label}",
-                        sequence=f"contact and quiet blocks at dT = {dt * 1e3:g} ms", inst=inst)
+            _all_ok(outs, inst, label)
             inst.free()
             want = max(1, round(tau / dt))
-            if "reset_active" in kit.has:
-                fired = [o["reset_active"] for o in outs[15:40]]
+            fired = [bool(o["reset_active"]) if "reset_active" in o else None for o in outs[15:40]]
+            if fired[0] is not None:
                 got = fired.index(True) + 1 if True in fired else None
                 if got != want:
                     raise _Failure(f"{label}: the reset first fires at quiet sample {got}, expected "
                                    f"round(tau/dT) = {want}",
-                                   dict(config=f"reset_enabled, eps = 0.2 N, {label}",
-                                        expected=f"reset_active first at quiet sample {want}",
+                                   dict(config=config, expected=f"reset_active first at quiet sample {want}",
                                         actual=f"first at quiet sample {got}"))
+            # the reset's timing sample by sample (the PO's numbers are the numbers check's)
+            expected = [{k: o[k] for k in judged} for o in cases.core_run(params, samples)]
+            kit.compare(expected, [{k: o[k] for k in judged} for o in outs], samples, config=config,
+                        sequence=f"contact, quiet and random blocks at dT = {dt * 1e3:g} ms", inst=inst)
             facts.append(f"{label}: reset after {want} quiet samples")
-    return Result("step_sizes", PASS, "; ".join(facts[::2]) + " (and at tau = 6 ms); outputs equal the core")
+    return Result("step_sizes", PASS, "; ".join(facts[::2]) + f" (and at tau = 6 ms); {', '.join(judged)} "
+                  f"equal the core's sample by sample at both steps")
 
 
 CHECKS = {"numbers": numbers, "passivity": passivity, "bad_input": bad_input, "bad_parameters": bad_parameters,

@@ -109,11 +109,11 @@ class Instance:
         out = {}
         names, vrs = self._out, self._out_vrs
         if vrs["Real"]:
-            out.update(zip(names["Real"], self.fmu.getReal(vrs["Real"])))
+            out.update(zip(names["Real"], self.fmu.getReal(vrs["Real"]), strict=True))
         if vrs["Integer"]:
-            out.update(zip(names["Integer"], self.fmu.getInteger(vrs["Integer"])))
+            out.update(zip(names["Integer"], self.fmu.getInteger(vrs["Integer"]), strict=True))
         if vrs["Boolean"]:
-            out.update(zip(names["Boolean"], (bool(b) for b in self.fmu.getBoolean(vrs["Boolean"]))))
+            out.update(zip(names["Boolean"], (bool(b) for b in self.fmu.getBoolean(vrs["Boolean"])), strict=True))
         return out
 
     def initialize(self, parameters: dict, start_time: float = 0.0) -> tuple[int, str]:

@@ -10,6 +10,8 @@ adds no test, fixture or hook behaviour, so it costs nothing in any other pytest
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 
@@ -102,8 +104,10 @@ def pytest_collection_modifyitems(session, config, items):
     options = Options(rtol=config.getoption("tdpa_rtol"), atol=config.getoption("tdpa_atol"), configs=configs)
     kit_items = []
     for fmu in fmus:
-        node = KitFmu.from_parent(session, name=f"tdpa_kit[{fmu}]", fmu=fmu, kit_options=options,
-                                  names=names, checks=checks)
+        # nodeid tdpa_kit[PATH]::check; the FMU file is the node's path, so reports show it
+        node = KitFmu.from_parent(session, name=f"tdpa_kit[{fmu}]", nodeid=f"tdpa_kit[{fmu}]",
+                                  path=Path(fmu).resolve(), fmu=fmu, kit_options=options, names=names,
+                                  checks=checks)
         kit_items += node.collect()
     if config.getoption("tdpa_only") and items:
         config.hook.pytest_deselected(items=list(items))

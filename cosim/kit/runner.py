@@ -18,8 +18,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import cases
-from .checks import (CHECK_NAMES, FAIL, PASS, SKIP, Kit, Options, Result, covered_groups, model_description,
-                     select_configs)
+from .checks import (
+    CHECK_NAMES,
+    FAIL,
+    PASS,
+    SKIP,
+    Kit,
+    Options,
+    Result,
+    covered_groups,
+    model_description,
+    select_configs,
+)
 
 __all__ = ["Report", "Prepared", "run_kit", "parse_map", "parse_configs"]
 
