@@ -177,7 +177,8 @@ def cmd_check(args) -> int:
     options = Options(rtol=args.rtol, atol=args.atol, configs=groups)
     if not args.json:
         print(f"tdpa check {args.fmu}", flush=True)
-    progress = None if args.json else (lambda r: print("\n".join(format_result(r)), flush=True))
+    progress = None if args.json else (lambda r: print("\n".join(format_result(r, verbose=args.verbose)),
+                                                       flush=True))
     report = run_kit(args.fmu, names=names, options=options, checks=checks, progress=progress)
     print(report_json(report) if args.json else format_report(report).splitlines()[-1])
     return 0 if report.passed else 1
@@ -257,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative tolerance of the numbers check (default 0: exact)")
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance of the numbers check (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("-v", "--verbose", action="store_true", help="also the details of the checks that pass")
     p.set_defaults(func=cmd_check)
     return parser
 

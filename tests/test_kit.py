@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from tdpa import build
 from tdpa.fmu_src import tdpa_passivity_core as core
-from tdpa.kit import CHECK_NAMES, Options, cases, run_kit
+from tdpa.kit import CHECK_NAMES, Options, cases, format_report, run_kit
 from tdpa.kit.runner import parse_configs, parse_map
 
 NAME = "PassivityController"
@@ -98,6 +98,21 @@ def build_mutant(tmp_path: Path, monkeypatch, edits) -> Path:
 
 # --- the real controllers pass ---------------------------------------------------------------
 
+def readme_report(first_line: str) -> list[str]:
+    """The lines of README's example report that begins with ``first_line``."""
+    text = (REPO / "README.md").read_text()
+    start = text.index("```text\n" + first_line + "\n") + len("```text\n")
+    return text[start:text.index("```", start)].rstrip("\n").splitlines()
+
+
+def assert_is_readme_report(report, first_line: str) -> None:
+    """README's example is this run's report, line for line (the header names another path;
+    the duration in the summary line is the machine's)."""
+    readme, got = readme_report(first_line), format_report(report).splitlines()
+    assert readme[1:-1] == got[1:-1]
+    assert readme[-1].rsplit(" in ", 1)[0] == got[-1].rsplit(" in ", 1)[0]
+
+
 def _native_fmu(built_fmus) -> Path | None:
     for path in (built_fmus.get("PassivityControllerNative"), REPO / "models" / "PassivityControllerNative.fmu"):
         if path is not None and Path(path).is_file():
@@ -119,6 +134,8 @@ def test_real_controller_passes_every_check(built_fmus, which):
     assert all(r.status == "pass" for r in report.results), [(r.check, r.summary) for r in report.results]
     # every configuration group the core has was covered (both FMUs have all the variables)
     assert report.configs == [c.name for c in cases.CONFIGS]
+    if which == "pythonfmu":
+        assert_is_readme_report(report, "tdpa check models/PassivityController.fmu")
 
 
 # --- each mutant fails, naming the check -----------------------------------------------------
@@ -139,7 +156,9 @@ def test_kit_fails_the_mutant_naming_the_check(tmp_path, monkeypatch, mutant):
 def test_mutant_reports_the_first_failing_sample(tmp_path, monkeypatch):
     # the reset one sample late: the first difference is the sample where the real rule fires
     fmu = build_mutant(tmp_path, monkeypatch, MUTANTS["reset_late"][0])
-    r = run_kit(fmu, checks=["numbers"]).result("numbers")
+    report = run_kit(fmu, checks=["numbers", "step_sizes"])
+    assert_is_readme_report(report, "tdpa check PassivityController-reset_late.fmu")
+    r = report.result("numbers")
     m = r.mismatch
     assert r.status == "fail" and m["config"].startswith("reset ")
     cfg = next(c for c in cases.CONFIGS if m["config"].startswith(c.name + " "))

@@ -410,7 +410,8 @@ def bad_input(kit: Kit) -> Result:
         kit.compare(undisturbed[40:], kit.run(inst, tail), tail, config=cfg, bitwise=True,
                     sequence=f"{seq.name}, retried after {label} was refused, against the undisturbed run",
                     first=40, inst=inst)
-        tried.append(f"{label}: {status_name(status)}")
+        message = inst.last_error()
+        tried.append(f"{label}: {status_name(status)}" + (f" ({message})" if message else ""))
         inst.free()
     return Result("bad_input", PASS, f"{len(tried)} bad inputs refused with a non-OK status, each good retry "
                   f"continued exactly like the undisturbed run", details=tried)

@@ -42,6 +42,7 @@ class FmuFacts:
     can_get_set_state: bool
     can_serialize_state: bool
     fixed: tuple = ()  # kit names of the parameters with variability fixed
+    outputs: tuple = ()  # kit names of the controller outputs the FMU has, in the core's order
 
 
 class Instance:
@@ -70,9 +71,8 @@ class Instance:
         self._freed = False
         self.time = 0.0
         vr, ty = facts.value_references, facts.types
-        self._out = {k: [n for n in ("f_out", "E_obs", "alpha", "f_pc", "E_pc", "E_undelivered",
-                                     "reset_count", "reset_active") if n in vr and ty[n] == k]
-                     for k in ("Real", "Integer", "Boolean")}
+        self._order = facts.outputs
+        self._out = {k: [n for n in self._order if n in vr and ty[n] == k] for k in ("Real", "Integer", "Boolean")}
         self._out_vrs = {k: [vr[n] for n in names] for k, names in self._out.items()}
 
     # ------------------------------------------------------------------ calls with a status
@@ -114,7 +114,7 @@ class Instance:
             out.update(zip(names["Integer"], self.fmu.getInteger(vrs["Integer"]), strict=True))
         if vrs["Boolean"]:
             out.update(zip(names["Boolean"], (bool(b) for b in self.fmu.getBoolean(vrs["Boolean"])), strict=True))
-        return out
+        return {n: out[n] for n in self._order if n in out}  # the core's order, for reports
 
     def initialize(self, parameters: dict, start_time: float = 0.0) -> tuple[int, str]:
         """setupExperiment, parameters, enter and exit initialisation mode.

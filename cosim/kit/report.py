@@ -40,8 +40,6 @@ def format_result(r, *, verbose: bool = False) -> list[str]:
 
 def format_report(report, *, verbose: bool = False) -> str:
     lines = [f"tdpa check {report.fmu}"]
-    if report.configs:
-        lines.append(f"configurations: {', '.join(report.configs)}")
     for r in report.results:
         lines += format_result(r, verbose=verbose)
     c = report.counts()

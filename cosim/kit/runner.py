@@ -98,7 +98,8 @@ def _facts(fmu_path: str, unzip_dir: str, md, found: dict):
         value_references={k: v.valueReference for k, v in found.items()},
         types={k: v.type for k, v in found.items()},
         can_get_set_state=bool(cs.canGetAndSetFMUstate), can_serialize_state=bool(cs.canSerializeFMUstate),
-        fixed=tuple(k for k, v in found.items() if v.causality == "parameter" and v.variability == "fixed"))
+        fixed=tuple(k for k, v in found.items() if v.causality == "parameter" and v.variability == "fixed"),
+        outputs=tuple(k for k in cases.OUTPUTS if k in found))
 
 
 def _signal_name(code: int) -> str:
@@ -232,7 +233,8 @@ def _worker(job_file: str, result_file: str) -> None:
     from .driver import FmuFacts
 
     job = json.loads(Path(job_file).read_text())
-    facts = FmuFacts(**{**job["facts"], "fixed": tuple(job["facts"]["fixed"])})
+    facts = FmuFacts(**{**job["facts"], "fixed": tuple(job["facts"]["fixed"]),
+                        "outputs": tuple(job["facts"]["outputs"])})
     opts = job["options"]
     options = Options(**{**opts, "configs": tuple(opts["configs"]) if opts["configs"] is not None else None})
     by_name = {c.name: c for c in cases.CONFIGS}
