@@ -13,7 +13,9 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import zipfile
 from pathlib import Path
+from xml.etree import ElementTree as ET
 
 import pytest
 from tdpa import build
@@ -43,7 +45,9 @@ MUTANTS = {
         [(CORE, "f_out = _clip(f2 + a * v, params.f_max)", "f_out = _clip(f2 - a * v, params.f_max)")],
         "passivity", "the sign of the PC force flipped"),
     "state_not_restored": (
-        [(ADAPTER, "self._state = _core.PassivityState.from_dict(saved)", "saved = None  # mutant: not restored")],
+        [[(ADAPTER, "self._state = _core.PassivityState.from_dict(saved)", "saved = None  # mutant: not restored"),
+          (GLUE, "self._params, self._state, self._time = params, core_state, time",
+           "self._params, self._time = params, time  # mutant: the core's state not restored")]],
         "state", "the core's state not restored by fmi2SetFMUstate"),
     "nan_accepted": (
         [(CORE, "    if not math.isfinite(x):\n        raise PassivityInputError(name, value)\n",
@@ -62,8 +66,9 @@ MUTANTS = {
           "quiet_time = state.quiet_time + 1e-3 if quiet else 0.0")],
         "step_sizes", "the reset counting samples of 1 ms whatever the step"),
     "no_call_sequence_checks": (
-        [(GLUE, "    def _may_step(self, current_time) -> bool:\n",
-          "    def _may_step(self, current_time) -> bool:\n        return True  # mutant\n")],
+        [[(GLUE, "    def _may_step(self, current_time) -> bool:\n",
+           "    def _may_step(self, current_time) -> bool:\n        return True  # mutant\n"),
+          (GLUE, 'if self._fmi_state != "step":', "if False:  # mutant")]],
         "lifecycle", "fmi2DoStep allowed before initialisation and after fmi2Terminate"),
     "crash_on_nan": (
         [(CORE, "def _finite(name: str, value) -> float:\n",
@@ -81,15 +86,28 @@ ALSO_FAILS = {"reset_late": {"step_sizes"}, "reset_le_eps": {"step_sizes"}, "pc_
 
 
 def build_mutant(tmp_path: Path, monkeypatch, edits) -> Path:
-    """The controller FMU built from a copy of fmu_src/ with ``edits`` applied, into tmp_path."""
+    """The controller FMU built from a copy of fmu_src/ with ``edits`` applied, into tmp_path.
+
+    An edit is ``(file, old, new)`` or a list of such alternatives (the sources the FMI glue is
+    written in have changed over time): the first whose ``old`` text occurs exactly once is
+    applied; a ``None`` alternative lets the edit apply to nothing.
+    """
     src = tmp_path / "fmu_src"
     src.mkdir()
     for path in SOURCES:
         shutil.copy(path, src / path.name)
-    for file_name, old, new in edits:
-        text = (src / file_name).read_text()
-        assert text.count(old) == 1, f"the mutation no longer applies to fmu_src/{file_name}: {old!r}"
-        (src / file_name).write_text(text.replace(old, new))
+    for edit in edits:
+        options = [edit] if isinstance(edit, tuple) else edit
+        for option in options:
+            if option is None:
+                break
+            file_name, old, new = option
+            text = (src / file_name).read_text()
+            if text.count(old) == 1:
+                (src / file_name).write_text(text.replace(old, new))
+                break
+        else:
+            raise AssertionError(f"the mutation no longer applies to fmu_src/: {options!r}")
     monkeypatch.setattr(build, "SRC_DIR", src)
     dest = tmp_path / f"{NAME}.fmu"
     build._build_one(NAME, dest)
@@ -183,43 +201,62 @@ def test_crash_is_a_failure_of_that_check_only(tmp_path, monkeypatch):
 
 
 def test_time_rule_is_checked_when_asked(tmp_path, monkeypatch):
-    # an FMU with the call checks removed accepts any currentCommunicationPoint: the opt-in
-    # time probe reports it; one that refuses a wrong time passes, and then continues exactly
-    time_checked = [(ADAPTER, "    def do_step(self, current_time, step_size):\n",
-                     "    def do_step(self, current_time, step_size):\n"
-                     "        if abs(current_time - getattr(self, '_kit_t', 0.0)) > 1e-9 * max(1.0, abs(current_time)):\n"
-                     "            return self._discard(f'time {current_time!r} is not {self._kit_t!r}')\n"
-                     "        if self._fmi_state == 'step':\n"
-                     "            self._kit_t = current_time + step_size\n")]
+    # the opt-in time probe: an FMU that accepts any currentCommunicationPoint fails it, one
+    # that refuses a wrong time passes, and must then continue exactly
+    added_check = (ADAPTER, "    def do_step(self, current_time, step_size):\n",
+                   "    def do_step(self, current_time, step_size):\n"
+                   "        if abs(current_time - getattr(self, '_kit_t', 0.0)) > 1e-9 * max(1.0, abs(current_time)):\n"
+                   "            return self._discard(f'time {current_time!r} is not {self._kit_t!r}')\n"
+                   "        if self._fmi_state == 'step':\n"
+                   "            self._kit_t = current_time + step_size\n")
+    removed_check = (GLUE, "if time_mismatch(self._time, current_time):", "if False:  # mutant")
+    # the glue checks the time itself (tdpa_fmi_glue's time_mismatch), or the adapter gets a check
+    checked = [[(GLUE, "if time_mismatch(self._time, current_time):", "if time_mismatch(self._time, current_time):"),
+                added_check]]
+    unchecked = [[removed_check, None]]  # a glue without a time check needs no edit
     options = Options(configs=("auto", "time"))
     (tmp_path / "good").mkdir()
-    good = build_mutant(tmp_path / "good", monkeypatch, time_checked)
-    assert run_kit(good, options=options, checks=["lifecycle"]).result("lifecycle").status == "pass"
+    good = build_mutant(tmp_path / "good", monkeypatch, checked)
+    r = run_kit(good, options=options, checks=["lifecycle"]).result("lifecycle")
+    assert r.status == "pass", r.summary
+    assert any("currentCommunicationPoint = own time + 0.5 s: fmi2" in d for d in r.details)
     (tmp_path / "bad").mkdir()
-    bad = build_mutant(tmp_path / "bad", monkeypatch, MUTANTS["no_call_sequence_checks"][0])
+    bad = build_mutant(tmp_path / "bad", monkeypatch, unchecked)
     r = run_kit(bad, options=options, checks=["lifecycle"]).result("lifecycle")
     assert r.status == "fail"
-    assert any("currentCommunicationPoint = own time + 0.5 s: fmi2OK" in a for a in r.mismatch["accepted"])
+    assert r.mismatch["accepted"] == ["fmi2DoStep at currentCommunicationPoint = own time + 0.5 s: fmi2OK"]
+    # without the opt-in the same FMU passes: the kit asks for the time rule only when told
+    assert run_kit(bad, checks=["lifecycle"]).result("lifecycle").status == "pass"
 
 
 # --- name mapping and configuration groups ---------------------------------------------------
 
-RENAMED = [(ADAPTER, '("v", "Real", "input"', '("velocity", "Real", "input"'),
-           (ADAPTER, "self.v = 0.0", "self.velocity = 0.0"),
-           (ADAPTER, "v=self.v,", "v=self.velocity,"),
-           (ADAPTER, '("f_ve", "Real", "input"', '("F_env", "Real", "input"'),
-           (ADAPTER, "self.f_ve = 0.0", "self.F_env = 0.0"),
-           (ADAPTER, "f_ve=self.f_ve,", "f_ve=self.F_env,")]
+RENAMED = {"v": "velocity", "f_ve": "F_env", "f_hc": "F_hc", "f_out": "F_cmd"}
 
 
-def test_map_lets_the_kit_drive_an_fmu_with_other_names(tmp_path, monkeypatch):
-    fmu = build_mutant(tmp_path, monkeypatch, RENAMED)
+def renamed_copy(fmu: Path, dest: Path, renames: dict) -> Path:
+    """``fmu`` with variables renamed in its modelDescription.xml (the binary works by value
+    reference, so the FMU runs as before under the new names)."""
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                for sv in root.iter("ScalarVariable"):
+                    sv.set("name", renames.get(sv.get("name"), sv.get("name")))
+                data = ET.tostring(root, encoding="unicode").encode()
+            zout.writestr(item, data)
+    return dest
+
+
+def test_map_lets_the_kit_drive_an_fmu_with_other_names(built_fmus, tmp_path):
+    fmu = renamed_copy(built_fmus[NAME], tmp_path / "Renamed.fmu", RENAMED)
     unmapped = run_kit(fmu)
     md = unmapped.result("model_description")
     assert md.status == "fail" and md.summary == "required variable v is missing"
     assert "required variable f_ve is missing" in md.details
     assert all(unmapped.result(c).status == "skip" for c in CHECK_NAMES[1:])
-    mapped = run_kit(fmu, names=parse_map("v=velocity, f_ve=F_env"))
+    mapped = run_kit(fmu, names=parse_map("v=velocity, f_ve=F_env, f_hc=F_hc, f_out=F_cmd"))
     assert mapped.passed and all(r.status == "pass" for r in mapped.results), mapped.to_dict()
 
 
