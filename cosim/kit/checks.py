@@ -520,7 +520,7 @@ def state(kit: Kit) -> Result:
                                f"{target.last_error() or 'no message'}")
             again(target, what)
             target.fmu.freeFMUstate(restored)
-        done.append(f"serialise ({len(blob)} bytes)/deserialise into the same and a second instance")
+        done.append("serialise/deserialise into the same and a second instance")
     inst.fmu.freeFMUstate(snap)
     return Result("state", PASS, f"state saved at sample 80 of {len(samples)} ({cfg.name}); "
                   f"{' and '.join(done)} reproduce the {len(tail)}-sample continuation bit for bit")
