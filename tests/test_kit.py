@@ -146,7 +146,9 @@ def test_real_controller_passes_every_check(built_fmus, which):
         fmu = _native_fmu(built_fmus)
         if fmu is None:
             pytest.skip("models/PassivityControllerNative.fmu is not built (issue 9: the native C controller)")
-    report = run_kit(fmu)
+    # the native controller claims the time rule too (issue 9); the pythonfmu one is judged as
+    # README's example shows
+    report = run_kit(fmu, options=Options(configs=("auto", "time")) if which == "native" else None)
     assert report.passed, "\n".join(f"{r.check}: {r.status}: {r.summary}" for r in report.results)
     assert [r.check for r in report.results] == list(CHECK_NAMES)
     assert all(r.status == "pass" for r in report.results), [(r.check, r.summary) for r in report.results]

@@ -103,11 +103,11 @@ def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict
             (problems if kit_name in REQUIRED else absent).append(
                 f"required variable {label} is missing" if kit_name in REQUIRED else kit_name)
             continue
+        if var.causality != causality or var.type != kind:
+            # the kit cannot drive it as that variable: judged, then treated as absent
+            problems.append(f"{label}: {var.causality} {var.type}, expected {causality} {kind}")
+            continue
         found[kit_name] = var
-        if var.causality != causality:
-            problems.append(f"{label}: causality {var.causality}, expected {causality}")
-        if var.type != kind:
-            problems.append(f"{label}: type {var.type}, expected {kind}")
         allowed = {"input": ("continuous", "discrete"), "parameter": ("fixed", "tunable"),
                    "output": ("continuous", "discrete") if kind == "Real" else ("discrete",)}[causality]
         if var.variability not in allowed:
