@@ -368,6 +368,13 @@ def test_pytest_plugin_runs_the_kit_one_test_per_check(built_fmus, tmp_path, mon
     assert "3 passed" in done.stdout and "1 failed" in done.stdout
     assert "FAIL  state" in done.stdout  # the kit's own report in the failure
 
+    # --tdpa-only: the collected tests are deselected, the kit's run
+    (tmp_path / "test_other.py").write_text("def test_other():\n    assert 2 * 2 == 4\n")
+    done = _run(args + ["--tdpa-fmu", str(fmu), "--tdpa-checks", "model_description"], tmp_path)
+    assert done.returncode == 0 and "2 passed" in done.stdout, done.stdout[-2000:]
+    done = _run(args + ["--tdpa-fmu", str(fmu), "--tdpa-checks", "model_description", "--tdpa-only"], tmp_path)
+    assert done.returncode == 0 and "1 passed, 1 deselected" in done.stdout, done.stdout[-2000:]
+
     done = _run(args + ["--tdpa-fmu", str(fmu), "--tdpa-map", "speed=velocity"], tmp_path)
     assert done.returncode == 4 and "'speed' is not a kit name" in done.stderr
 
