@@ -127,8 +127,9 @@ def assert_is_readme_report(report, first_line: str) -> None:
     """README's example is this run's report, line for line (the header names another path;
     the duration in the summary line is the machine's)."""
     readme, got = readme_report(first_line), format_report(report).splitlines()
-    assert readme[1:-1] == got[1:-1]
-    assert readme[-1].rsplit(" in ", 1)[0] == got[-1].rsplit(" in ", 1)[0]
+    hint = "README's example report is not this run's; the run printed:\n" + "\n".join([first_line] + got[1:])
+    assert readme[1:-1] == got[1:-1], hint
+    assert readme[-1].rsplit(" in ", 1)[0] == got[-1].rsplit(" in ", 1)[0], hint
 
 
 def _native_fmu(built_fmus) -> Path | None:
