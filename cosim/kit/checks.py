@@ -1,7 +1,9 @@
 """The conformance checks, each a function ``check(kit) -> Result``.
 
 Every check drives fresh instances through :class:`tdpa.kit.driver.Instance` and judges what it
-sees against the reference core (:mod:`tdpa.kit.cases`) or against a fact of the FMI standard.
+sees against the reference core (:mod:`tdpa.kit.cases`), against the FMU's own undisturbed runs
+(bad input, state, lifecycle: so a wrong equation fails ``numbers`` alone) or against a fact of
+the FMI standard.
 ``model_description`` reads the FMU's XML only; the others load the FMU and run, one check per
 process (:mod:`tdpa.kit.runner`), so an FMU that crashes fails that check and nothing else.
 """
@@ -216,7 +218,7 @@ class Kit:
 
     # --- running and comparing
 
-    def run(self, inst: Instance, samples, *, first: int = 0) -> list:
+    def run(self, inst: Instance, samples) -> list:
         """Step through ``samples``; a list of output dicts, or an int status where a step failed."""
         outs = []
         for s in samples:
