@@ -9,6 +9,7 @@ The kit runs every FMU-loading check in a process of its own, so no FMU is loade
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -342,7 +343,11 @@ def test_tdpa_check_command_text_json_and_exit_status(built_fmus, tmp_path, monk
     bad = build_mutant(tmp_path, monkeypatch, MUTANTS["parameter_error_not_refused"][0])
     done = _run([sys.executable, "-m", "tdpa.cli", "check", str(bad), "--json"], tmp_path)
     assert done.returncode == 1, done.stderr
-    report = json.loads(done.stdout)
+
+    def no_constants(name):
+        raise AssertionError(f"not standard JSON: {name}")
+
+    report = json.loads(done.stdout, parse_constant=no_constants)
     status = {c["check"]: c["status"] for c in report["checks"]}
     assert status["bad_parameters"] == "fail" and report["passed"] is False
     assert "invalid eps = -0.1 accepted" in next(c for c in report["checks"] if c["check"] == "bad_parameters")["summary"]
@@ -400,3 +405,19 @@ def test_plugin_is_inert_without_its_option(tmp_path):
     assert "CODE 0" in out and "ITEMS ['test_one.py::test_one']" in out, out
     assert "PLUGIN True" in out  # registered, so it loaded...
     assert "HEAVY []" in out  # ...and cost nothing
+
+
+def test_json_report_is_standard_json_with_non_finite_inputs():
+    from tdpa.kit.checks import Result
+    from tdpa.kit.report import report_json
+    from tdpa.kit.runner import Report
+
+    report = Report(fmu="x.fmu", results=[Result("bad_input", "fail", "v = nan at sample 40 was accepted",
+                                                 mismatch={"inputs": {"v": math.nan, "f_ve": -math.inf}})])
+
+    def no_constants(name):
+        raise AssertionError(f"not standard JSON: {name}")
+
+    d = json.loads(report_json(report), parse_constant=no_constants)
+    assert d["passed"] is False and d["counts"] == {"pass": 0, "fail": 1, "skip": 0}
+    assert d["checks"][0]["mismatch"]["inputs"] == {"v": "nan", "f_ve": "-inf"}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 from .checks import DESCRIPTIONS
 
@@ -48,7 +49,20 @@ def format_report(report, *, verbose: bool = False) -> str:
     return "\n".join(lines)
 
 
+def _strict(x):
+    """Standard JSON has no NaN or infinity: such floats (a bad input the kit sent) become text."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return repr(x)
+    if isinstance(x, dict):
+        return {k: _strict(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_strict(v) for v in x]
+    return x
+
+
 def report_json(report) -> str:
+    """The report as standard JSON: fmu, passed, counts, configs, duration_s, checks (check,
+    status, summary, details, mismatch, duration_s) and the checks' descriptions."""
     d = report.to_dict()
     d["descriptions"] = {k: DESCRIPTIONS[k] for k in (r["check"] for r in d["checks"])}
-    return json.dumps(d, indent=2, default=repr)
+    return json.dumps(_strict(d), indent=2, default=repr, allow_nan=False)
