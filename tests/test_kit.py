@@ -134,10 +134,9 @@ def assert_is_readme_report(report, first_line: str) -> None:
 
 
 def _native_fmu(built_fmus) -> Path | None:
-    for path in (built_fmus.get("PassivityControllerNative"), REPO / "models" / "PassivityControllerNative.fmu"):
-        if path is not None and Path(path).is_file():
-            return Path(path)
-    return None
+    # tdpa build writes it next to the pythonfmu FMUs when a C compiler is there
+    path = Path(built_fmus[NAME]).with_name("PassivityControllerNative.fmu")
+    return path if path.is_file() else None
 
 
 @pytest.mark.parametrize("which", ["pythonfmu", "native"])
@@ -158,6 +157,12 @@ def test_real_controller_passes_every_check(built_fmus, which):
     assert report.configs == [c.name for c in cases.CONFIGS]
     if which == "pythonfmu":
         assert_is_readme_report(report, "tdpa check models/PassivityController.fmu")
+
+
+def test_pythonfmu_controller_also_keeps_the_time_rule(built_fmus):
+    # both real controllers check currentCommunicationPoint against their own time (issues 9, 12)
+    report = run_kit(built_fmus[NAME], options=Options(configs=("auto", "time")))
+    assert all(r.status == "pass" for r in report.results), [(r.check, r.summary) for r in report.results]
 
 
 # --- each mutant fails, naming the check -----------------------------------------------------
