@@ -6,6 +6,7 @@ process announced. ``python -m tdpa.kit.runner JOB RESULT`` is that probe proces
 """
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -196,7 +197,7 @@ class Prepared:
 
 
 def run_kit(fmu_path, *, names: dict | None = None, options: Options | None = None, checks=None,
-            timeout_s: float = 600.0, progress=None) -> Report:
+            timeout_s: float = 600.0, progress=None, workers: int | None = None) -> Report:
     """Run the conformance checks on the controller FMU at ``fmu_path``.
 
     Args:
@@ -204,7 +205,9 @@ def run_kit(fmu_path, *, names: dict | None = None, options: Options | None = No
         options: tolerances, configuration groups, sequence lengths (:class:`Options`).
         checks: names of the checks to run (default: all, :data:`CHECK_NAMES`).
         timeout_s: per check, before it is failed as hanging.
-        progress: called with each :class:`Result` as it is known.
+        progress: called with each :class:`Result`, in check order.
+        workers: probe processes run at a time (default: one per core); each check has its own
+            process and instance, so the checks do not interact.
 
     Returns:
         a :class:`Report`; ``report.passed`` is False when any check failed.
@@ -216,12 +219,14 @@ def run_kit(fmu_path, *, names: dict | None = None, options: Options | None = No
     t0 = time.perf_counter()
     prepared = Prepared(fmu_path, names=names, options=options, timeout_s=timeout_s)
     report = Report(fmu=prepared.fmu, configs=prepared.configs)
+    n = max(1, min(len(wanted), workers or os.cpu_count() or 1))
     try:
-        for check in wanted:
-            result = prepared.run(check)
-            report.results.append(result)
-            if progress:
-                progress(result)
+        # the threads only wait for the probe processes
+        with concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="tdpa-kit") as pool:
+            for result in pool.map(prepared.run, wanted):
+                report.results.append(result)
+                if progress:
+                    progress(result)
     finally:
         prepared.close()
     report.duration_s = time.perf_counter() - t0
