@@ -847,7 +847,10 @@ def main(argv=None) -> int:
     native = bench_native(models, lat_steps, c, reps=3 if quick else 6)
 
     mem = bench_memory(models, mem_steps)
-    mib = lambda b: "-" if b is None else f"{b / 2**20:.1f}"
+
+    def mib(b):
+        return "-" if b is None else f"{b / 2**20:.1f}"
+
     hours = mem_steps * STEP / 3600
     print(f"memory of a {mem_steps * STEP:,.0f} s simulated run ({mem_steps:,} steps, {hours:.2f} h) streamed to "
           f"CSV (keep_in_memory=False, {mem['columns']} columns, {mem['bytes'] / 2**20:,.0f} MiB written, "

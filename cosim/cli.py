@@ -179,8 +179,7 @@ starts over). Ctrl-C stops the sweep and keeps the finished rows.
 
 def cmd_sweep(args) -> int:
     from .scenarios import check_start_values, get_scenario, parse_set
-    from .sweep import (SweepDefinitionError, grid_points, heat_maps, parse_grid, parse_point,
-                        read_points_csv, run_sweep)
+    from .sweep import SweepDefinitionError, grid_points, heat_maps, parse_grid, parse_point, read_points_csv, run_sweep
 
     sc = get_scenario(args.scenario)
     modes = sum(bool(x) for x in (args.grid, args.list, args.point))
@@ -282,7 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name, **kw):
         return sub.add_parser(name, parents=[models], **kw)
 
-    p = add("build", help="build both FMUs into the models folder",
+    p = add("build", help="build every FMU (controllers, plant, SSP package, container) into the models folder",
                        epilog="example: tdpa build --force", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--force", action="store_true", help="rebuild even if the FMUs are up to date")
     p.set_defaults(func=cmd_build)
@@ -302,7 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_paper)
 
     p = add("run", help="run one scenario and print its metrics",
-                       epilog="examples:\n  tdpa run fig6 --plot\n  tdpa run fig5 --set controller.eps=0.1 --set plant.k_wall=70e3",
+                       epilog="examples:\n  tdpa run fig6 --plot\n"
+                              "  tdpa run fig5 --set controller.eps=0.1 --set plant.k_wall=70e3",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario name (see tdpa list)")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VAR=VALUE",
@@ -337,7 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-resume", action="store_true", help="start a new table instead of resuming")
     p.add_argument("--retry-failed", action="store_true", help="rerun points whose row has an error")
     p.add_argument("--plot", action="store_true",
-                   help="heat maps (bounces, PC onset, free-motion PC dissipation, settled) over the first two swept axes")
+                   help="heat maps (bounces, PC onset, free-motion PC dissipation, settled) "
+                        "over the first two swept axes")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_controller_option(p)
     p.set_defaults(func=cmd_sweep)

@@ -1,6 +1,6 @@
 """The closed loop as one FMU: ``models/HapticLoop.fmu``, an FMI 3.0 co-simulation container
 made with ``fmpy.container_fmu`` from ``ExcaliburWall.fmu`` (instance ``plant``) and
-``PassivityController.fmu`` (instance ``controller``) with the four connections of
+``PassivityController.fmu`` (instance ``controller``) with the five connections of
 :data:`tdpa.scenarios.CONNECTIONS`.
 
 Run it like any FMU (always pass the output interval, see ``docs/using-in-other-tools.md``)::
@@ -49,9 +49,9 @@ import uuid
 import zipfile
 from pathlib import Path
 
+from .experiments import FMU_FILES
 from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash, xml_literal
 from .scenarios import CONNECTIONS, ORDER, STOP_TIME_S
-from .experiments import FMU_FILES
 from .ssp import fig6_parameters
 
 __all__ = [
@@ -138,8 +138,15 @@ def _configuration(models_dir: Path):
     import attrs
     from fmpy import read_model_description
     from fmpy.container_fmu.config import Component, Configuration, Connection
-    from fmpy.model_description import (BaseUnit, CoSimulation, DefaultExperiment, ModelDescription,
-                                        ModelVariable, Unit, Unknown)
+    from fmpy.model_description import (
+        BaseUnit,
+        CoSimulation,
+        DefaultExperiment,
+        ModelDescription,
+        ModelVariable,
+        Unit,
+        Unknown,
+    )
 
     paths = _fmu_paths(models_dir)
     mds = {name: read_model_description(str(p)) for name, p in paths.items()}

@@ -11,8 +11,8 @@ from .master import FmuSpec, System, connect, simulate_system
 from .metrics import RunMetrics, run_metrics
 from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario, split_name
 
-__all__ = ["FMU_FILES", "CONTROLLER_FILES", "fmu_files", "loop_fmu_files", "loop_system", "closed_loop_system", "ScenarioRun", "run_scenario",
-           "x_wall_of"]
+__all__ = ["FMU_FILES", "CONTROLLER_FILES", "fmu_files", "loop_fmu_files", "loop_system", "closed_loop_system",
+           "ScenarioRun", "run_scenario", "x_wall_of"]
 
 # instance name -> FMU file in the models folder
 FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}

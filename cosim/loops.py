@@ -83,7 +83,8 @@ def _layout(columns, groups):
     return layouts, placed, runs
 
 
-def bind(instances, columns, groups):
+def bind(instances, columns, groups) -> tuple[dict[int, list[Callable[[], int]]], dict[int, list[Callable[[], int]]],
+                                              dict[tuple[int, str], Any], list]:
     """Bind the buffers and calls of a run (no FMI call yet).
 
     Returns:

@@ -13,7 +13,7 @@ import logging
 import os
 import shutil
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence, Union
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence, Union
 
 import numpy as np
 from fmpy import calloc, extract, free
@@ -29,6 +29,9 @@ from fmpy.fmi2 import (
 from .loops import StepFailure, bind, call_all, fmi_function, record_runs, steps_gauss_seidel, steps_jacobi
 from .results import CsvWriter
 from .system import DEFAULT_CHUNK_ROWS, Definition, Instance, RunPlan, System, SystemDefinitionError
+
+if TYPE_CHECKING:
+    from fmpy.model_description import ModelDescription
 
 __all__ = ["Master", "CoSimulationError"]
 
@@ -174,7 +177,7 @@ class Master:
         """True once :meth:`close` ran (also after a failed run)."""
         return self._closed
 
-    def model_description(self, instance: str):
+    def model_description(self, instance: str) -> ModelDescription:
         """FMPy's ``ModelDescription`` of an instance."""
         return self._definition.instance(instance).md
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import difflib
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Mapping
+from typing import Any, Mapping
 
 __all__ = [
     "Scenario",
@@ -44,7 +44,7 @@ STOP_TIME_S = 3.0  # the default run length (the figures' 3 s)
 SIGNIFICANT_DIGITS = 12
 
 
-def round_value(value):
+def round_value(value) -> Any:
     """A float rounded to 12 significant digits (other values unchanged): what a generated value
     (``eps_frac * F_MAX_N``, a ``lin:``/``log:`` grid point) means, without the last bits of
     binary rounding (``2e-05``, not ``2.0000000000000002e-05``)."""

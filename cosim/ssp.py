@@ -28,12 +28,15 @@ from __future__ import annotations
 import hashlib
 import zipfile
 from pathlib import Path
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 from xml.etree import ElementTree as ET
 
 from .experiments import FMU_FILES
 from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash, xml_literal
 from .scenarios import CONNECTIONS, ORDER, STOP_TIME_S, get_scenario, split_name
+
+if TYPE_CHECKING:
+    from fmpy.ssp.ssd import ParameterSet
 
 __all__ = [
     "SSP_NAME",
@@ -278,7 +281,8 @@ def read_inline_parameters(path: Path | str, *, parameter_set: str | None = None
     return out
 
 
-def fmpy_parameter_set(parameters: Mapping[str, object] | None = None, *, ssp_path: Path | str | None = None):
+def fmpy_parameter_set(parameters: Mapping[str, object] | None = None, *,
+                       ssp_path: Path | str | None = None) -> ParameterSet:
     """An ``fmpy.ssp.ssd.ParameterSet`` for ``simulate_ssp(..., parameter_set=...)``.
 
     fmpy 0.3.32 ignores the package's inline bindings and applies only this argument (after

@@ -333,7 +333,7 @@ def dask_available() -> bool:
     return True
 
 
-def make_executor(workers: int | None = None, scheduler: str | None = None):
+def make_executor(workers: int | None = None, scheduler: str | None = None) -> SerialExecutor | DaskExecutor:
     """``workers == 0``: :class:`SerialExecutor`; else a :class:`DaskExecutor` (local processes,
     or the cluster at ``scheduler``)."""
     if scheduler is None and workers == 0:

@@ -382,7 +382,7 @@ class Definition:
         return (f"{what} '{label}': unknown instance '{inst_name}' (instances: "
                 f"{quote_list(self.by_name)}){hint}")
 
-    def resolve(self, name: str, what: str, problems: list[str]):
+    def resolve(self, name: str, what: str, problems: list[str]) -> tuple[Instance, Any] | None:
         """``"inst.var"`` -> ``(Instance, variable)``, or None with the problem appended."""
         parts = split_name(name)
         if parts is None:
@@ -442,7 +442,8 @@ class Definition:
             return None
         return var, converted
 
-    def check_start_values(self, start_values: Mapping | None, problems: list[str]):
+    def check_start_values(self, start_values: Mapping | None,
+                           problems: list[str]) -> dict[tuple[int, str], tuple[Any, StartValue]]:
         """``{"inst.var": v}`` -> ``{(index, var): (variable, value)}``, problems appended."""
         result: dict[tuple[int, str], tuple[Any, StartValue]] = {}
         if not start_values:

@@ -41,7 +41,8 @@ OUTPUTS = (
     ("D_damping", "Real", "J", "Energy dissipated by device viscous damping since start"),
     ("D_friction", "Real", "J", "Energy dissipated by Coulomb friction since start"),
     ("E_kinetic", "Real", "J", "Kinetic energy of device + hand"),
-    ("f_reset_noise", "Real", "N", "Noise for the controller's reset rule (input f_reset_noise): reset_noise times a seeded uniform sequence; 0 by default"),
+    ("f_reset_noise", "Real", "N", "Noise for the controller's reset rule (input f_reset_noise): "
+     "reset_noise times a seeded uniform sequence; 0 by default"),
 )
 INPUTS = (("f_cmd", "Real", "N", "Force the controller wants displayed (positive pushes the device out of the wall)"),)
 PARAMETERS = tuple((s.name, s.kind, s.unit, f"{s.description}{f' [{s.range_text()}]' if s.range_text() else ''} "

@@ -65,8 +65,10 @@ import math
 import os
 import sys
 import threading
+import types
 from abc import abstractmethod
 from pathlib import Path
+from typing import NoReturn
 
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
@@ -91,7 +93,7 @@ class _Refused(Exception):
     """A call refused with a message that is already logged."""
 
 
-def load_bundled(adapter_file: str, file_name: str, role: str):
+def load_bundled(adapter_file: str, file_name: str, role: str) -> types.ModuleType:
     """Load ``file_name``, bundled next to ``adapter_file``, as ``_<Model>_<role>``.
 
     By path, so the FMU runs its own bundled copy rather than whatever the host can import; under
@@ -120,7 +122,7 @@ def keep_first_class(namespace: dict, cls: type) -> type:
     return first
 
 
-def interface_tables(variables):
+def interface_tables(variables) -> tuple[dict[str, str], tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
     """``(UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES)`` of a ``VARIABLES`` table of
     ``(name, type, causality, unit, description)`` rows; the units are those of the Reals."""
     units = {name: unit for name, kind, _, unit, _ in variables if kind == "Real"}
@@ -175,7 +177,7 @@ def finalize_binary_at_exit(resources, model_identifier: str) -> bool:
 _FINALIZED_BINARIES: set = set()
 
 
-def raise_to_host(instance, err: BaseException):
+def raise_to_host(instance, err: BaseException) -> NoReturn:
     """Raise ``err`` out of a pythonfmu callback so the call fails, without a later crash.
 
     pythonfmu 0.7.0 drops one reference to the instance, its class and its log queue when a
@@ -344,46 +346,46 @@ class CheckedSlave(Fmi2Slave):
     # ------------------------------------------------------------------ FMI functions
 
     @_guarded("fmi2SetReal")
-    def set_real(self, vrs, values):
+    def set_real(self, vrs, values) -> None:
         self._check_set("fmi2SetReal", "Real", vrs, values)
         super().set_real(vrs, values)
 
     @_guarded("fmi2SetInteger")
-    def set_integer(self, vrs, values):
+    def set_integer(self, vrs, values) -> None:
         self._check_set("fmi2SetInteger", "Integer", vrs, values)
         super().set_integer(vrs, values)
 
     @_guarded("fmi2SetBoolean")
-    def set_boolean(self, vrs, values):
+    def set_boolean(self, vrs, values) -> None:
         self._check_set("fmi2SetBoolean", "Boolean", vrs, values)
         super().set_boolean(vrs, values)
 
     @_guarded("fmi2SetString")
-    def set_string(self, vrs, values):
+    def set_string(self, vrs, values) -> None:
         self._check_vrs("fmi2SetString", "String", vrs)
 
     @_guarded("fmi2GetReal")
-    def get_real(self, vrs):
+    def get_real(self, vrs) -> list[float]:
         self._check_vrs("fmi2GetReal", "Real", vrs)
         return super().get_real(vrs)
 
     @_guarded("fmi2GetInteger")
-    def get_integer(self, vrs):
+    def get_integer(self, vrs) -> list[int]:
         self._check_vrs("fmi2GetInteger", "Integer", vrs)
         return super().get_integer(vrs)
 
     @_guarded("fmi2GetBoolean")
-    def get_boolean(self, vrs):
+    def get_boolean(self, vrs) -> list[bool]:
         self._check_vrs("fmi2GetBoolean", "Boolean", vrs)
         return super().get_boolean(vrs)
 
     @_guarded("fmi2GetString")
-    def get_string(self, vrs):
+    def get_string(self, vrs) -> list[str]:
         self._check_vrs("fmi2GetString", "String", vrs)
         return []
 
     @_guarded("fmi2SetupExperiment")
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None) -> None:
         if self._fmi_state != "instantiated":
             raise self._refusal(f"{self._name}: fmi2SetupExperiment refused: the instance is in "
                                 f"{self._fmi_state} mode; it is allowed only after fmi2Instantiate or fmi2Reset")
@@ -393,14 +395,14 @@ class CheckedSlave(Fmi2Slave):
         self._time = float(start_time)
 
     @_guarded("fmi2EnterInitializationMode")
-    def enter_initialization_mode(self):
+    def enter_initialization_mode(self) -> None:
         if self._fmi_state != "instantiated":
             raise self._refusal(f"{self._name}: fmi2EnterInitializationMode refused: the instance is in "
                                 f"{self._fmi_state} mode; it is allowed only after fmi2Instantiate or fmi2Reset")
         self._fmi_state = "initialization"
 
     @_guarded("fmi2ExitInitializationMode")
-    def exit_initialization_mode(self):
+    def exit_initialization_mode(self) -> None:
         if self._fmi_state != "initialization":
             raise self._refusal(f"{self._name}: fmi2ExitInitializationMode refused: the instance is in "
                                 f"{self._fmi_state} mode, not initialization mode")
@@ -418,11 +420,11 @@ class CheckedSlave(Fmi2Slave):
         self._writing = False
 
     @_guarded("fmi2Terminate")
-    def terminate(self):
+    def terminate(self) -> None:
         self._fmi_state = "terminated"
 
     @_guarded("fmi2DoStep", step=True)
-    def do_step(self, current_time, step_size):
+    def do_step(self, current_time, step_size) -> bool:
         where = f"{self._name}: fmi2DoStep at t = {current_time!r} s"
         if self._fmi_state != "step":
             raise self._refusal(f"{where} refused: the instance is in {self._fmi_state} mode; fmi2DoStep is "

@@ -39,7 +39,7 @@ the caller keeps the state from before the sample (an FMU returns ``fmi2Discard`
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 __all__ = [
     "PAIRING_PAPER",
@@ -340,7 +340,7 @@ def run_sequence(params: PassivityParams, v, f_ve, f_hc=None, dt: float = 1e-3) 
     outs = []
     if f_hc is None:
         f_hc = [0.0] * len(v)
-    for vn, fn, hn in zip(v, f_ve, f_hc):
+    for vn, fn, hn in zip(v, f_ve, f_hc, strict=False):
         state, o = passivity_step(params, state, v=vn, f_ve=fn, f_hc=hn, dt=dt)
         outs.append(o)
     return outs

@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException, calloc, free
-from fmpy.logging import addLoggerProxy
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -16,7 +15,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
     fmi2OK,
 )
-
+from fmpy.logging import addLoggerProxy
 from tdpa.build import build_fmus
 
 

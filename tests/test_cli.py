@@ -5,11 +5,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from tdpa import cli
 from tdpa.master import read_csv
-from tdpa.scenarios import (SCENARIOS, TABLE1_CELLS, StartValueError, check_start_values, get_scenario,
-                            parse_assignment, parse_set, parse_value, split_name)
+from tdpa.scenarios import (
+    SCENARIOS,
+    TABLE1_CELLS,
+    StartValueError,
+    check_start_values,
+    get_scenario,
+    parse_assignment,
+    parse_set,
+    parse_value,
+    split_name,
+)
 
 
 @pytest.fixture(scope="module")

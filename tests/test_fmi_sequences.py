@@ -28,7 +28,6 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi2 import fmi2Discard, fmi2Fatal
-
 from tdpa import build
 
 TESTS = Path(__file__).resolve().parent
@@ -48,7 +47,7 @@ CASES = {
         "parameters": {"reset_enabled": True, "f_max": 30.0, "pairing": 1, "eps": 0.3},
         "fixed": {"eps": 0.1, "pairing": 0, "reset_enabled": False},
         "inputs": [{"v": v, "f_ve": fv, "f_hc": fh} for v, fv, fh in
-                   zip(*(build.controller_reference_case()[k] for k in ("v", "f_ve", "f_hc")))],
+                   zip(*(build.controller_reference_case()[k] for k in ("v", "f_ve", "f_hc")), strict=False)],
     },
 }
 
@@ -257,7 +256,8 @@ print(json.dumps(report))
 @pytest.fixture(scope="module")
 def illegal(built_fmus):
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO), str(TESTS)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), str(TESTS)]
+                                        + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     paths = {name: str(built_fmus[name]) for name in CASES}
     done = subprocess.run([sys.executable, "-c", ILLEGAL, str(TESTS), json.dumps(paths)], capture_output=True,
                           text=True, timeout=600, env=env, cwd=str(REPO))
@@ -344,7 +344,8 @@ EXIT_RUN = """
 import sys
 from fmpy.ssp.simulation import simulate_ssp
 result = simulate_ssp(sys.argv[1], stop_time=0.02, step_size=1e-3)
-print(len(result), *(len(sys.modules[f"_{n}_glue"]._FINALIZED_BINARIES) for n in ("ExcaliburWall", "PassivityController")))
+names = ("ExcaliburWall", "PassivityController")
+print(len(result), *(len(sys.modules[f"_{n}_glue"]._FINALIZED_BINARIES) for n in names))
 """
 
 

@@ -24,7 +24,6 @@ from fmpy import read_model_description
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
-
 from tdpa import build, readmes
 from tdpa.fmu_src import tdpa_passivity_core as core
 
@@ -117,7 +116,7 @@ def fmu_outputs(inst, seq, t0: float = 0.0) -> list[dict]:
 
 def assert_same(got: list[dict], expected: list[dict]) -> None:
     assert len(got) == len(expected)
-    for n, (g, e) in enumerate(zip(got, expected)):
+    for n, (g, e) in enumerate(zip(got, expected, strict=False)):
         assert g == e, f"sample {n}: FMU {g} != core {e}"
 
 
@@ -251,7 +250,7 @@ def test_two_instances_are_independent(fmu, open_fmu):
     assert a.initialize(pa) == fmi2OK and b.initialize(pb) == fmi2OK
     ta = tb = 0.0
     oa, ob = [], []
-    for (va, fa, ha, da), (vb, fb, hb, db) in zip(sa, sb):  # interleaved
+    for (va, fa, ha, da), (vb, fb, hb, db) in zip(sa, sb, strict=False):  # interleaved
         a.set({"v": va, "f_ve": fa, "f_hc": ha})
         b.set({"v": vb, "f_ve": fb, "f_hc": hb})
         assert a.step(ta, da) == fmi2OK and b.step(tb, db) == fmi2OK
@@ -275,7 +274,7 @@ def test_non_finite_input_is_refused_and_the_state_kept(fmu, open_fmu, name, bad
     assert inst.initialize(parameters) == fmi2OK
     fmu_outputs(inst, head)
     before = inst.get(OUTPUTS)
-    good = dict(zip(INPUTS, tail[0][:3]))
+    good = dict(zip(INPUTS, tail[0][:3], strict=False))
     inst.set(good | {name: bad})
     assert inst.step(t, tail[0][3]) == fmi2Discard
     errors = inst.error_messages()
@@ -391,7 +390,7 @@ def test_regression_fmu_reproduces_the_reference_csv(fmu, open_fmu):
     inst = open_fmu(fmu)
     assert inst.initialize(case["parameters"]) == fmi2OK
     rows = [{"time": 0.0, **inst.get(OUTPUTS)}]
-    for k, (v, f_ve, f_hc) in enumerate(zip(case["v"], case["f_ve"], case["f_hc"])):
+    for k, (v, f_ve, f_hc) in enumerate(zip(case["v"], case["f_ve"], case["f_hc"], strict=False)):
         inst.set({"v": v, "f_ve": f_ve, "f_hc": f_hc})
         assert inst.step(k * case["dt"], case["dt"]) == fmi2OK
         rows.append({"time": (k + 1) * case["dt"], **inst.get(OUTPUTS)})

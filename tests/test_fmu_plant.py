@@ -14,7 +14,6 @@ from fmpy import read_model_description
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
-
 from tdpa import build
 from tdpa.fmu_src import tdpa_excalibur_core as core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
@@ -97,7 +96,7 @@ def fmu_outputs(inst, seq, t0: float = 0.0) -> list[dict]:
 
 def assert_same(got: list[dict], expected: list[dict]) -> None:
     assert len(got) == len(expected)
-    for n, (g, e) in enumerate(zip(got, expected)):
+    for n, (g, e) in enumerate(zip(got, expected, strict=False)):
         assert g == e, f"step {n}: FMU {g} != core {e}"
 
 
@@ -213,7 +212,7 @@ def test_two_instances_are_independent(fmu, open_fmu):
     assert a.initialize(pa) == fmi2OK and b.initialize(pb) == fmi2OK
     ta = tb = 0.0
     oa, ob = [], []
-    for (fa, ha), (fb, hb) in zip(sa, sb):
+    for (fa, ha), (fb, hb) in zip(sa, sb, strict=False):
         a.set({"f_cmd": fa})
         b.set({"f_cmd": fb})
         assert a.step(ta, ha) == fmi2OK and b.step(tb, hb) == fmi2OK

@@ -84,7 +84,7 @@ def _last_error(inst):
     inst.messages.clear()
     pythonfmu = [e.startswith("Fatal py exception encountered") for e in errors]
     assert all(i > 0 and not pythonfmu[i - 1] for i, p in enumerate(pythonfmu) if p), errors
-    return [e for e, p in zip(errors, pythonfmu) if not p]
+    return [e for e, p in zip(errors, pythonfmu, strict=False) if not p]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -425,7 +425,8 @@ def test_a_foreign_or_bad_state_is_refused_whole_and_twice_safely(probe, model):
 @pytest.mark.parametrize("model", [CONTROLLER, PLANT])
 def test_exceptions_escaping_the_core_are_discarded_and_change_nothing(probe, model):
     r = probe("exceptions_escaping_the_core")[model]
-    for (status, errors), name in zip(r["results"], ("OverflowError", "MemoryError", "KeyboardInterrupt")):
+    names = ("OverflowError", "MemoryError", "KeyboardInterrupt")
+    for (status, errors), name in zip(r["results"], names, strict=False):
         assert status == fmi2Discard
         assert len(errors) == 1 and f"{model}: fmi2DoStep failed: {name}" in errors[0], errors
         assert "nothing was changed" in errors[0]

@@ -47,7 +47,6 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
-
 from tdpa import build, container, ssp
 from tdpa.experiments import FMU_FILES, closed_loop_system
 from tdpa.master import simulate_system

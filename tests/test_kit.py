@@ -57,9 +57,11 @@ MUTANTS = {
           "        if False:  # mutant\n            raise PassivityInputError(name, value, \"would")],
         "bad_input", "NaN (and inf) inputs accepted"),
     "parameter_error_not_refused": (
-        [(CORE, "        for name in (\"eps\", \"tau\", \"f_max\", \"v_min\", \"a_max\"):\n            value = getattr(self, name)",
+        [(CORE, "        for name in (\"eps\", \"tau\", \"f_max\", \"v_min\", \"a_max\"):\n"
+                "            value = getattr(self, name)",
           "        return self  # mutant: nothing is refused\n"
-          "        for name in (\"eps\", \"tau\", \"f_max\", \"v_min\", \"a_max\"):\n            value = getattr(self, name)")],
+          "        for name in (\"eps\", \"tau\", \"f_max\", \"v_min\", \"a_max\"):\n"
+          "            value = getattr(self, name)")],
         "bad_parameters", "invalid parameters not refused"),
     # beyond the issue's list: faults only one check can see
     "reset_counts_samples": (
@@ -288,7 +290,8 @@ def test_configs_restrict_what_is_covered_and_asking_for_a_missing_group_fails(b
 
 
 def test_asked_group_without_its_variables_fails_the_model_description(tmp_path, monkeypatch):
-    no_noise = [(ADAPTER, '    ("f_reset_noise", "Real", "input", "N", ', '    # ("f_reset_noise", "Real", "input", "N", ')]
+    no_noise = [(ADAPTER, '    ("f_reset_noise", "Real", "input", "N",\n     "Noise added',
+                 '    # ("f_reset_noise", "Real", "input", "N",\n     # "Noise added')]
     fmu = build_mutant(tmp_path, monkeypatch, no_noise)
     auto = run_kit(fmu, checks=["model_description", "numbers"])
     assert auto.passed and "reset_noise" not in auto.configs  # auto: the group is left out
@@ -355,10 +358,12 @@ def test_tdpa_check_command_text_json_and_exit_status(built_fmus, tmp_path, monk
     report = json.loads(done.stdout, parse_constant=no_constants)
     status = {c["check"]: c["status"] for c in report["checks"]}
     assert status["bad_parameters"] == "fail" and report["passed"] is False
-    assert "invalid eps = -0.1 accepted" in next(c for c in report["checks"] if c["check"] == "bad_parameters")["summary"]
+    bad_parameters = next(c for c in report["checks"] if c["check"] == "bad_parameters")
+    assert "invalid eps = -0.1 accepted" in bad_parameters["summary"]
 
     done = _run([sys.executable, "-m", "tdpa.cli", "check", str(tmp_path / "missing.fmu")], tmp_path)
-    assert done.returncode == 2 and done.stderr.strip() == f"tdpa check: error: no FMU file at {tmp_path / 'missing.fmu'}"
+    assert done.returncode == 2
+    assert done.stderr.strip() == f"tdpa check: error: no FMU file at {tmp_path / 'missing.fmu'}"
     assert "Traceback" not in done.stderr
 
 

@@ -74,7 +74,7 @@ class Driver:
         self.fmu.setReal(self.in_vr, [v, f_ve, f_hc, noise])
 
     def outputs(self) -> dict:
-        out = dict(zip(REALS, self.fmu.getReal(self.real_vr)))
+        out = dict(zip(REALS, self.fmu.getReal(self.real_vr), strict=False))
         out["reset_count"] = self.fmu.getInteger(self.int_vr)[0]
         out["reset_active"] = bool(self.fmu.getBoolean(self.bool_vr)[0])
         return {n: out[n] for n in OUTPUTS}
@@ -162,7 +162,8 @@ for i in range(64):
 
 
 def _id(c):
-    return "pc{pc_enabled:d}-reset{reset_enabled:d}-pair{pairing}-mode{reset_mode}-sig{reset_signal}-ord{reset_order}".format(**c)
+    return ("pc{pc_enabled:d}-reset{reset_enabled:d}-pair{pairing}-mode{reset_mode}"
+            "-sig{reset_signal}-ord{reset_order}").format(**c)
 
 
 # --- interface -------------------------------------------------------------------------------
@@ -170,7 +171,7 @@ def _id(c):
 def test_interface_is_the_pythonfmu_controllers(native, built_fmus):
     nat, py = (read_model_description(str(p)) for p in (native, built_fmus[PYTHON]))
     assert len(nat.modelVariables) == len(py.modelVariables) == 23
-    for a, b in zip(nat.modelVariables, py.modelVariables):
+    for a, b in zip(nat.modelVariables, py.modelVariables, strict=False):
         assert (a.name, a.valueReference, a.causality, a.variability, a.type, a.unit, a.description, a.initial) == \
                (b.name, b.valueReference, b.causality, b.variability, b.type, b.unit, b.description, b.initial)
         conv = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1")}[a.type]
@@ -298,15 +299,15 @@ def test_the_cases_that_need_care_occur(native, open_fmu, a_max):
 
     case = controller_reference_case()
     config = {**case["parameters"], "a_max": a_max}
-    seq = [(v, f_ve, f_hc, 0.0) for v, f_ve, f_hc in zip(case["v"], case["f_ve"], case["f_hc"])]
+    seq = [(v, f_ve, f_hc, 0.0) for v, f_ve, f_hc in zip(case["v"], case["f_ve"], case["f_hc"], strict=False)]
     assert seq[58][0] == 0.0  # stopped with a debt: insert a v so small that dT v^2 underflows
     seq[58:58] = [(1e-170, seq[58][1], 0.0, 0.0), (-5e-324, seq[58][1], 0.0, 0.0)]
     drv = open_native(open_fmu, native, config)
     _, _, outs = run_both(drv, config, seq)
     f_max = config["f_max"]
     assert any(abs(o["f_out"]) == f_max for o in outs)  # clipped
-    assert any(o["alpha"] > 0 and o["E_undelivered"] > p["E_undelivered"] for p, o in zip(outs, outs[1:]))
-    assert any(v == 0.0 and o["E_obs"] < 0 for (v, *_), o in zip(seq, outs))  # v = 0 with a debt
+    assert any(o["alpha"] > 0 and o["E_undelivered"] > p["E_undelivered"] for p, o in zip(outs, outs[1:], strict=False))
+    assert any(v == 0.0 and o["E_obs"] < 0 for (v, *_), o in zip(seq, outs, strict=False))  # v = 0 with a debt
     assert outs[-1]["reset_count"] >= 1
     assert outs[58]["alpha"] == outs[59]["alpha"] == a_max  # den underflows to 0: a = a_max
     if a_max != core.A_MAX_NO_CAP:
@@ -730,7 +731,7 @@ def test_fmusim_runs_it_and_its_csv_is_the_cores(native, tmp_path):
                                        f_reset_noise=noise)
         expected.append(o)
     assert len(rows) - 1 == len(expected)
-    for k, (row, o) in enumerate(zip(rows[1:], expected)):
+    for k, (row, o) in enumerate(zip(rows[1:], expected, strict=False)):
         want = ["%.16g" % getattr(o, name) if name in REALS else str(int(getattr(o, name))) for name in columns]
         assert row[1:] == want, k
     assert expected[-1].reset_count > 0 and any(o.f_out in (40.0, -40.0) for o in expected)

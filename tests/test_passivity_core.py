@@ -13,7 +13,6 @@ from dataclasses import replace
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from tdpa.fmu_src import tdpa_passivity_core as pc
 
 DT = 1e-3

@@ -13,9 +13,8 @@ from dataclasses import fields, replace
 
 import numpy as np
 import pytest
-
-from tdpa.fmu_src import tdpa_excalibur_core as ec
 from tdpa import stability as stab
+from tdpa.fmu_src import tdpa_excalibur_core as ec
 
 H = 1e-3
 DEFAULT = ec.ExcaliburParams()
@@ -76,7 +75,10 @@ def is_stable_contact(outputs, h: float = H, window_s: float = 0.5, max_p2p_N: f
 
 def energy_residual(p, states):
     s0, s1 = states[0], states[-1]
-    ke = lambda s: 0.5 * (p.m_device + p.m_hand) * s.v * s.v
+
+    def ke(s):
+        return 0.5 * (p.m_device + p.m_hand) * s.v * s.v
+
     return (s1.E_actuator + s1.W_hand) - (ke(s1) - ke(s0) + s1.D_damping + s1.D_friction)
 
 
@@ -89,7 +91,7 @@ def test_energy_balance_closes_over_a_contact_run():
     assert abs(energy_residual(DEFAULT, states)) < 1e-6
     # the FMU output is the state's integral, and the actuator's work is -f_applied dx per step
     assert outs[-1].E_actuator == s.E_actuator
-    w = math.fsum(-b.f_applied * (b.x - a.x) for a, b in zip(states, states[1:]))
+    w = math.fsum(-b.f_applied * (b.x - a.x) for a, b in zip(states, states[1:], strict=False))
     assert s.E_actuator == pytest.approx(w, rel=1e-9, abs=1e-12)
 
 
@@ -164,7 +166,7 @@ def test_zoh_constant_force_parabola_is_exact():
 def test_quantisation_and_measured_velocity_are_exact_over_a_contact_run():
     res = DEFAULT.encoder_resolution
     states, outs = run_contact(DEFAULT, 0.3)
-    for prev, s, o in zip(states, states[1:], outs[1:]):
+    for prev, s, o in zip(states, states[1:], outs[1:], strict=False):
         assert s.x_meas == res * round(s.x / res)  # the encoder reading of the true position
         assert abs(s.x_meas / res - round(s.x_meas / res)) < 1e-9  # a whole number of counts
         assert abs(s.x_meas - s.x) <= 0.5 * res * (1 + 1e-9)
@@ -211,10 +213,13 @@ def test_static_penetration_with_quantisation_is_within_one_count():
                 k_hand=200.0, x_push=0.025, encoder_resolution=8e-6)
     res = p.encoder_resolution
     states, outs = run_contact(p, 3.0)
-    last = list(zip(states[-1000:], outs[-1000:]))  # the last second
+    last = list(zip(states[-1000:], outs[-1000:], strict=False))  # the last second
     kw, kh = p.k_wall, p.k_hand
     x_pen = kh * p.x_push / (kw + kh)
-    mean = lambda xs: math.fsum(xs) / len(xs)
+
+    def mean(xs):
+        return math.fsum(xs) / len(xs)
+
     # a quantised stiff wall cannot rest exactly (one count of wall force, 0.16 N, moves the hand
     # spring's equilibrium by 0.8 mm = 100 counts): the device dithers between two adjacent counts
     counts = {round(s.x_meas / res) for s, _ in last}
@@ -321,13 +326,13 @@ def test_contact_without_pc_is_unstable_at_90_kN_per_m():
 
 
 def test_stability_definition_distinguishes_a_push_from_a_bounce():
-    class O:
+    class PlantOutput:
         def __init__(self, f, c):
             self.f_ve, self.in_contact = f, c
-    steady = [O(5.0 + 0.4 * (k % 2), True) for k in range(600)]
+    steady = [PlantOutput(5.0 + 0.4 * (k % 2), True) for k in range(600)]
     assert is_stable_contact(steady)
-    assert not is_stable_contact(steady[:-1] + [O(0.0, False)])  # one sample off the wall
-    assert not is_stable_contact([O(5.0 + 1.0 * (k % 2), True) for k in range(600)])  # 1 N p2p
+    assert not is_stable_contact(steady[:-1] + [PlantOutput(0.0, False)])  # one sample off the wall
+    assert not is_stable_contact([PlantOutput(5.0 + 1.0 * (k % 2), True) for k in range(600)])  # 1 N p2p
     with pytest.raises(ValueError):
         is_stable_contact(steady[:100])
 
@@ -341,7 +346,7 @@ def test_halving_the_substep_changes_x_true_by_less_than_1_um():
     s10, o10 = run_contact(p, 1.0)
     s20, _ = run_contact(replace(p, n_substeps=20), 1.0)
     assert sum(o.in_contact for o in o10) > 100  # bounces and contact both covered
-    assert max(abs(a.x - b.x) for a, b in zip(s10, s20)) < 1e-6
+    assert max(abs(a.x - b.x) for a, b in zip(s10, s20, strict=False)) < 1e-6
 
 
 def test_with_quantisation_substeps_agree_to_1_um_until_an_encoder_count_differs():
@@ -350,9 +355,9 @@ def test_with_quantisation_substeps_agree_to_1_um_until_an_encoder_count_differs
     # of um over 1 s at the defaults). Up to that first count difference they agree to < 1 um.
     s10, _ = run_contact(DEFAULT, 1.0)
     s20, _ = run_contact(replace(DEFAULT, n_substeps=20), 1.0)
-    first = next((k for k, (a, b) in enumerate(zip(s10, s20)) if a.x_meas != b.x_meas), len(s10))
+    first = next((k for k, (a, b) in enumerate(zip(s10, s20, strict=False)) if a.x_meas != b.x_meas), len(s10))
     assert first > 20  # the whole approach and the first impact agree count for count
-    assert max(abs(a.x - b.x) for a, b in zip(s10[:first], s20[:first])) < 1e-6
+    assert max(abs(a.x - b.x) for a, b in zip(s10[:first], s20[:first], strict=False)) < 1e-6
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,7 +523,10 @@ def test_the_rk4_step_limit_is_exact_from_both_sides():
     f_coulomb / v_coulomb_smooth) inside RK4's stability region, which holds the left half-disc
     of radius 2.5: |R(z)| < 1 there for R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24."""
     import cmath
-    R = lambda z: 1 + z + z * z / 2 + z ** 3 / 6 + z ** 4 / 24
+
+    def R(z):
+        return 1 + z + z * z / 2 + z ** 3 / 6 + z ** 4 / 24
+
     assert max(abs(R(ec.RK4_STABLE_RADIUS * cmath.exp(1j * math.radians(t)))) for t in range(90, 181)) < 1.0
     p = DEFAULT
     h_max = ec.max_step_size(p)

@@ -23,7 +23,6 @@ from dataclasses import asdict, fields, replace
 
 import pytest
 from fmpy.fmi2 import fmi2Discard, fmi2OK
-
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 pytestmark = pytest.mark.stress
@@ -180,7 +179,7 @@ def test_fmu_equals_the_core_on_random_samples(implementation, built_fmus, open_
             t += dt
         # refused or not, the FMU shows exactly the core's (kept or new) outputs
         expected = core.initial_outputs(state) if state.n == 0 else out
-        got = dict(zip(real_names, inst.fmu.getReal(real_out)))
+        got = dict(zip(real_names, inst.fmu.getReal(real_out), strict=False))
         got.update(inst.get(["reset_count", "reset_active"]))
         assert got == asdict(expected), (v, f_ve, f_hc, noise, dt)
     assert counts["accepted"] > 0.5 * FMU_SAMPLES and counts["refused"] > 0

@@ -232,7 +232,7 @@ class Kit:
         return expected == actual
 
     def compare(self, expected: list, actual: list, samples, *, config, sequence: str, first: int = 0,
-                bitwise: bool = False, inst: Instance | None = None):
+                bitwise: bool = False, inst: Instance | None = None) -> None:
         """Raise :class:`_Failure` at the first sample where ``actual`` differs from ``expected``."""
         same = _bits_equal if bitwise else self.equal
         for n, (e, a, s) in enumerate(zip(expected, actual, samples, strict=True), start=first):
@@ -249,9 +249,9 @@ class Kit:
                                dict(where, expected=_subset(e, self.has), actual=status_name(a)))
             differs = [k for k in a if not same(e[k], a[k])]
             if differs:
-                raise _Failure(
-                    f"{sequence}, sample {n}: " + ", ".join(f"{k} = {_fmt(a[k])}, core {_fmt(e[k])}" for k in differs[:3]),
-                    dict(where, expected=_subset(e, a), actual=a, differs=differs))
+                shown = ", ".join(f"{k} = {_fmt(a[k])}, core {_fmt(e[k])}" for k in differs[:3])
+                raise _Failure(f"{sequence}, sample {n}: " + shown,
+                               dict(where, expected=_subset(e, a), actual=a, differs=differs))
 
 
 def _subset(d: dict, keys) -> dict:
@@ -313,7 +313,8 @@ def numbers(kit: Kit) -> Result:
             total += len(samples)
     tol = "exact (==)" if not (opt.rtol or opt.atol) else f"rtol {opt.rtol:g}, atol {opt.atol:g}"
     return Result("numbers", PASS, f"{len(kit.configs)} configurations x {seqs_per_config} sequences "
-                  f"(2 random, 1 of the fig4/fig5/fig6 closed-loop recordings), {total} samples equal to the core, {tol}",
+                  f"(2 random, 1 of the fig4/fig5/fig6 closed-loop recordings), {total} samples equal to the "
+                  f"core, {tol}",
                   details=["configurations: " + ", ".join(c.name for c in kit.configs)])
 
 

@@ -11,11 +11,17 @@ adds no test, fixture or hook behaviour, so it costs nothing in any other pytest
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
+if TYPE_CHECKING:  # annotations only: at run time the plugin imports nothing beyond pytest
+    from _pytest._code.code import TerminalRepr
 
-def pytest_addoption(parser):
+    from .runner import Prepared
+
+
+def pytest_addoption(parser) -> None:
     group = parser.getgroup("tdpa", "tdpa conformance kit for passivity-controller FMUs")
     group.addoption("--tdpa-fmu", action="append", default=[], metavar="PATH",
                     help="run the conformance kit on this controller FMU (repeatable); one test per check")
@@ -47,7 +53,7 @@ class KitFmu(pytest.Collector):
         self.fmu, self.kit_options, self.names, self.checks = fmu, kit_options, names, checks
         self._prepared = None
 
-    def prepared(self):
+    def prepared(self) -> Prepared:
         if self._prepared is None:
             from .runner import Prepared
 
@@ -55,14 +61,14 @@ class KitFmu(pytest.Collector):
             self.config.add_cleanup(self._prepared.close)
         return self._prepared
 
-    def collect(self):
+    def collect(self) -> list[KitCheck]:
         return [KitCheck.from_parent(self, name=check) for check in self.checks]
 
 
 class KitCheck(pytest.Item):
     """One check of the kit on one FMU."""
 
-    def runtest(self):
+    def runtest(self) -> None:
         from .report import format_result
 
         result = self.parent.prepared().run(self.name)
@@ -72,17 +78,17 @@ class KitCheck(pytest.Item):
         if result.status == "fail":
             raise KitCheckFailed("\n".join(format_result(result)))
 
-    def repr_failure(self, excinfo, style=None):
+    def repr_failure(self, excinfo, style=None) -> str | TerminalRepr:
         if isinstance(excinfo.value, KitCheckFailed):
             return f"tdpa kit, {self.parent.fmu}:\n{excinfo.value}"
         return super().repr_failure(excinfo, style=style)
 
-    def reportinfo(self):
+    def reportinfo(self) -> tuple[Path, None, str]:
         return self.path, None, f"tdpa_kit[{self.parent.fmu}]::{self.name}"
 
 
 @pytest.hookimpl(tryfirst=True)  # before -k/-m deselection, so they apply to the kit's tests too
-def pytest_collection_modifyitems(session, config, items):
+def pytest_collection_modifyitems(session, config, items) -> None:
     fmus = config.getoption("tdpa_fmu")
     if not fmus:
         return
