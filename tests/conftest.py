@@ -1,22 +1,12 @@
 """Shared fixtures: the FMUs built once per session into a temporary folder, and an fmpy driver."""
 from __future__ import annotations
 
-from ctypes import byref
 from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException, calloc, free
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2OK,
-)
-from fmpy.logging import addLoggerProxy
 from tdpa.build import build_fmus
+from tdpa.kit.driver import call, instantiate_logged
 
 
 @pytest.fixture(scope="session")
@@ -42,19 +32,11 @@ class FmuInstance:
             self._unzipped[fmu_path] = extract(str(fmu_path))
         self.unzip_dir = self._unzipped[fmu_path]
         self.messages: list[tuple[int, str | None, str]] = []
-
-        def on_log(env, name, status, category, message):
-            self.messages.append((status, category.decode() if category else None, message.decode()))
-
-        self._logger = fmi2CallbackLoggerTYPE(on_log)  # kept alive as long as the instance
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = self._logger
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self._callbacks))  # formats the variadic message, as fmpy does
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+        # the kit's driver: the same instantiation and logger as `tdpa check` uses
+        self.fmu, self._callbacks = instantiate_logged(
+            guid=self.md.guid, unzip_dir=self.unzip_dir, model_identifier=self.md.coSimulation.modelIdentifier,
+            instance_name=instance_name, logging_on=logging_on,
+            on_log=lambda status, category, text: self.messages.append((status, category, text)))
         self._freed = False
 
     def vr(self, name: str) -> int:
@@ -97,13 +79,7 @@ class FmuInstance:
     def step(self, t: float, h: float) -> int:
         return self.call(self.fmu.doStep, currentCommunicationPoint=t, communicationStepSize=h)
 
-    @staticmethod
-    def call(f, *args, **kwargs) -> int:
-        try:
-            f(*args, **kwargs)
-        except FMICallException as err:
-            return err.status
-        return fmi2OK
+    call = staticmethod(call)
 
     def error_messages(self) -> list[str]:
         return [text for status, _, text in self.messages if status >= 3]

@@ -29,6 +29,35 @@ def status_name(status: int) -> str:
     return STATUS_NAMES.get(status, f"status {status}")
 
 
+def call(f, *args, **kwargs) -> int:
+    """``f(*args, **kwargs)`` (an fmpy FMI call) as an FMI status: never raises on a non-OK one."""
+    try:
+        f(*args, **kwargs)
+    except FMICallException as err:
+        return err.status
+    return fmi2OK
+
+
+def instantiate_logged(*, guid: str, unzip_dir: str, model_identifier: str, instance_name: str,
+                       logging_on: bool, on_log) -> tuple[FMU2Slave, fmi2CallbackFunctions]:
+    """An instantiated ``FMU2Slave`` whose log messages reach ``on_log(status, category, text)``
+    (``category`` and ``text`` decoded). Keep the returned callbacks alive as long as the instance."""
+
+    def logger(env, name, status, category, message):
+        on_log(status, category.decode(errors="replace") if category else None,
+               message.decode(errors="replace") if message else "")
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(callbacks))  # formats the variadic message, as fmpy does
+    fmu = FMU2Slave(guid=guid, unzipDirectory=unzip_dir, modelIdentifier=model_identifier,
+                    instanceName=instance_name)
+    fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
+    return fmu, callbacks
+
+
 @dataclass(frozen=True)
 class FmuFacts:
     """What the kit needs to know about an FMU to drive it (picklable, so a probe process gets it)."""
@@ -55,19 +84,10 @@ class Instance:
     def __init__(self, facts: FmuFacts, instance_name: str = "kit"):
         self.facts = facts
         self.messages: list[tuple[int, str]] = []
-
-        def on_log(env, name, status, category, message):
-            self.messages.append((status, message.decode(errors="replace") if message else ""))
-
-        self._logger = fmi2CallbackLoggerTYPE(on_log)  # kept alive as long as the instance
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = self._logger
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self._callbacks))  # formats the variadic message, as fmpy does
-        self.fmu = FMU2Slave(guid=facts.guid, unzipDirectory=facts.unzip_dir,
-                             modelIdentifier=facts.model_identifier, instanceName=instance_name)
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.fmu, self._callbacks = instantiate_logged(
+            guid=facts.guid, unzip_dir=facts.unzip_dir, model_identifier=facts.model_identifier,
+            instance_name=instance_name, logging_on=True,
+            on_log=lambda status, category, text: self.messages.append((status, text)))
         self._freed = False
         self.time = 0.0
         vr, ty = facts.value_references, facts.types
@@ -77,13 +97,7 @@ class Instance:
 
     # ------------------------------------------------------------------ calls with a status
 
-    @staticmethod
-    def call(f, *args, **kwargs) -> int:
-        try:
-            f(*args, **kwargs)
-        except FMICallException as err:
-            return err.status
-        return fmi2OK
+    call = staticmethod(call)
 
     def last_error(self) -> str:
         """The last message the FMU logged with status error or worse ('' if none)."""
@@ -142,8 +156,21 @@ class Instance:
             return status
         status = self.call(self.fmu.doStep, currentCommunicationPoint=self.time, communicationStepSize=dt)
         if status == fmi2OK:
-            self.time += dt
+            if dt != self._dt:  # a new step size starts a new grid at the current time
+                self._t0, self._k, self._dt = self._time, 0, dt
+            self._k += 1
+            self._time = self._t0 + self._k * dt
         return status
+
+    @property
+    def time(self) -> float:
+        """The instance's communication point: ``t0 + k dt`` from a step counter (never
+        ``t += dt``); setting it (a start time, a restored FMU state) starts the grid there."""
+        return self._time
+
+    @time.setter
+    def time(self, value: float) -> None:
+        self._time, self._t0, self._k, self._dt = value, value, 0, None
 
     def free(self) -> None:
         """fmi2FreeInstance only: the library stays loaded (the probe process ends soon)."""
