@@ -42,6 +42,7 @@ __all__ = [
     "fmu_paths",
     "source_hash",
     "is_stale",
+    "parameter_ranges",
     "build_fmus",
     "build_loop_packages",
     "controller_reference_case",
@@ -160,12 +161,46 @@ def _load_adapter(name: str):
         return module
 
 
-def _add_units(xml_bytes: bytes, units: dict[str, str]) -> bytes:
-    """modelDescription.xml with UnitDefinitions and ``unit=`` on each Real variable."""
+def parameter_ranges(name: str) -> dict[str, tuple]:
+    """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the bounds its
+    core's ``validate()`` checks. FMI bounds are inclusive, so a Real that must be > 0 gets the
+    smallest positive double as its min. The controller's table is the native FMU's too."""
+    _check_name(name)
+    if name == "PassivityController":
+        from .native_build import PARAMETER_RANGES
+
+        return dict(PARAMETER_RANGES)
+    ranges = {}
+    for spec in plant_core.PARAMETER_SPECS:
+        if spec.kind == "Boolean":
+            continue
+        lo = spec.minimum
+        if lo is not None and spec.strict_min:
+            lo = 5e-324 if spec.kind == "Real" else lo + 1
+        ranges[spec.name] = (lo, spec.maximum)
+    return ranges
+
+
+def _bound_text(kind: str, value) -> str:
+    return str(int(value)) if kind == "Integer" else repr(float(value))
+
+
+def _add_units(xml_bytes: bytes, units: dict[str, str], ranges: dict[str, tuple] | None = None) -> bytes:
+    """modelDescription.xml with UnitDefinitions, ``unit=`` on each Real variable and the
+    parameters' ``min``/``max`` from ``ranges`` (pythonfmu 0.7.0 writes neither)."""
     root = ET.fromstring(xml_bytes)
     missing = []
     used = set()
     for sv in root.iter("ScalarVariable"):
+        if sv.get("causality") == "parameter":
+            lo, hi = (ranges or {}).get(sv.get("name"), (None, None))
+            for kind in ("Real", "Integer"):
+                elem = sv.find(kind)
+                if elem is not None:
+                    if lo is not None:
+                        elem.set("min", _bound_text(kind, lo))
+                    if hi is not None:
+                        elem.set("max", _bound_text(kind, hi))
         real = sv.find("Real")
         if real is None:
             continue
@@ -194,12 +229,13 @@ def _add_units(xml_bytes: bytes, units: dict[str, str]) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + text.encode("utf-8") + b"\n"
 
 
-def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str) -> None:
+def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str,
+                 ranges: dict[str, tuple] | None = None) -> None:
     with zipfile.ZipFile(raw_fmu) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = _add_units(data, units)
+                data = _add_units(data, units, ranges)
             zout.writestr(item, data)
         zout.writestr(HASH_ENTRY, digest + "\n")
 
@@ -219,14 +255,14 @@ def _build_one(name: str, dest: Path) -> None:
         pyhost.add_loader(raw, name)  # so C hosts load it (tdpa.pyhost)
         # write next to the destination and rename, so a reader never sees a half-written FMU
         with atomic_output(dest) as partial:
-            _postprocess(Path(raw), Path(partial), units, digest)
+            _postprocess(Path(raw), Path(partial), units, digest, parameter_ranges(name))
             problems = validate_fmu(str(partial))
             if problems:
                 raise FmuBuildError(f"{name}.fmu failed validation:\n  " + "\n  ".join(problems))
 
 
 # the code that writes an FMU: its source is part of the FMU build hash (add a new build step here)
-_FMU_SHAPING = (_add_units, _postprocess, _build_one)
+_FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _postprocess, _build_one)
 
 
 def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:

@@ -25,6 +25,7 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 from tdpa import build, readmes
+from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NAME = "PassivityController"
@@ -489,3 +490,37 @@ def test_the_build_hash_covers_the_build_options_and_units(monkeypatch):
     monkeypatch.undo()
     assert build.source_hash(NAME) == before
     assert all(f.__module__ == "tdpa.build" for f in build._FMU_SHAPING)
+
+
+def test_parameter_ranges_are_declared_like_the_native_controllers(built_fmus):
+    """Both controller FMUs declare the same min/max (the bounds the core's validate() checks);
+    the plant declares its PARAMETER_SPECS bounds. pythonfmu writes none: tdpa build adds them."""
+    ranges = build.parameter_ranges("PassivityController")
+    assert ranges["eps"] == (0.0, None) and ranges["reset_order"] == (0, 1)
+
+    def declared(path):
+        return {v.name: (v.min, v.max) for v in read_model_description(str(path)).modelVariables
+                if v.causality == "parameter" and v.type != "Boolean"}
+
+    def as_text(bounds):
+        lo, hi = bounds
+        return (None if lo is None else repr(lo) if isinstance(lo, float) else str(lo),
+                None if hi is None else repr(hi) if isinstance(hi, float) else str(hi))
+
+    python_side = declared(built_fmus["PassivityController"])
+    assert python_side == {name: as_text(b) for name, b in ranges.items()}
+    native = built_fmus["PassivityController"].with_name("PassivityControllerNative.fmu")
+    if native.exists():
+        assert declared(native) == python_side
+    plant = declared(built_fmus["ExcaliburWall"])
+    assert plant["delay_samples"] == ("0", "1000") and plant["n_substeps"] == ("1", "1000")
+    assert plant["k_wall"] == ("0.0", None) and plant["m_device"] == ("5e-324", None)  # m_device > 0
+    # each declared lower bound is the core's own: the bound is accepted, just below it refused
+    for name, (lo, _hi) in build.parameter_ranges("ExcaliburWall").items():
+        spec = plant_core.SPEC_BY_NAME[name]
+        if lo is None or spec.strict_min:
+            continue
+        plant_core.validate_parameter(name, int(lo) if spec.kind == "Integer" else lo)
+        below = lo - 1 if spec.kind == "Integer" else -1e-9 if lo == 0 else lo * (1 - 1e-9)
+        with pytest.raises(plant_core.PlantParameterError):
+            plant_core.validate_parameter(name, below)
