@@ -15,28 +15,12 @@ the limit tends to Colgate & Schenkel's ``K_max = 2 (b - |B|) / T`` at ``d = 0``
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
+from scipy.linalg import expm
 
 from .fmu_src.tdpa_excalibur_core import ExcaliburParams
 
-__all__ = ["expm", "closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m"]
-
-
-def expm(a: np.ndarray) -> np.ndarray:
-    """Matrix exponential by scaling and squaring of a Taylor series (small, well-scaled matrices)."""
-    norm = np.linalg.norm(a, 1)
-    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
-    a = a / (2.0 ** s)
-    result = np.eye(a.shape[0])
-    term = np.eye(a.shape[0])
-    for k in range(1, 25):
-        term = term @ a / k
-        result = result + term
-    for _ in range(s):
-        result = result @ result
-    return result
+__all__ = ["closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m"]
 
 
 def closed_loop_matrix(*, mass_kg: float, damping_N_s_per_m: float, hand_stiffness_N_per_m: float,
@@ -48,7 +32,7 @@ def closed_loop_matrix(*, mass_kg: float, damping_N_s_per_m: float, hand_stiffne
     if m <= 0 or T <= 0:
         raise ValueError(f"mass_kg = {m!r} and sample_time_s = {T!r} must be > 0")
     a = np.array([[0.0, 1.0, 0.0], [-kh / m, -b / m, -1.0 / m], [0.0, 0.0, 0.0]])
-    e = expm(a * T)
+    e = expm(a * T)  # ZOH: [[phi, gamma], [0, 1]] = exp([[A, B], [0, 0]] T)
     phi, gam = e[:2, :2], e[:2, 2]
     d = int(delay_samples)
     n = 2 + d + 1  # x, v, then x_{k-1} ... x_{k-d-1}
