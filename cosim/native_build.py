@@ -11,10 +11,14 @@ renamed variable fails the build instead of shipping a wrong value reference.
 Compiled with the machine's C compiler (``$CC``, else ``gcc``, else ``cc``) with ``CFLAGS``
 below; the FMI 2.0 headers come from fmpy's ``c-code`` folder at build time. Without a compiler
 :func:`build_native` prints one line and returns None, so the rest of ``tdpa build`` goes on.
+
+The FMU's bytes depend only on :func:`hash_inputs` (fixed zip time stamps), whose hash it
+stores; its readme's prose lives in :mod:`tdpa.readmes`, outside the hash.
 """
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
 import shutil
 import subprocess
@@ -26,7 +30,7 @@ from xml.etree import ElementTree as ET
 from tdpa import fmu_src
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
-from .files import atomic_output
+from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash
 
 __all__ = [
     "NATIVE_NAME",
@@ -39,9 +43,9 @@ __all__ = [
     "model_guid",
     "model_description_xml",
     "build_description_xml",
+    "hash_inputs",
     "native_source_hash",
     "build_native",
-    "native_readme_text",
 ]
 
 NATIVE_NAME = "PassivityControllerNative"
@@ -52,7 +56,6 @@ HEADER_FILES = ("passivity_model.h",)
 # functions exported; no undefined symbol left (the library needs nothing but libc)
 CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
           "-fvisibility=hidden", "-Wl,-z,defs")
-HASH_ENTRY = "resources/build_hash.txt"
 
 # (min, max) of each parameter, from PassivityParams.validate(); None: no bound. FMI bounds are
 # inclusive, so f_max > 0 becomes min = the smallest positive double.
@@ -239,28 +242,29 @@ def _compiler_version(cc: str) -> str:
     return out.splitlines()[0] if out else "?"
 
 
-def native_source_hash(cc: str | None = None) -> str:
-    """SHA-256 over everything that determines the FMU: the C sources, the generated XML (so the
-    adapter's table and the core's defaults), the FMI headers, this script, compiler and flags."""
+def hash_inputs(cc: str | None = None) -> list[tuple[str, bytes]]:
+    """``(name, bytes)`` of everything that determines the FMU, in hash order: compiler and
+    flags, the C sources and headers, the generated XML (so the adapter's table, the core's
+    defaults and the ranges), the FMI headers, the zip layout and the code that writes the FMU
+    (:data:`_FMU_SHAPING`). Not the readme (:func:`tdpa.readmes.native_readme_text`): editing
+    its prose rebuilds nothing."""
     cc = cc or find_compiler() or "none"
-    h = hashlib.sha256()
-    h.update(f"{_compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode())
-    parts = [(p.name, p.read_bytes()) for p in native_sources()]
+    parts = [("compiler", f"{_compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
+             ("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
+    parts += [(p.name, p.read_bytes()) for p in native_sources()]
     parts += [("modelDescription.xml", model_description_xml()),
-              ("buildDescription.xml", build_description_xml()),
-              ("native_build.py", Path(__file__).resolve().read_bytes())]
+              ("buildDescription.xml", build_description_xml())]
     parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi2*.h"))]
-    for name, data in parts:
+    parts += [(f.__name__, inspect.getsource(f).encode()) for f in _FMU_SHAPING]
+    return parts
+
+
+def native_source_hash(cc: str | None = None) -> str:
+    """SHA-256 over :func:`hash_inputs`: what goes into the FMU, and only that."""
+    h = hashlib.sha256()
+    for name, data in hash_inputs(cc):
         h.update(name.encode() + b"\0" + data + b"\0")
     return h.hexdigest()
-
-
-def _stored_hash(fmu: Path) -> str | None:
-    try:
-        with zipfile.ZipFile(fmu) as zf:
-            return zf.read(HASH_ENTRY).decode().strip()
-    except (OSError, KeyError, zipfile.BadZipFile):
-        return None
 
 
 def compile_binary(cc: str, out: Path, sources_dir: Path) -> None:
@@ -272,31 +276,20 @@ def compile_binary(cc: str, out: Path, sources_dir: Path) -> None:
         raise NativeBuildError(f"compiling {NATIVE_NAME} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
 
 
-def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
-    """Build ``out_dir/PassivityControllerNative.fmu`` (unless up to date) and its readme.
+def _entry(name: str, mode: int = 0o644) -> zipfile.ZipInfo:
+    """A zip entry with the fixed time stamp and file mode: same inputs, same FMU bytes."""
+    info = zipfile.ZipInfo(name, ZIP_DATE)
+    info.external_attr = mode << 16
+    info.compress_type = zipfile.ZIP_DEFLATED
+    return info
 
-    Returns the FMU's path, or None when there is no C compiler (``say`` gets one line).
 
-    Raises:
-        NativeBuildError: the C table disagrees with the adapter's, or the compiler failed.
-        tdpa.build.FmuBuildError: fmpy's validation found fault with the FMU.
-    """
+def _write_fmu(cc: str, dest: Path, digest: str) -> None:
+    """Compile and zip the FMU into ``dest`` (atomically), then validate it with fmpy."""
     from fmpy.validation import validate_fmu
 
     from .build import FmuBuildError
-    from .readmes import _write_if_changed
 
-    out_dir = Path(out_dir)
-    _write_if_changed(out_dir / NATIVE_NAME / "readme.md", native_readme_text())
-    cc = find_compiler()
-    if cc is None:
-        say(f"  {NATIVE_NAME}: not built: no C compiler found (set CC or install gcc); the rest is built")
-        return None
-    dest = out_dir / f"{NATIVE_NAME}.fmu"
-    digest = native_source_hash(cc)
-    if not force and _stored_hash(dest) == digest:
-        return dest
-    dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="tdpa_build_native_") as tmp:
         src = Path(tmp) / "sources"
         src.mkdir()
@@ -306,123 +299,43 @@ def build_native(out_dir: Path | str = "models", *, force: bool = False, say=pri
         compile_binary(cc, binary, src)
         with atomic_output(dest) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-                zf.writestr("modelDescription.xml", model_description_xml())
-                zf.write(binary, f"binaries/linux64/{NATIVE_NAME}.so")
+                zf.writestr(_entry("modelDescription.xml"), model_description_xml())
+                zf.writestr(_entry(f"binaries/linux64/{NATIVE_NAME}.so", 0o755), binary.read_bytes())
                 for p in native_sources():
-                    zf.write(p, f"sources/{p.name}")
-                zf.writestr("sources/buildDescription.xml", build_description_xml())
-                zf.writestr(HASH_ENTRY, digest + "\n")
+                    zf.writestr(_entry(f"sources/{p.name}"), p.read_bytes())
+                zf.writestr(_entry("sources/buildDescription.xml"), build_description_xml())
+                zf.writestr(_entry(HASH_ENTRY), digest + "\n")
             problems = validate_fmu(partial)
             if problems:
                 raise FmuBuildError(f"{NATIVE_NAME}.fmu failed validation:\n  " + "\n  ".join(problems))
+
+
+# the code that writes the FMU: its source is part of the build hash (add a new build step here);
+# the XML writers are covered by their output
+_FMU_SHAPING = (native_sources, compile_binary, _entry, _write_fmu)
+
+
+def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
+    """Build ``out_dir/PassivityControllerNative.fmu`` (unless up to date) and write its readme.
+
+    Returns the FMU's path, or None when there is no C compiler (``say`` gets one line).
+
+    Raises:
+        NativeBuildError: the C table disagrees with the adapter's, or the compiler failed.
+        tdpa.build.FmuBuildError: fmpy's validation found fault with the FMU.
+    """
+    from .readmes import write_readmes
+
+    out_dir = Path(out_dir)
+    write_readmes(out_dir, names=(NATIVE_NAME,))
+    cc = find_compiler()
+    if cc is None:
+        say(f"  {NATIVE_NAME}: not built: no C compiler found (set CC or install gcc); the rest is built")
+        return None
+    dest = out_dir / f"{NATIVE_NAME}.fmu"
+    digest = native_source_hash(cc)
+    if not force and stored_hash(dest) == digest:
+        return dest
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    _write_fmu(cc, dest, digest)
     return dest
-
-
-def native_readme_text() -> str:
-    """models/PassivityControllerNative/readme.md."""
-    from .readmes import _cell, _unit_cell
-
-    adapter = _adapter()
-    starts = _start_values()
-    lines = [
-        f"# {NATIVE_NAME}",
-        "",
-        "The PassivityController (time domain passivity observer and series passivity controller with",
-        "the Kim & Hannaford 2001 reset heuristic) as a native FMI 2.0 co-simulation FMU: a small C99",
-        "library with its sources inside, no Python needed where it is loaded. Same variables, value",
-        "references, units, start values and behaviour as the pythonfmu `PassivityController.fmu`; its own",
-        f"modelIdentifier `{NATIVE_NAME}` and GUID, so both load in one process.",
-        "",
-        "- `fmu_src/native/passivity_model.c` / `.h`: parameters, state and `passivity_step`, a",
-        "  line-for-line mirror of `fmu_src/tdpa_passivity_core.py`;",
-        "- `fmu_src/native/fmi2_controller.c`: the FMI 2.0 glue (instance, call sequence, time check,",
-        "  FMU state, logging).",
-        "",
-        "## Equations (sample n, dT = the communication step)",
-        "",
-        "```",
-        "f2(n)    = f_ve(n) + f_hc(n)",
-        "f_r(n)   = f_ve(n) (reset_signal = 0)  or  f2(n) (reset_signal = 1)",
-        "quiet    : |f_r(n) + f_reset_noise(n)| < eps;  quiet_time = quiet_time + dT while quiet, else 0",
-        "fire     = reset_enabled and quiet and quiet_time >= tau - dT/2 (round(tau/dT) samples)",
-        "reset    : E = 0 (reset_mode = 0) or E = min(E, 0) (reset_mode = 1), applied to E(n-1) before",
-        "           the update (reset_order = 1) or to E(n) after it (reset_order = 0, the paper)",
-        "E(n)     = E(n-1) + v(n) f2(n) dT + f_pc(n-1) v(n-1) dT          pairing = 0 (paper)",
-        "E(n)     = E(n-1) + f_out(n-1) v(n) dT                            pairing = 1 (held)",
-        "alpha(n) = min(a_max, -E(n) / (dT v(n)^2))   if pc_enabled, E(n) < 0 and |v(n)| > v_min, else 0",
-        "f_out(n) = clip(f2(n) + alpha(n) v(n), -f_max, f_max)",
-        "f_pc(n)  = f_out(n) - clip(f2(n), -f_max, f_max)",
-        "E_pc = sum f_pc v dT;  E_undelivered = sum (alpha v^2 - f_pc v) dT;  reset_count: rising edges",
-        "```",
-        "",
-        "## Variables",
-        "",
-        "| Variable | vr | Causality | Type | Unit | Start | Range | Description |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for vr, (name, kind, causality, unit, description) in enumerate(adapter.VARIABLES):
-        lo, hi = PARAMETER_RANGES.get(name, (None, None)) if causality == "parameter" else (None, None)
-        rng = "" if lo is None else (f">= {_start(kind, lo)}" if hi is None else
-                                     f"{_start(kind, lo)} .. {_start(kind, hi)}")
-        lines.append(f"| `{name}` | {vr} | {causality} | {kind} | {_unit_cell(kind, unit)} | "
-                     f"{_start(kind, starts.get(name, 0.0))} | {rng} | {_cell(description)} |")
-    flags = " ".join(CFLAGS)
-    lines += [
-        "",
-        "## Exactness",
-        "",
-        "Every output is the same double as the Python core's for the same inputs and parameters, bit",
-        "for bit (`tests/test_native_controller.py` compares with `==` on seeded random input sequences in",
-        "every configuration, through fmpy, fmusim and the closed loop). This holds because the C code",
-        "performs the same IEEE 754 double operations in the same order (`v * f2 * dT` is `(v * f2) * dT`",
-        "in both), and it is compiled without fast-math and without FMA contraction (`-ffp-contract=off`).",
-        "A compiler that contracts `a * b + c` into one fused multiply-add, or `-ffast-math`, breaks it.",
-        "",
-        "## Behaviour",
-        "",
-        "- NaN, infinite or |x| > 1e100 inputs, or a sample whose results would not be finite:",
-        "  `fmi2Discard`, a message naming the variable and its value, state and outputs as before the step.",
-        "- Invalid parameters: `fmi2ExitInitializationMode` returns `fmi2Error` naming the parameter, its",
-        "  value and the valid range; the instance stays in initialization mode.",
-        "- `currentCommunicationPoint` must equal the instance's own time (start time plus the steps taken,",
-        "  to 1e-9 relative): otherwise `fmi2Error` with both times.",
-        "- A communication step other than 1 ms is allowed (tau and dT follow the step), with one warning.",
-        "- Calls out of the FMI 2.0 sequence, unknown value references, setting an output or a parameter",
-        "  after initialisation: `fmi2Error` and a message; the instance is unchanged.",
-        "- FMU state: get/set/free and serialise/deserialise over the whole instance; the serialised",
-        "  layout is fixed (magic `TDPAPCN`, layout version 1, total size, GUID, fields, FNV-1a checksum);",
-        "  a foreign, truncated or corrupt blob is refused with `fmi2Error` and the reason.",
-        "- `fmi2Reset`: as after `fmi2Instantiate`, parameters back to their start values.",
-        "- Messages reach the host's logger only with logging on; categories `logStatusWarning`,",
-        "  `logStatusDiscard`, `logStatusError`.",
-        "",
-        "## Build",
-        "",
-        "`tdpa build` compiles it with the machine's C compiler (`$CC`, else `gcc`, else `cc`), the FMI 2.0",
-        "headers taken from fmpy's `c-code` folder:",
-        "",
-        "```sh",
-        f"gcc {flags} -I <fmpy>/c-code -I sources \\",
-        f"    -o binaries/linux64/{NATIVE_NAME}.so sources/passivity_model.c sources/fmi2_controller.c -lm",
-        "```",
-        "",
-        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs.",
-        "",
-        "## On another platform",
-        "",
-        "The FMU is also a source FMU (`sources/` with `buildDescription.xml`, and `SourceFiles` in",
-        "modelDescription.xml). Compile the two `.c` files with the FMI 2.0 headers on the include path",
-        "into `binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
-        "contraction (`-ffp-contract=off` for gcc/clang, `/fp:precise` for MSVC; on 32-bit x86 also",
-        "`-msse2 -mfpmath=sse`, so no x87 extended precision), or let fmpy do it:",
-        "",
-        "```python",
-        "from fmpy import extract",
-        "from fmpy.build import build_platform_binary",
-        "",
-        f"d = extract('{NATIVE_NAME}.fmu')",
-        "build_platform_binary(d, cmake_options={'CMAKE_C_FLAGS:STRING': '-ffp-contract=off'})",
-        "```",
-        "",
-    ]
-    return "\n".join(lines)

@@ -77,7 +77,11 @@ def install_hint(py: BuildPython, model_identifier: str | None = None) -> str:
 
 
 def _compiler() -> str | None:
-    return shutil.which(os.environ.get("CC", "gcc"))
+    """The C compiler the loader is built with: the one the native FMU's build finds ($CC, else
+    gcc, else cc; :func:`tdpa.native_build.find_compiler`), so both agree; None if there is none."""
+    from .native_build import find_compiler
+
+    return find_compiler()
 
 
 def problem(py: BuildPython | None = None) -> str | None:

@@ -12,7 +12,7 @@ from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 from .build import FMU_NAMES, _load_adapter, controller_reference_case, plant_reference_case
 
-__all__ = ["controller_readme_text", "plant_readme_text", "write_readmes"]
+__all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes"]
 
 
 def _cell(text) -> str:
@@ -186,6 +186,123 @@ def plant_readme_text() -> str:
     return "\n".join(lines)
 
 
+def native_readme_text() -> str:
+    """models/PassivityControllerNative/readme.md: what the C FMU is, its equations, the variable
+    table (from the adapter, the core's defaults and :data:`tdpa.native_build.PARAMETER_RANGES`),
+    exactness, behaviour and how it is built."""
+    from .native_build import CFLAGS, NATIVE_NAME, PARAMETER_RANGES, _adapter, _start, _start_values
+
+    adapter = _adapter()
+    starts = _start_values()
+    lines = [
+        f"# {NATIVE_NAME}",
+        "",
+        "The PassivityController (time domain passivity observer and series passivity controller with",
+        "the Kim & Hannaford 2001 reset heuristic) as a native FMI 2.0 co-simulation FMU: a small C99",
+        "library with its sources inside, no Python needed where it is loaded. Same variables, value",
+        "references, units, start values and behaviour as the pythonfmu `PassivityController.fmu`; its own",
+        f"modelIdentifier `{NATIVE_NAME}` and GUID, so both load in one process.",
+        "",
+        "- `fmu_src/native/passivity_model.c` / `.h`: parameters, state and `passivity_step`, a",
+        "  line-for-line mirror of `fmu_src/tdpa_passivity_core.py`;",
+        "- `fmu_src/native/fmi2_controller.c`: the FMI 2.0 glue (instance, call sequence, time check,",
+        "  FMU state, logging).",
+        "",
+        "## Equations (sample n, dT = the communication step)",
+        "",
+        "```",
+        "f2(n)    = f_ve(n) + f_hc(n)",
+        "f_r(n)   = f_ve(n) (reset_signal = 0)  or  f2(n) (reset_signal = 1)",
+        "quiet    : |f_r(n) + f_reset_noise(n)| < eps;  quiet_time = quiet_time + dT while quiet, else 0",
+        "fire     = reset_enabled and quiet and quiet_time >= tau - dT/2 (round(tau/dT) samples)",
+        "reset    : E = 0 (reset_mode = 0) or E = min(E, 0) (reset_mode = 1), applied to E(n-1) before",
+        "           the update (reset_order = 1) or to E(n) after it (reset_order = 0, the paper)",
+        "E(n)     = E(n-1) + v(n) f2(n) dT + f_pc(n-1) v(n-1) dT          pairing = 0 (paper)",
+        "E(n)     = E(n-1) + f_out(n-1) v(n) dT                            pairing = 1 (held)",
+        "alpha(n) = 0 unless pc_enabled, E(n) < 0 and |v(n)| > v_min (v(n) != 0); then, in doubles:",
+        "           den      = dT v(n)^2, evaluated as (dT v(n)) v(n)",
+        "           a        = -E(n) / den if den >= DBL_MIN, else a_max  (a subnormal den lost digits)",
+        "           a        = max(a, DBL_MIN)               (a subnormal damping would not pay the debt)",
+        "           alpha(n) = min(a, a_max)",
+        "           DBL_MIN = 2.2250738585072014e-308, the smallest positive normal double",
+        "f_out(n) = clip(f2(n) + alpha(n) v(n), -f_max, f_max)",
+        "f_pc(n)  = f_out(n) - clip(f2(n), -f_max, f_max)",
+        "E_pc = sum f_pc v dT;  E_undelivered = sum (alpha v^2 - f_pc v) dT;  reset_count: rising edges",
+        "```",
+        "",
+        "## Variables",
+        "",
+        "| Variable | vr | Causality | Type | Unit | Start | Range | Description |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for vr, (name, kind, causality, unit, description) in enumerate(adapter.VARIABLES):
+        lo, hi = PARAMETER_RANGES.get(name, (None, None)) if causality == "parameter" else (None, None)
+        rng = "" if lo is None else (f">= {_start(kind, lo)}" if hi is None else
+                                     f"{_start(kind, lo)} .. {_start(kind, hi)}")
+        lines.append(f"| `{name}` | {vr} | {causality} | {kind} | {_unit_cell(kind, unit)} | "
+                     f"{_start(kind, starts.get(name, 0.0))} | {rng} | {_cell(description)} |")
+    flags = " ".join(CFLAGS)
+    lines += [
+        "",
+        "## Exactness",
+        "",
+        "Every output is the same double as the Python core's for the same inputs and parameters, bit",
+        "for bit (`tests/test_native_controller.py` compares with `==` on seeded random input sequences in",
+        "every configuration, through fmpy, fmusim and the closed loop). This holds because the C code",
+        "performs the same IEEE 754 double operations in the same order (`v * f2 * dT` is `(v * f2) * dT`",
+        "in both), and it is compiled without fast-math and without FMA contraction (`-ffp-contract=off`).",
+        "A compiler that contracts `a * b + c` into one fused multiply-add, or `-ffast-math`, breaks it.",
+        "",
+        "## Behaviour",
+        "",
+        "- NaN, infinite or |x| > 1e100 inputs, or a sample whose results would not be finite:",
+        "  `fmi2Discard`, a message naming the variable and its value, state and outputs as before the step.",
+        "- Invalid parameters: `fmi2ExitInitializationMode` returns `fmi2Error` naming the parameter, its",
+        "  value and the valid range; the instance stays in initialization mode.",
+        "- `currentCommunicationPoint` must equal the instance's own time (start time plus the steps taken,",
+        "  to 1e-9 relative): otherwise `fmi2Error` with both times.",
+        "- A communication step other than 1 ms is allowed (tau and dT follow the step), with one warning.",
+        "- Calls out of the FMI 2.0 sequence, unknown value references, setting an output or a parameter",
+        "  after initialisation: `fmi2Error` and a message; the instance is unchanged.",
+        "- FMU state: get/set/free and serialise/deserialise over the whole instance; the serialised",
+        "  layout is fixed (magic `TDPAPCN`, layout version 1, total size, GUID, fields, FNV-1a checksum);",
+        "  a foreign, truncated or corrupt blob is refused with `fmi2Error` and the reason.",
+        "- `fmi2Reset`: as after `fmi2Instantiate`, parameters back to their start values.",
+        "- Messages reach the host's logger only with logging on; categories `logStatusWarning`,",
+        "  `logStatusDiscard`, `logStatusError`.",
+        "",
+        "## Build",
+        "",
+        "`tdpa build` compiles it with the machine's C compiler (`$CC`, else `gcc`, else `cc`), the FMI 2.0",
+        "headers taken from fmpy's `c-code` folder:",
+        "",
+        "```sh",
+        f"gcc {flags} -I <fmpy>/c-code -I sources \\",
+        f"    -o binaries/linux64/{NATIVE_NAME}.so sources/passivity_model.c sources/fmi2_controller.c -lm",
+        "```",
+        "",
+        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs.",
+        "",
+        "## On another platform",
+        "",
+        "The FMU is also a source FMU (`sources/` with `buildDescription.xml`, and `SourceFiles` in",
+        "modelDescription.xml). Compile the two `.c` files with the FMI 2.0 headers on the include path",
+        "into `binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
+        "contraction (`-ffp-contract=off` for gcc/clang, `/fp:precise` for MSVC; on 32-bit x86 also",
+        "`-msse2 -mfpmath=sse`, so no x87 extended precision), or let fmpy do it:",
+        "",
+        "```python",
+        "from fmpy import extract",
+        "from fmpy.build import build_platform_binary",
+        "",
+        f"d = extract('{NATIVE_NAME}.fmu')",
+        "build_platform_binary(d, cmake_options={'CMAKE_C_FLAGS:STRING': '-ffp-contract=off'})",
+        "```",
+        "",
+    ]
+    return "\n".join(lines)
+
+
 def _write_if_changed(path: Path, text: str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     if not path.exists() or path.read_text() != text:
@@ -194,7 +311,9 @@ def _write_if_changed(path: Path, text: str) -> Path:
 
 
 def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Path]:
-    """Write ``out_dir/<name>/readme.md`` for each FMU (or ``names``)."""
-    makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text}
+    """Write ``out_dir/<name>/readme.md`` for each pythonfmu FMU (or ``names``, which may also
+    name ``PassivityControllerNative``: :func:`tdpa.native_build.build_native` writes that one)."""
+    makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text,
+              "PassivityControllerNative": native_readme_text}
     names = FMU_NAMES if names is None else tuple(names)
     return {n: _write_if_changed(Path(out_dir) / n / "readme.md", makers[n]()) for n in names}

@@ -107,11 +107,42 @@ def assert_equal_to_tol(host: dict, ref: dict, columns, n_rows: int, what: str) 
     return worst
 
 
+def machine_problem(py: pyhost.BuildPython) -> str | None:
+    """pyhost's message when this machine cannot make C-host-loadable pythonfmu FMUs (not Linux,
+    a Python without a shared libpython or whose libpython is missing, no C compiler); None
+    when it can. Decided from the facts, not from the message, so a wrong message is ours."""
+    if sys.platform != "linux":
+        return f"the C-host loader is for linux64, this is {sys.platform}"
+    if not py.shared or not os.path.isfile(py.libpython) or pyhost._compiler() is None:
+        return pyhost.problem(py) or f"pyhost.problem() says nothing although {py} cannot host the FMUs"
+    return None
+
+
 @pytest.fixture(scope="module")
 def fmus(built_fmus) -> Path:
-    """The session's build folder: both FMUs and HapticLoop.fmu."""
-    assert pyhost.problem() is None, pyhost.problem()  # else no C host could load them
+    """The session's build folder: both FMUs and HapticLoop.fmu. Skips where the machine cannot
+    give the FMUs a C-host loader (the reason is pyhost's message); fails where it can but
+    pyhost still reports a problem (that is ours)."""
+    py = pyhost.build_python()
+    reason = machine_problem(py)
+    if reason is not None:
+        pytest.skip(reason)
+    assert pyhost.problem(py) is None, pyhost.problem(py)  # the machine can: a problem is our bug
     return built_fmus["PassivityController"].parent
+
+
+def test_the_fixture_skips_for_the_machines_problems_only(tmp_path):
+    """A Python without a shared libpython, or whose libpython is gone, is the machine's problem
+    (the tests skip with pyhost's message); this machine's real facts are not."""
+    if sys.platform != "linux":
+        pytest.skip("the C-host loader is for linux64")
+    py = pyhost.build_python()
+    static = dataclasses.replace(py, shared=False, libpython="")
+    assert machine_problem(static) == pyhost.problem(static) and "no shared libpython" in machine_problem(static)
+    gone = dataclasses.replace(py, shared=True, libpython=str(tmp_path / py.soname))
+    assert machine_problem(gone) == pyhost.problem(gone) and "does not exist" in machine_problem(gone)
+    if py.shared and os.path.isfile(py.libpython) and pyhost._compiler():
+        assert machine_problem(py) is None
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -21,7 +22,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK, fmi2Warning
 from fmpy.validation import validate_fmu
-from tdpa import native_build
+from tdpa import files, native_build
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NATIVE = "PassivityControllerNative"
@@ -679,6 +680,164 @@ def test_the_library_needs_no_python(binary, built_fmus, tmp_path):
     assert "Py" in py_undefined
 
 
+
+def _tool_output(*cmd) -> str:
+    if not shutil.which(cmd[0]):
+        pytest.skip(f"{cmd[0]} (binutils) not found")
+    return subprocess.run([str(c) for c in cmd], capture_output=True, text=True, check=True).stdout
+
+
+def our_objects(sources: Path, tmp: Path) -> set[str]:
+    """Names of the data objects our C sources define: ``nm`` on each compiled alone (-c, the
+    build's flags), so the toolchain's own objects in the library (crtstuff, _DYNAMIC ...)
+    are not counted as ours."""
+    cc = native_build.find_compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    flags = [f for f in native_build.CFLAGS if f not in ("-shared", "-Wl,-z,defs")]
+    names = set()
+    for name in native_build.SOURCE_FILES:
+        obj = tmp / (name + ".o")
+        subprocess.run([cc, *flags, "-c", "-I", str(native_build.fmi_include_dir()), "-I", str(sources),
+                        "-o", str(obj), str(sources / name)], check=True, capture_output=True)
+        for line in _tool_output("nm", "--defined-only", obj).splitlines():
+            _, kind, symbol = line.split()
+            if kind in "bBdDrRgGsSvVC":
+                names.add(symbol)
+    return names
+
+
+def writable_state(library: Path, ours: set[str]) -> tuple[dict[str, str], dict[str, str]]:
+    """Our data objects that ``nm`` lists in ``library`` as writable data or bss (``b``, ``B``,
+    ``d``, ``D``), split into ``(mutable, relro)``: ``{symbol: section}``. ``relro`` are those in
+    the GNU_RELRO segment, which the loader makes read-only once relocated (const tables of
+    pointers land there, in .data.rel.ro); ``mutable`` are the rest, writable while it runs."""
+    sections = []
+    for m in re.finditer(r"^\s*\[\s*\d+\]\s+(\S+)\s+\S+\s+([0-9a-f]+)\s+[0-9a-f]+\s+([0-9a-f]+)",
+                         _tool_output("readelf", "-S", "-W", library), re.M):
+        sections.append((m[1], int(m[2], 16), int(m[3], 16)))
+    relro = [(int(m[1], 16), int(m[2], 16)) for m in re.finditer(
+        r"GNU_RELRO\s+0x[0-9a-f]+\s+0x([0-9a-f]+)\s+0x[0-9a-f]+\s+0x[0-9a-f]+\s+0x([0-9a-f]+)",
+        _tool_output("readelf", "-l", "-W", library))]
+    mutable, protected = {}, {}
+    for line in _tool_output("nm", "--defined-only", library).splitlines():
+        fields = line.split()
+        if len(fields) != 3 or fields[1] not in "bBdD" or fields[2] not in ours:
+            continue
+        addr = int(fields[0], 16)
+        section = next((n for n, start, size in sections if start <= addr < start + size), "?")
+        read_only = any(start <= addr < start + size for start, size in relro)
+        (protected if read_only else mutable)[fields[2]] = section
+    return mutable, protected
+
+
+def test_no_global_or_static_mutable_state(binary, native, tmp_path):
+    """Issue 9: no global or static mutable state. Of our sources' objects, ``nm`` finds in the
+    library only the const tables VARIABLES and CATEGORIES as data (type ``d``: arrays of
+    pointers, so in .data.rel.ro), and those lie in GNU_RELRO, read-only after relocation; no
+    ``b``/``B`` (bss) and no other ``d``/``D``. A deliberately broken copy of the sources with a
+    global counter and a static flag is caught."""
+    sources = tmp_path / "sources"
+    with zipfile.ZipFile(native) as zf:
+        for name in zf.namelist():
+            if name.startswith("sources/") and name.endswith((".c", ".h")):
+                zf.extract(name, tmp_path)
+    ours = our_objects(sources, tmp_path)
+    assert {"VARIABLES", "CATEGORIES", "BLOB_MAGIC"} <= ours  # nm sees our static tables
+    mutable, relro = writable_state(binary, ours)
+    assert mutable == {}, f"writable global/static objects: {mutable}"
+    assert relro == {"VARIABLES": ".data.rel.ro", "CATEGORIES": ".data.rel.ro"}, relro
+    # the check finds mutable state where there is some
+    broken = tmp_path / "broken"
+    shutil.copytree(sources, broken)
+    glue = broken / "fmi2_controller.c"
+    glue.write_text(glue.read_text() + "\nint tdpa_calls;\nint tdpa_seen = 1;\n")
+    library = tmp_path / "broken.so"
+    native_build.compile_binary(native_build.find_compiler(), library, broken)
+    mutable, _ = writable_state(library, our_objects(broken, tmp_path))
+    assert sorted(mutable) == ["tdpa_calls", "tdpa_seen"], mutable
+    assert mutable["tdpa_calls"] == ".bss" and mutable["tdpa_seen"] == ".data"
+
+
+def test_do_step_allocates_nothing(native, tmp_path):
+    """Issue 9: no allocation in fmi2DoStep. The instance gets counting allocateMemory and
+    freeMemory callbacks; over 1000 fmi2DoStep calls (accepted ones, refused ones with NaN or
+    overflowing inputs, a wrong-time error, a step of another size with its warning, all with
+    logging on) neither count changes. The counter does count: fmi2Instantiate allocates, an FMU
+    state allocates and frees, fmi2FreeInstance frees all."""
+    from fmpy.fmi1 import calloc, free
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
+    from fmpy.logging import addLoggerProxy
+
+    counts = {"allocate": 0, "free": 0}
+    messages = []
+
+    def allocate(nobj, size):
+        counts["allocate"] += 1
+        return calloc(nobj, size)
+
+    def release(ptr):
+        if ptr:
+            counts["free"] += 1
+        free(ptr)
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, message: messages.append(
+        (status, message.decode(errors="replace") if message else "")))
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(allocate)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(release)
+    addLoggerProxy(ctypes.byref(callbacks))
+    md = read_model_description(str(native))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(native), str(tmp_path / "unzipped")),
+                    modelIdentifier=NATIVE, instanceName="counted")
+    fmu.instantiate(callbacks=callbacks, loggingOn=True)
+    assert counts["allocate"] >= 1 and counts["free"] == 0  # the instance (and its name) come from the host
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    inputs = [vr[n] for n in ("v", "f_ve", "f_hc", "f_reset_noise")]
+    outputs = [vr[n] for n in REALS]
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setBoolean([vr["reset_enabled"]], [True])
+    fmu.exitInitializationMode()
+    before = dict(counts)
+    do_step = fmu._functions["fmi2DoStep"]
+    seq = random_inputs(seed=91, n=1000, noise=0.05)
+    statuses = []
+    t = 0.0
+    for k, sample in enumerate(seq):
+        h = DT
+        if k % 10 == 3:
+            sample = (float("nan"), *sample[1:])  # refused: not a finite number
+        elif k % 97 == 5:
+            sample = (1e100, 1e100, 1e100, 0.0)  # refused: the results would overflow
+        elif k == 500:
+            h = 2 * DT  # another step size: one warning
+        fmu.setReal(inputs, list(sample))
+        at = t + 1.0 if k % 250 == 7 else t  # not the instance's time: an error
+        status = do_step(fmu.component, at, h, 1)
+        statuses.append(status)
+        if status in (fmi2OK, fmi2Warning):
+            t += h
+        fmu.getReal(outputs)
+    assert len(statuses) == 1000
+    assert statuses.count(fmi2Discard) >= 100 and statuses.count(fmi2Error) == 4
+    assert statuses.count(fmi2Warning) == 1 and statuses.count(fmi2OK) >= 850
+    assert sum("refused" in m for _, m in messages) >= 100  # the refusals were logged
+    assert counts == before, (before, counts)  # no allocation, no free in fmi2DoStep
+    state = fmu.getFMUstate()  # this does allocate, and the counter sees it
+    assert counts["allocate"] > before["allocate"]
+    fmu.freeFMUstate(state)
+    fmu.terminate()
+    fmu.freeInstance()
+    assert counts["free"] == counts["allocate"]  # and everything allocated was freed
+
+
 def test_fmu_compliance_checker_is_clean_in_a_clean_environment(native, tmp_path):
     checker = host_tool("FMUCHECK", "fmuCheck.linux64")
     cmd = [checker, "-h", "0.001", "-s", "0.2", "-n", "0", "-l", "3", "-o", str(tmp_path / "out.csv"),
@@ -891,8 +1050,55 @@ def test_the_fmu_carries_its_sources_and_build_description(native):
 
 
 def test_the_readme_is_the_generated_one():
+    from tdpa import readmes
+
     repo = TESTS.parent
-    assert (repo / "models" / NATIVE / "readme.md").read_text() == native_build.native_readme_text()
+    assert (repo / "models" / NATIVE / "readme.md").read_text() == readmes.native_readme_text()
+
+
+def test_the_readme_states_the_subnormal_damping_rule():
+    from tdpa import readmes
+
+    text = readmes.native_readme_text()
+    for rule in ("den      = dT v(n)^2", "a        = -E(n) / den if den >= DBL_MIN, else a_max",
+                 "a        = max(a, DBL_MIN)", "alpha(n) = min(a, a_max)", repr(core.DBL_MIN)):
+        assert rule in text, rule
+
+
+def test_readme_prose_is_not_in_the_build_hash(native, tmp_path, monkeypatch):
+    """Editing the readme's prose rewrites the readme and leaves the FMU alone: no prose line is
+    among the hash inputs (no whole Python file is), and a changed readme text keeps the hash."""
+    from tdpa import readmes
+
+    parts = native_build.hash_inputs()
+    blob = b"\n".join(data for _, data in parts)
+    prose = [line.strip() for line in readmes.native_readme_text().splitlines()
+             if len(line.strip()) > 30 and not line.startswith("|")]  # the table rows come from the XML's data
+    assert len(prose) > 40
+    assert [line for line in prose if line.encode() in blob] == []
+    assert not [name for name, _ in parts if name.endswith(".py")]
+    assert b"def native_readme_text" not in blob
+    base = native_build.native_source_hash()
+    monkeypatch.setattr(readmes, "native_readme_text", lambda: "# PassivityControllerNative\n\nedited prose\n")
+    assert native_build.native_source_hash() == base
+    shutil.copy(native, tmp_path / native.name)
+    stamp = (tmp_path / native.name).stat().st_mtime_ns
+    assert native_build.build_native(tmp_path) == tmp_path / native.name
+    assert (tmp_path / native.name).stat().st_mtime_ns == stamp  # not rebuilt
+    assert (tmp_path / NATIVE / "readme.md").read_text() == "# PassivityControllerNative\n\nedited prose\n"
+    # what shapes the FMU does change the hash: the code that writes it
+    monkeypatch.setattr(native_build, "_FMU_SHAPING", native_build._FMU_SHAPING[:-1])
+    assert native_build.native_source_hash() != base
+
+
+def test_two_builds_give_byte_identical_fmus(native, tmp_path):
+    a = native_build.build_native(tmp_path / "a", force=True)
+    b = native_build.build_native(tmp_path / "b", force=True)
+    assert a.read_bytes() == b.read_bytes()
+    with zipfile.ZipFile(a) as zf:
+        assert {i.date_time for i in zf.infolist()} == {files.ZIP_DATE}
+        assert zf.read(files.HASH_ENTRY).decode().strip() == native_build.native_source_hash()
+    assert files.stored_hash(a) == files.stored_hash(native)  # and the session build's is the same
 
 
 def test_readme_native_host_commands_run_as_written(native, tmp_path):
