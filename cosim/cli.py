@@ -374,6 +374,12 @@ def main(argv=None) -> int:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
         print(f"tdpa {args.command}: error: {msg.splitlines()[0] if msg else type(exc).__name__}", file=sys.stderr)
         return 2
+    except MemoryError as exc:
+        # an allocation the checks (e.g. the result-size limit) did not foresee: one line
+        detail = f": {str(exc).splitlines()[0]}" if str(exc) else ""
+        print(f"tdpa {args.command}: error: out of memory{detail}; shorten --stop-time or run fewer "
+              "points at once", file=sys.stderr)
+        return 2
     except OSError as exc:
         # a path the checks above did not foresee: still one line naming it
         where = f"{exc.filename}: " if exc.filename else ""

@@ -13,7 +13,6 @@ processes through :func:`tdpa.sweep.run_sweep`; identical runs are run once.
 from __future__ import annotations
 
 import concurrent.futures
-import csv
 import json
 import math
 import os
@@ -29,6 +28,7 @@ from .experiments import ScenarioRun, run_scenario, x_wall_of
 from .master import write_csv
 from .metrics import PRIMARY, RunMetrics, definition_table, pc_onset_advance
 from .plots import four_panel_figure, heat_map, overlay_figure
+from .results import write_table
 from .scenarios import READING_CELLS, READINGS, SAMPLE_TIME_S, SCENARIOS, TABLE1_CELLS, eps_of
 
 __all__ = ["PAPER_RUNS", "ComparisonRow", "TOLERANCE", "verdict_number", "verdict_yes_no",
@@ -233,18 +233,20 @@ def comparison_rows(metrics: Mapping[str, RunMetrics]) -> list[ComparisonRow]:
 def _write_table(out_dir: Path, stem: str, header: Sequence[str], rows: Sequence[Sequence],
                  md_rows: Sequence[Sequence] | None = None, md_header: Sequence[str] | None = None,
                  preamble: str = "") -> tuple[Path, Path, str]:
-    """``<stem>.md`` (a Markdown table, optionally after ``preamble``) and ``<stem>.csv``."""
+    """``<stem>.md`` (a Markdown table, optionally after ``preamble``) and ``<stem>.csv``.
+
+    ``rows`` hold raw values (numbers, Booleans, None, text), written in the project's one CSV
+    format (:func:`tdpa.results.write_table`); ``md_rows`` (default ``rows``) are the Markdown
+    table's human-formatted cells."""
     out_dir.mkdir(parents=True, exist_ok=True)
     mh = list(md_header or header)
     lines = ["| " + " | ".join(mh) + " |", "|" + "---|" * len(mh)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in (md_rows if md_rows is not None else rows)]
     md = (preamble + "\n" if preamble else "") + "\n".join(lines) + "\n"
-    md_path, csv_path = out_dir / f"{stem}.md", out_dir / f"{stem}.csv"
+    md_path = out_dir / f"{stem}.md"
     md_path.write_text(md)
-    with csv_path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
+    csv_path = write_table(out_dir / f"{stem}.csv", header,
+                           (dict(zip(header, r, strict=True)) for r in rows))
     return md_path, csv_path, md
 
 
@@ -273,8 +275,8 @@ def sensitivity_rows(tables: Mapping[str, list[dict]]) -> tuple[list[list], list
         cells = []
         for run in SENSITIVITY_RUNS:
             r = tables[run][i]
-            csv_rows.append([d["quantity"], d["definition"], d["threshold"], "yes" if d["primary"] else "",
-                             run, "" if r["value"] is None else r["value"], r.get("bounces_before", "")])
+            csv_rows.append([d["quantity"], d["definition"], d["threshold"], "yes" if d["primary"] else None,
+                             run, r["value"], r.get("bounces_before")])
             if d["quantity"] == "PC onset":
                 if r["value"] is None:
                     cell = "never"
@@ -299,24 +301,39 @@ def _write_sensitivity(tables: Mapping[str, list[dict]], out_dir: Path) -> tuple
                         md_header=("quantity", "definition", "threshold", *SENSITIVITY_RUNS, "paper"))
 
 
-def readings_rows(by_reading: Mapping[str, Mapping[str, Mapping]]) -> list[list]:
-    """One row per reading and cell: ``[reading, cell, settles, bounces, free-motion PC %, mean
-    free-motion |f_pc| N, resets, stable contact s, description, matches]``."""
+READINGS_COLUMNS: tuple[str, ...] = ("reading", "cell", "settles", "bounces", "free_motion_pc_pct",
+                                     "free_motion_pc_mean_N", "resets", "stable_contact_s", "paper",
+                                     "matches")
+
+
+def _readings_records(by_reading: Mapping[str, Mapping[str, Mapping]]) -> list[list]:
+    """The rows of :func:`readings_rows` as raw values (Booleans, numbers, None), the CSV's."""
     rows = []
     for reading, runs in by_reading.items():
         for cell in READING_CELLS:
             m = runs[cell]
-            rows.append([reading, cell, _yn(m["settled"]), m["bounces"], f"{m['free_motion_pc_pct']:.1f}",
-                         f"{m['free_motion_pc_mean_N']:.3f}", m["resets"],
-                         "" if m["stable_contact_s"] is None else f"{m['stable_contact_s']:.3f}",
-                         CELL_DESCRIPTIONS[cell], _yn(cell_matches(cell, m, runs))])
+            rows.append([reading, cell, bool(m["settled"]), m["bounces"], m["free_motion_pc_pct"],
+                         m["free_motion_pc_mean_N"], m["resets"], m["stable_contact_s"],
+                         CELL_DESCRIPTIONS[cell], bool(cell_matches(cell, m, runs))])
     return rows
 
 
+def _readings_display(row: Sequence) -> list:
+    reading, cell, settles, bounces, pct, mean, resets, stable, paper, matches = row
+    return [reading, cell, _yn(settles), bounces, f"{pct:.1f}", f"{mean:.3f}", resets,
+            "" if stable is None else f"{stable:.3f}", paper, _yn(matches)]
+
+
+def readings_rows(by_reading: Mapping[str, Mapping[str, Mapping]]) -> list[list]:
+    """One row per reading and cell, formatted for the Markdown table: ``[reading, cell,
+    settles, bounces, free-motion PC %, mean free-motion |f_pc| N, resets, stable contact s,
+    description, matches]``."""
+    return [_readings_display(r) for r in _readings_records(by_reading)]
+
+
 def _write_readings(by_reading: Mapping[str, Mapping[str, Mapping]], out_dir: Path) -> tuple[Path, Path, str]:
-    rows = readings_rows(by_reading)
-    header = ("reading", "cell", "settles", "bounces", "free_motion_pc_pct", "free_motion_pc_mean_N",
-              "resets", "stable_contact_s", "paper", "matches")
+    records = _readings_records(by_reading)
+    rows = [_readings_display(r) for r in records]
     # the summary: reading x cell -> matches, then the readings themselves
     summary = ["| reading | " + " | ".join(READING_CELLS) + " |", "|" + "---|" * (len(READING_CELLS) + 1)]
     for reading in by_reading:
@@ -332,7 +349,8 @@ def _write_readings(by_reading: Mapping[str, Mapping[str, Mapping]], out_dir: Pa
                 + "\n\nThe test applied to each cell:\n\n" + tests + "\n\nThe runs:\n")
     md_header = ("reading", "cell", "settles", "bounces", "PC on in free motion [% of samples]",
                  "mean free-motion abs(f_pc) [N]", "resets", "stable contact from [s]", "paper", "matches")
-    return _write_table(out_dir, "table1_readings", header, rows, md_header=md_header, preamble=preamble)
+    return _write_table(out_dir, "table1_readings", READINGS_COLUMNS, records, md_rows=rows,
+                        md_header=md_header, preamble=preamble)
 
 
 # --------------------------------------------------------------------------------------------

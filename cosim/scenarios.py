@@ -12,6 +12,9 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Mapping
 
+from .system import VariableNameError
+from .system import split_name as _split_name
+
 __all__ = [
     "Scenario",
     "StartValueError",
@@ -211,14 +214,12 @@ class StartValueError(ValueError):
 
 def split_name(name: str) -> tuple[str, str]:
     """``"plant.k_wall"`` -> ``("plant", "k_wall")``; a :class:`StartValueError` unless the name is
-    ``instance.variable`` with one of :data:`INSTANCES`."""
-    text = str(name).strip()
-    inst, sep, var = text.partition(".")
-    if not sep or not inst or not var or "." in var:
-        raise StartValueError(f"{text!r} is not instance.variable (e.g. controller.eps or plant.k_wall)")
-    if inst not in INSTANCES:
-        raise StartValueError(f"{text!r}: unknown instance {inst!r}; the instances are {', '.join(INSTANCES)}")
-    return inst, var
+    ``instance.variable`` with one of :data:`INSTANCES` (:func:`tdpa.system.split_name`, the one
+    name parser, on this loop's instances; their variables have no dots)."""
+    try:
+        return _split_name(name, INSTANCES, dotted=False, example="controller.eps or plant.k_wall")
+    except VariableNameError as err:
+        raise StartValueError(str(err)) from None
 
 
 def parse_value(text: str, name: str | None = None) -> float | int | bool:

@@ -10,7 +10,6 @@ names show ``2e-05``, not ``2.0000000000000002e-05``.
 """
 from __future__ import annotations
 
-import csv
 import itertools
 import math
 from pathlib import Path
@@ -20,7 +19,9 @@ import numpy as np
 
 from .experiments import loop_fmu_files, loop_system
 from .master import Master, SystemDefinitionError
+from .results import read_table
 from .scenarios import SCENARIOS, parse_value, round_value
+from .system import VariableNameError, split_name
 
 __all__ = [
     "SCENARIO_PARAM",
@@ -96,13 +97,16 @@ def parse_axis_values(name: str, text: str) -> list:
 
 
 def _check_name(name: str, where: str) -> str:
+    """``name`` stripped, if it is ``scenario`` or ``instance.variable`` (:func:`tdpa.system.split_name`);
+    else a :class:`SweepDefinitionError` naming ``where``."""
     name = name.strip()
     if name == SCENARIO_PARAM:
         return name
-    inst, sep, var = name.partition(".")
-    if not sep or not inst or not var or "." in var:
+    try:
+        split_name(name, dotted=False)
+    except VariableNameError:
         raise SweepDefinitionError(f"{where}: parameter {name!r} must be instance.variable (e.g. "
-                                   "controller.eps or plant.k_wall) or 'scenario'")
+                                   "controller.eps or plant.k_wall) or 'scenario'") from None
     return name
 
 
@@ -156,33 +160,44 @@ def parse_point(text: str) -> dict:
 
 
 def read_points_csv(path: Path | str) -> list[dict]:
-    """Points from a CSV file: a header of parameter names (``instance.variable`` or
-    ``scenario``), one point a row."""
+    """Points from a CSV file (read with :func:`tdpa.results.read_table`, the project's one CSV
+    format): a header of parameter names (``instance.variable`` or ``scenario``), one point a
+    row; blank rows are skipped, a row with a missing value or a value that is not a number or
+    ``true``/``false`` is an error."""
     path = Path(path)
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
+    header, rows = read_table(path, text_columns=(SCENARIO_PARAM,))
+    if not header:
+        raise SweepDefinitionError(f"--list {path}: the file is empty")
+    names = [_check_name(h, f"--list {path}") for h in header]
+    if len(set(names)) != len(names):
+        raise SweepDefinitionError(f"--list {path}: repeated column names in {[h.strip() for h in header]}")
+    # the lines with a value on them (line numbers for the messages); read_table leaves out a
+    # row whose number of cells is not the header's, and a row of blank cells is skipped
+    lines = [n for n, ln in enumerate(path.read_text().splitlines(), start=1)
+             if n > 1 and ln.replace(",", "").replace('"', "").strip()]
+    cells = [[row[h] for h in header] for row in rows]
+    cells = [c for c in cells if any(v is not None and str(v).strip() for v in c)]
+    if len(lines) != len(cells):
+        raise SweepDefinitionError(f"--list {path}: {len(lines) - len(cells)} of {len(lines)} rows do not "
+                                   f"have {len(names)} values (one per column)")
+    points = []
+    for lineno, row in zip(lines, cells, strict=True):
         try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise SweepDefinitionError(f"--list {path}: the file is empty") from None
-        names = [_check_name(h, f"--list {path}") for h in header]
-        if len(set(names)) != len(names):
-            raise SweepDefinitionError(f"--list {path}: repeated column names in {header}")
-        points = []
-        for lineno, row in enumerate(reader, start=2):
-            if not any(c.strip() for c in row):
-                continue
-            if len(row) != len(names):
-                raise SweepDefinitionError(f"--list {path}, line {lineno}: {len(row)} values for "
-                                           f"{len(names)} columns")
-            try:
-                points.append({n: (c.strip() if n == SCENARIO_PARAM else parse_value(c))
-                               for n, c in zip(names, row, strict=True)})
-            except ValueError as e:
-                raise SweepDefinitionError(f"--list {path}, line {lineno}: {e}") from None
+            points.append({n: _point_value(n, c) for n, c in zip(names, row, strict=True)})
+        except ValueError as e:
+            raise SweepDefinitionError(f"--list {path}, line {lineno}: {e}") from None
     if not points:
         raise SweepDefinitionError(f"--list {path}: no rows")
     return points
+
+
+def _point_value(name: str, cell: Any) -> Any:
+    """A --list cell (as :func:`tdpa.results.parse_cell` read it) as the point's value."""
+    if name == SCENARIO_PARAM:
+        return "" if cell is None else str(cell).strip()
+    if cell is None:
+        return parse_value("")  # the error: value '' is not a number or true/false
+    return parse_value(cell) if isinstance(cell, str) else cell
 
 
 def param_names(points: Sequence[Mapping]) -> list[str]:
@@ -234,10 +249,10 @@ def check_points(points: Sequence[Mapping], *, fmu_files: Mapping[str, Path | st
                 continue
             sample.setdefault(n, v)
     for n in names:
-        inst = n.partition(".")[0]
-        if inst not in fmu_files:
-            raise SweepDefinitionError(f"parameter {n!r}: unknown instance {inst!r}; the instances "
-                                       f"are {', '.join(fmu_files)}")
+        try:
+            split_name(n, fmu_files, dotted=False)
+        except VariableNameError as err:
+            raise SweepDefinitionError(f"parameter {err}") from None
     try:
         master = Master(loop_system(fmu_files, sample))
     except SystemDefinitionError as e:
@@ -251,14 +266,14 @@ def check_points(points: Sequence[Mapping], *, fmu_files: Mapping[str, Path | st
         for n, v in p.items():
             if n == SCENARIO_PARAM:
                 continue
-            inst, _, var = n.partition(".")
+            inst, var = split_name(n)
             kind = variables[inst][var].type
             if not _valid(kind, v):
                 raise SweepDefinitionError(f"parameter {n!r} in point {i + 1} ({dict(p)}): {v!r} is "
                                            f"not a valid {kind} value")
     units = {}
     for n in names:
-        inst, _, var = n.partition(".")
+        inst, var = split_name(n)
         unit = getattr(variables[inst][var], "unit", None)
         if unit:
             units[n] = unit

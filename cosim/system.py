@@ -28,6 +28,8 @@ __all__ = [
     "System",
     "connect",
     "SystemDefinitionError",
+    "VariableNameError",
+    "split_name",
     "Definition",
     "Instance",
     "RunPlan",
@@ -35,12 +37,16 @@ __all__ = [
     "COUPLINGS",
     "DEFAULT_CHUNK_ROWS",
     "GRID_RTOL",
+    "MAX_RESULT_BYTES",
 ]
 
 StartValue = Union[float, int, bool]
 COUPLINGS = ("gauss-seidel", "jacobi")
 DEFAULT_CHUNK_ROWS = 65536
 GRID_RTOL = 1e-9  # tolerance on (stop_time - start_time) / step_size being an integer
+# the largest result array (or, streaming, chunk buffer) a run allocates; a run that would need
+# more is refused before any FMU is instantiated, instead of failing in NumPy's allocator
+MAX_RESULT_BYTES = 2 * 1024**3
 
 CALL_TYPES = ("Real", "Integer", "Boolean")  # the FMI 2 get/set call types the master moves
 _INT_MIN, _INT_MAX = -(2**31), 2**31 - 1
@@ -89,9 +95,10 @@ def connect(text: str) -> Connection:
                                     "'instance.output -> instance.input'")
     source, target = (p.strip() for p in parts)
     for end in (source, target):
-        if split_name(end) is None:
-            raise SystemDefinitionError(f"cannot parse connection {text!r}: {end!r} is not of "
-                                        "the form 'instance.variable'")
+        try:
+            split_name(end)
+        except VariableNameError as err:
+            raise SystemDefinitionError(f"cannot parse connection {text!r}: {err}") from None
     return Connection(source, target)
 
 
@@ -128,13 +135,42 @@ class SystemDefinitionError(ValueError):
         super().__init__(message)
 
 
-def split_name(name: Any) -> tuple[str, str] | None:
-    """``"inst.var"`` -> ``("inst", "var")`` (the variable may contain dots); None if malformed."""
-    if not isinstance(name, str):
-        return None
-    inst, sep, var = name.strip().partition(".")
-    if not sep or not inst or not var:
-        return None
+class VariableNameError(ValueError):
+    """A name is not ``instance.variable`` (or its instance is not one of those allowed). The
+    message is one line naming the name; ``name`` is the name as given."""
+
+    def __init__(self, message: str, name: Any):
+        super().__init__(message)
+        self.name = name
+
+
+def split_name(name: Any, instances: Iterable[str] | None = None, *, dotted: bool = True,
+               example: str = "") -> tuple[str, str]:
+    """``" inst.var "`` -> ``("inst", "var")``: the one parser of ``"instance.variable"`` names
+    (the master's connections, start values and recording selection; the command line's
+    ``--set``; a sweep's ``--grid``/``--point``/``--list``).
+
+    Args:
+        name: the name (surrounding blanks are ignored).
+        instances: when given, the instance must be one of these.
+        dotted: whether the variable may contain dots (FMI structured names such as ``a.b[1]``);
+            the instance never can.
+        example: shown in the message of a malformed name, e.g. ``"controller.eps"``.
+
+    Raises:
+        VariableNameError: ``'eps' is not instance.variable`` or
+            ``'robot.eps': unknown instance 'robot'; the instances are controller, plant``.
+    """
+    text = name.strip() if isinstance(name, str) else name
+    inst, sep, var = text.partition(".") if isinstance(text, str) else ("", "", "")
+    if not sep or not inst or not var or (not dotted and "." in var):
+        hint = f" (e.g. {example})" if example else ""
+        raise VariableNameError(f"{text!r} is not instance.variable{hint}", name)
+    if instances is not None:
+        instances = list(instances)
+        if inst not in instances:
+            raise VariableNameError(f"{text!r}: unknown instance {inst!r}; the instances are "
+                                    f"{', '.join(instances)}", name)
     return inst, var
 
 
@@ -384,11 +420,11 @@ class Definition:
 
     def resolve(self, name: str, what: str, problems: list[str]) -> tuple[Instance, Any] | None:
         """``"inst.var"`` -> ``(Instance, variable)``, or None with the problem appended."""
-        parts = split_name(name)
-        if parts is None:
-            problems.append(f"{what} {name!r} is not of the form 'instance.variable'")
+        try:
+            inst_name, var_name = split_name(name)
+        except VariableNameError as err:
+            problems.append(f"{what} {err}")
             return None
-        inst_name, var_name = parts
         inst = self.by_name.get(inst_name)
         if inst is None:
             problems.append(self._unknown_instance(what, name, inst_name))
@@ -452,9 +488,10 @@ class Definition:
             problems.append(f"start values must be a mapping, got {start_values!r}")
             return result
         for key, value in start_values.items():
-            parts = split_name(key)
-            if parts is None:
-                problems.append(f"start value {key!r}: expected 'instance.variable'")
+            try:
+                parts = split_name(key)
+            except VariableNameError as err:
+                problems.append(f"start value {err}")
                 continue
             inst = self.by_name.get(parts[0])
             if inst is None:
@@ -531,6 +568,8 @@ class Definition:
             problems.append(f"chunk_rows must be a positive integer, got {chunk_rows!r}")
         else:
             plan.chunk_rows = int(chunk_rows)
+        if plan.grid is not None and not problems:
+            _check_result_size(plan, stop_time, problems)
         merged = dict(self.spec_start)
         merged.update(overrides)
         merged.update(self.check_start_values(start_values, problems))
@@ -582,6 +621,26 @@ def _convert(kind: str, value: Any) -> StartValue | None:
     if isinstance(value, numbers.Real) and value in (0, 1):
         return bool(value)
     return None
+
+
+def _check_result_size(plan: RunPlan, stop_time, problems: list[str]) -> None:
+    """The rows the run allocates (all ``n_steps + 1`` kept in memory, else one chunk) times the
+    row size must stay within :data:`MAX_RESULT_BYTES`."""
+    n_steps = plan.grid.n_steps
+    rows = n_steps + 1 if plan.keep_in_memory else min(plan.chunk_rows, n_steps + 1)
+    size = rows * plan.dtype.itemsize
+    if size <= MAX_RESULT_BYTES:
+        return
+    need = f"{rows} rows x {plan.dtype.itemsize} bytes = {size} bytes ({size / 2**30:.3g} GiB)"
+    limit = f"the {MAX_RESULT_BYTES / 2**30:g} GiB limit (tdpa.system.MAX_RESULT_BYTES)"
+    if plan.keep_in_memory:
+        problems.append(
+            f"stop_time={stop_time!r}: {n_steps} steps of {plan.grid.step!r} s would keep a result of "
+            f"{need} in memory, more than {limit}; shorten stop_time, record fewer variables, or "
+            "stream the result to CSV (output_file=..., keep_in_memory=False)")
+    else:
+        problems.append(f"chunk_rows={plan.chunk_rows!r}: a chunk of {need} is more than {limit}; "
+                        "use a smaller chunk_rows")
 
 
 def _check_grid(stop_time, step_size, start_time, problems: list[str]) -> TimeGrid | None:

@@ -128,9 +128,17 @@ def test_run_refuses_unknown_variable_and_bad_value(models_dir, tmp_path, capsys
      "tdpa sweep: error: point controller.eps=-1: parameter eps = -1.0 is invalid: must be >= 0 N"),
     (["sweep", "fig6", "--grid", "controller.eps=0.1", "--set", "plant.n_substeps=0", "--workers", "0"],
      "tdpa sweep: error: --set plant.n_substeps=0: parameter n_substeps = 0 is invalid: must be >= 1"),
+    # a result too large to keep in memory (1e12 rows), refused by the master before any FMU is
+    # instantiated (MODELS: the built FMUs; the check needs their model descriptions)
+    (["--models", "MODELS", "run", "fig6", "--stop-time", "1e9"],
+     "tdpa run: error: stop_time=1000000000.0: 1000000000000 steps of 0.001 s would keep a result of "
+     "1000000000001 rows x "),
 ])
 def test_user_errors_are_one_line_with_exit_status_2_and_nothing_is_built(argv, line, tmp_path, capsys,
-                                                                          monkeypatch):
+                                                                          monkeypatch, request):
+    if "MODELS" in argv:
+        built = str(request.getfixturevalue("models_dir"))
+        argv = [built if a == "MODELS" else a for a in argv]
     monkeypatch.chdir(tmp_path)
     models = tmp_path / "models"
     full = argv if "--models" in argv else ["--models", str(models)] + argv
@@ -142,6 +150,18 @@ def test_user_errors_are_one_line_with_exit_status_2_and_nothing_is_built(argv, 
     assert "Traceback" not in captured.err and "Fatal py exception" not in captured.err
     # refused before anything was built
     assert not models.exists() or not any(models.glob("*.fmu"))
+
+
+def test_an_out_of_memory_error_is_one_line_with_exit_status_2(monkeypatch, tmp_path, capsys):
+    def cmd_run(args):
+        raise MemoryError("Unable to allocate 7.28 TiB for an array with shape (1000000000001,) and "
+                          "data type [('time', '<f8')]")
+
+    monkeypatch.setattr(cli, "cmd_run", cmd_run)
+    assert cli.main(["--models", str(tmp_path / "m"), "run", "fig6", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == [err.strip()] and "Traceback" not in err
+    assert err.startswith("tdpa run: error: out of memory: Unable to allocate 7.28 TiB"), err
 
 
 def test_help_has_examples(capsys):

@@ -564,3 +564,81 @@ def test_results_csv_floats_are_the_shortest_round_trip_repr(toys, tmp_path):
         for cell in line.split(","):
             assert cell == repr(float(cell)), cell  # never 0.0030000000000000001
     assert np.array_equal(read_csv(path, dtype=res.dtype), res)
+
+
+# ------------------------------------------------------------------------------ names, result size
+
+
+def test_one_name_parser_for_the_master_the_command_line_and_sweeps():
+    """tdpa.system.split_name is the one "instance.variable" parser: the master (dotted FMI
+    variable names allowed), the scenarios' --set (this loop's instances, no dots) and a sweep's
+    names (--grid/--point/--list) all use it, with one-line messages naming the name."""
+    from tdpa.scenarios import StartValueError
+    from tdpa.scenarios import split_name as loop_split
+    from tdpa.sweep import SweepDefinitionError, parse_point
+    from tdpa.system import VariableNameError, split_name
+
+    assert split_name(" a.b.c ") == ("a", "b.c")
+    assert split_name("plant.k_wall", ["controller", "plant"], dotted=False) == ("plant", "k_wall")
+    for bad in ["eps", "plant.", ".eps", "", None, 3]:
+        with pytest.raises(VariableNameError, match="is not instance.variable") as err:
+            split_name(bad)
+        assert "\n" not in str(err.value) and repr(bad.strip() if isinstance(bad, str) else bad) in str(err.value)
+    with pytest.raises(VariableNameError, match=r"^'plant\.a\.b' is not instance\.variable \(e\.g\. x\.y\)$"):
+        split_name("plant.a.b", dotted=False, example="x.y")
+    with pytest.raises(VariableNameError,
+                       match=r"^'robot\.eps': unknown instance 'robot'; the instances are controller, plant$"):
+        split_name("robot.eps", ("controller", "plant"))
+    # the loop's and the sweep's rules are this one function's (dotted=False, INSTANCES)
+    for name in ["eps", "plant.", "plant.a.b", " plant.k_wall ", "controller.eps"]:
+        try:
+            want = split_name(name, dotted=False)
+        except VariableNameError:
+            with pytest.raises(StartValueError, match="is not instance.variable"):
+                loop_split(name)
+            with pytest.raises(SweepDefinitionError, match="must be instance.variable"):
+                parse_point(f"{name}=1")
+        else:
+            assert loop_split(name) == want
+            assert parse_point(f"{name}=1") == {name.strip(): 1}
+    with pytest.raises(StartValueError, match="unknown instance 'robot'; the instances are controller, plant"):
+        loop_split("robot.eps")
+
+
+def test_master_problems_name_a_malformed_name(toys):
+    with Master(loop_system(toys)) as m:
+        with pytest.raises(SystemDefinitionError, match=r"^record 'gainu' is not instance\.variable$"):
+            m.run(stop_time=0.1, record=["gainu"])
+        with pytest.raises(SystemDefinitionError, match=r"^start value 'gain' is not instance\.variable$"):
+            m.run(stop_time=0.1, start_values={"gain": 1.0})
+    with pytest.raises(SystemDefinitionError, match=r"cannot parse connection 'plantx -> c\.x': 'plantx' is not"):
+        connect("plantx -> c.x")
+
+
+def test_a_result_too_large_for_memory_is_refused_before_any_fmu_is_instantiated(toys, spy, tmp_path):
+    """stop_time = 1e9 s at 1 ms would preallocate 1e12 rows: a SystemDefinitionError naming the
+    stop time, the steps and the bytes (and the way out, streaming to CSV), not NumPy's
+    _ArrayMemoryError after the FMUs are up."""
+    from tdpa import system as system_mod
+
+    with Master(loop_system(toys)) as m:
+        with pytest.raises(SystemDefinitionError) as err:
+            m.run(stop_time=1e9, step_size=1e-3)
+        msg = str(err.value)
+        assert "\n" not in msg and msg.startswith("stop_time=1000000000.0: 1000000000000 steps of 0.001 s")
+        assert "bytes" in msg and "GiB" in msg and "keep_in_memory=False" in msg
+        assert spy["instantiate"] == []
+        # the limit is on the allocation: streaming allocates one chunk, which must fit too
+        with pytest.raises(SystemDefinitionError, match=r"^chunk_rows=10000000000000: a chunk of"):
+            m.run(stop_time=1e9, step_size=1e-3, output_file=tmp_path / "r.csv", keep_in_memory=False,
+                  chunk_rows=10**13)
+        # at the limit it runs
+        row = m.run(stop_time=0.0).dtype.itemsize
+        old = system_mod.MAX_RESULT_BYTES
+        try:
+            system_mod.MAX_RESULT_BYTES = 11 * row
+            assert len(m.run(stop_time=1.0, step_size=0.1)) == 11
+            with pytest.raises(SystemDefinitionError, match="12 rows"):
+                m.run(stop_time=1.1, step_size=0.1)
+        finally:
+            system_mod.MAX_RESULT_BYTES = old

@@ -374,3 +374,52 @@ def test_comparison_verdicts_follow_the_measured_numbers():
     flat = dict(paper, fig4=replace(paper["fig4"], po_end_of_episode_J=(0.007, 0.003, 0.004, 0.005)))
     rows = {(r.experiment, r.quantity): r.verdict for r in comparison_rows(flat)}
     assert rows[("fig4", "PO at the end of each contact")] == "differs"  # never negative
+
+
+# --------------------------------------------------------------------------------------------
+# the tables' CSVs: the project's one format (tdpa.results), raw values
+# --------------------------------------------------------------------------------------------
+
+
+def test_paper_tables_write_raw_values_in_the_one_csv_format(tmp_path):
+    """comparison/metric_sensitivity/table1_readings .csv are written by results.write_table
+    (quoted header, floats as shortest repr, Booleans 1/0, None empty) from raw values; the
+    human formatting stays in the .md tables."""
+    from tdpa.paper import _write_readings, _write_sensitivity, write_comparison
+    from tdpa.results import read_table
+    from tdpa.scenarios import READING_CELLS
+
+    paper = {"fig4": _metrics(settled=False, stable_contact_s=None, pc_onset_s=None, bounces_before_pc=None,
+                              po_at_pc_onset_J=None, passive_bounces=2, episodes=30),
+             "fig5": _metrics(), "fig6": _metrics(bounces=8, stable_contact_s=0.6, pc_onset_s=0.6)}
+    _md, csv_path, _text = write_comparison(comparison_rows(paper), tmp_path)
+    assert csv_path.read_text().startswith('"experiment","quantity","paper","measured","verdict"\n')
+    header, rows = read_table(csv_path, text_columns=("experiment", "quantity", "paper", "measured", "verdict"))
+    assert {r["verdict"] for r in rows} <= {"matches", "same trend", "differs"} and len(rows) >= 10
+
+    res = _constructed_run()
+    tables = {run: definition_table(res) for run in ("fig4", "fig5", "fig6")}
+    _md, csv_path, md = _write_sensitivity(tables, tmp_path)
+    assert csv_path.read_text().startswith('"quantity","definition","threshold","primary","run"')
+    _h, rows = read_table(csv_path)
+    onset = [r for r in rows if r["quantity"] == "PC onset" and r["primary"] == "yes"]
+    want = next(r["value"] for r in tables["fig5"] if r["quantity"] == "PC onset" and r["primary"])
+    assert [r["value"] for r in onset] == [want] * 3  # bit-exact, not a rounded text
+    assert f"{want:.3f} s" in md
+
+    pct, mean, stable = 12.345678901234, 0.0123456789, 0.7123456789
+    cell = _cell(free_motion_pc_pct=pct, free_motion_pc_mean_N=mean, resets=3, stable_contact_s=stable)
+    runs = {c: dict(cell) for c in READING_CELLS}
+    runs["fig4"] = _cell(settled=False, stable_contact_s=None, free_motion_pc_mean_N=mean, resets=0)
+    md_path, csv_path, md = _write_readings({"literal": runs}, tmp_path)
+    text = csv_path.read_text()
+    assert text.startswith('"reading","cell","settles","bounces","free_motion_pc_pct"')
+    _h, rows = read_table(csv_path, text_columns=("reading", "cell", "paper"))
+    by = {r["cell"]: r for r in rows}
+    assert by["fig5"]["free_motion_pc_pct"] == pct and by["fig5"]["free_motion_pc_mean_N"] == mean
+    assert by["fig5"]["stable_contact_s"] == stable and by["fig5"]["resets"] == 3
+    assert (by["fig5"]["settles"], by["fig5"]["matches"]) == (1, 1)  # Booleans as 1/0
+    assert (by["fig4"]["settles"], by["fig4"]["stable_contact_s"]) == (0, None)
+    # the Markdown keeps the human formatting
+    assert "| literal | fig5 | yes | 16 | 12.3 | 0.012 | 3 | 0.712 |" in md
+    assert md_path.read_text() == md

@@ -252,3 +252,57 @@ def test_generated_grid_values_are_rounded_to_12_digits_in_the_table(models_dir,
     assert res.rows[0]["controller.eps"] == 2e-05
     line = (tmp_path / "r.csv").read_text().splitlines()[1]
     assert line.split(",")[:4] == ["fig6", "0.1", "gauss-seidel", "2e-05"]
+
+
+def test_points_csv_is_read_with_the_one_table_reader(tmp_path, monkeypatch):
+    """--list files are read by tdpa.results.read_table (the one CSV format: a table written by
+    results.write_table reads back bit-exactly, Booleans 1/0); blank rows are skipped, a short
+    row, a missing value or a bad value is an error naming the file (and the line)."""
+    import tdpa.sweep_points as sweep_points
+    from tdpa.results import read_table as real_read_table
+    from tdpa.results import write_table
+    from tdpa.sweep import read_points_csv
+
+    calls = []
+    monkeypatch.setattr(sweep_points, "read_table", lambda *a, **k: calls.append(a) or real_read_table(*a, **k))
+    path = tmp_path / "points.csv"
+    points = [{"scenario": "fig6", "controller.eps": 0.1 + 0.2, "controller.reset_enabled": True,
+               "plant.delay_samples": 3},
+              {"scenario": "fig5", "controller.eps": 2e-05, "controller.reset_enabled": False,
+               "plant.delay_samples": 0}]
+    write_table(path, list(points[0]), points)
+    assert path.read_text().startswith('"scenario","controller.eps"')  # the one format's quoted header
+    got = read_points_csv(path)
+    assert calls and got == [{**p, "controller.reset_enabled": int(p["controller.reset_enabled"])} for p in points]
+    assert got[0]["controller.eps"] == 0.30000000000000004 and type(got[0]["plant.delay_samples"]) is int
+    # hand-written: unquoted header with blanks, true/false, blank lines skipped
+    path.write_text(" controller.eps , controller.reset_enabled\n0.2, true\n\n,\n1e-3,False\n")
+    assert read_points_csv(path) == [{"controller.eps": 0.2, "controller.reset_enabled": True},
+                                     {"controller.eps": 0.001, "controller.reset_enabled": False}]
+    for text, message in [
+        ("", "the file is empty"),
+        ("controller.eps\n", "no rows"),
+        ("eps\n0.1\n", "parameter 'eps' must be instance.variable"),
+        ("controller.eps,controller.eps\n1,2\n", "repeated column names"),
+        ("controller.eps,controller.tau\n0.1,0.01\n0.2\n", "1 of 2 rows do not have 2 values"),
+        ("controller.eps,controller.tau\n0.1,0.01\n\n0.2,abc\n", "line 4: value 'abc' is not a number"),
+        ("controller.eps,controller.tau\n0.1,\n", "line 2: value '' is not a number"),
+    ]:
+        path.write_text(text)
+        with pytest.raises(SweepDefinitionError, match=message):
+            read_points_csv(path)
+
+
+def test_a_sweep_too_long_to_keep_in_memory_records_the_error_without_a_traceback(models_dir, tmp_path,
+                                                                                capsys):
+    """`tdpa sweep ... --stop-time 1e9` used to die in NumPy's allocator (exit 1, a traceback);
+    the master refuses the run, and the sweep records that in the row, as for an off-grid
+    --stop-time."""
+    out = tmp_path / "long.csv"
+    rc = tdpa_main(["--models", str(models_dir), "sweep", "fig6", "--grid", "controller.eps=0.1", "--workers",
+                    "0", "--stop-time", "1e9", "--out", str(out), "--quiet"])
+    captured = capsys.readouterr()
+    assert rc == 0 and "Traceback" not in captured.err + captured.out
+    (row,) = read_table(out)[1]
+    assert row["error"].startswith("SystemDefinitionError: stop_time=1000000000.0: 1000000000000 steps")
+    assert "keep_in_memory=False" in row["error"]
