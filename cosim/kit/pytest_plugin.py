@@ -18,6 +18,7 @@ import pytest
 if TYPE_CHECKING:  # annotations only: at run time the plugin imports nothing beyond pytest
     from _pytest._code.code import TerminalRepr
 
+    from .checks import Result
     from .runner import Prepared
 
 
@@ -52,6 +53,7 @@ class KitFmu(pytest.Collector):
         super().__init__(**kwargs)
         self.fmu, self.kit_options, self.names, self.checks = fmu, kit_options, names, checks
         self._prepared = None
+        self._results: dict | None = None
 
     def prepared(self) -> Prepared:
         if self._prepared is None:
@@ -60,6 +62,21 @@ class KitFmu(pytest.Collector):
             self._prepared = Prepared(self.fmu, names=self.names, options=self.kit_options)
             self.config.add_cleanup(self._prepared.close)
         return self._prepared
+
+    def result(self, check: str) -> Result:
+        """The result of ``check``. The first call runs every selected check of this FMU side by
+        side (each in its own probe process, one per core), as ``tdpa check`` does."""
+        if self._results is None:
+            import concurrent.futures
+            import os
+
+            wanted = [i.name for i in self.session.items if isinstance(i, KitCheck) and i.parent is self]
+            prepared = self.prepared()
+            with concurrent.futures.ThreadPoolExecutor(max(1, min(len(wanted), os.cpu_count() or 1))) as pool:
+                self._results = dict(zip(wanted, pool.map(prepared.run, wanted), strict=True))
+        if check not in self._results:
+            self._results[check] = self.prepared().run(check)
+        return self._results[check]
 
     def collect(self) -> list[KitCheck]:
         return [KitCheck.from_parent(self, name=check) for check in self.checks]
@@ -71,7 +88,7 @@ class KitCheck(pytest.Item):
     def runtest(self) -> None:
         from .report import format_result
 
-        result = self.parent.prepared().run(self.name)
+        result = self.parent.result(self.name)
         self.user_properties.append(("tdpa_kit", result.to_dict()))
         if result.status == "skip":
             pytest.skip(f"{self.name}: {result.summary}")
