@@ -347,7 +347,8 @@ def passivity(kit: Kit) -> Result:
                 if s.v == 0.0:
                     skipped_v0 += 1  # no damping can act on a device at rest
                     continue
-                f_pc = o["f_pc"] if "f_pc" in o else o["f_out"] - max(-params.f_max, min(params.f_max, s.f_ve + s.f_hc))
+                # the PC force delivered, as the core defines it, when the FMU does not publish it
+                f_pc = o["f_pc"] if "f_pc" in o else o["f_out"] - core._clip(s.f_ve + s.f_hc, params.f_max)
                 if abs(o["f_out"]) >= params.f_max:
                     skipped_clip += 1
                     continue
@@ -654,7 +655,9 @@ def step_sizes(kit: Kit) -> Result:
             outs = kit.run(inst, samples)
             _all_ok(outs, inst, label)
             inst.free()
-            want = max(1, round(tau / dt))
+            core_outs = cases.core_run(params, samples)
+            # the quiet sample at which the core's reset first fires (round(tau/dT) at a fixed dT)
+            want = [bool(o["reset_active"]) for o in core_outs[15:40]].index(True) + 1
             fired = [bool(o["reset_active"]) if "reset_active" in o else None for o in outs[15:40]]
             if fired[0] is not None:
                 got = fired.index(True) + 1 if True in fired else None
@@ -664,7 +667,7 @@ def step_sizes(kit: Kit) -> Result:
                                    dict(config=config, expected=f"reset_active first at quiet sample {want}",
                                         actual=f"first at quiet sample {got}"))
             # the reset's timing sample by sample (the PO's numbers are the numbers check's)
-            expected = [{k: o[k] for k in judged} for o in cases.core_run(params, samples)]
+            expected = [{k: o[k] for k in judged} for o in core_outs]
             kit.compare(expected, [{k: o[k] for k in judged} for o in outs], samples, config=config,
                         sequence=f"contact, quiet and random blocks at dT = {dt * 1e3:g} ms", inst=inst)
             facts.append(f"{label}: reset after {want} quiet samples")
