@@ -1,4 +1,4 @@
-"""Parameter sweeps (issue 6): the Dask path gives the metrics of one-by-one runs, resume skips
+"""Parameter sweeps: the Dask path gives the metrics of one-by-one runs, resume skips
 finished rows, bad parameter names fail before any run, and ``tdpa sweep --scheduler`` works
 against a Dask cluster started here."""
 from __future__ import annotations
@@ -186,20 +186,25 @@ def test_cli_sweep_on_an_external_dask_scheduler(models_dir, tmp_path, capsys):
 
 def test_ctrl_c_stops_a_serial_sweep_keeps_finished_rows_and_a_rerun_runs_the_rest(
         models_dir, tmp_path, monkeypatch, capsys):
-    """Issue 12: a SIGINT that arrives while the plant's doStep runs (``--workers 0``: the FMUs'
-    Python runs in this process) used to become a fatal FMU status, an error row, and the sweep
-    ran on with exit 0. Now: exit 130, the finished rows kept, the interrupted point not
-    recorded, and the rerun runs exactly the points that are missing."""
+    """A SIGINT that arrives while the plant's doStep runs (``--workers 0``: the FMUs' Python
+    runs in this process) stops the sweep with exit 130, the finished rows kept, the interrupted
+    point not recorded, and the rerun runs exactly the points that are missing.
+
+    The signal is sent from inside the second point's doStep, after the first row is written, and
+    SIGINT's disposition is set to Python's default for the test: a pytest started where SIGINT
+    is ignored (a background job of a non-interactive shell) inherits ``SIG_IGN``, under which a
+    Ctrl-C rightly does nothing and the sweep would run to the end."""
     import signal
     import sys
 
     import tdpa.sweep_executors as executors
 
-    calls, fired = [], []
+    calls, fired, rows_before = [], [], []
 
     def runner(job, blobs):
         calls.append(job.index)
         if len(calls) == 2 and not fired:  # the first run loaded the plant's module
+            rows_before.append(len(read_table(out)[1]))
             plant = sys.modules["ExcaliburWall"].ExcaliburWall
             original = plant.do_step
 
@@ -217,9 +222,16 @@ def test_ctrl_c_stops_a_serial_sweep_keeps_finished_rows_and_a_rerun_runs_the_re
     out = tmp_path / "serial.csv"
     argv = ["--models", str(models_dir), "sweep", "fig6", "--grid", "controller.eps=0.02,0.2,2",
             "--stop-time", str(STOP), "--workers", "0", "--out", str(out), "--quiet"]
-    assert tdpa_main(argv) == 130
-    assert fired and "interrupted" in capsys.readouterr().err
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        status = tdpa_main(argv)
+        assert fired, "the patched doStep never ran: the sweep's plant is not sys.modules['ExcaliburWall']"
+        assert rows_before == [1]  # the signal came after the first row was written
+        assert status == 130
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    finally:
+        signal.signal(signal.SIGINT, inherited)
+    assert "interrupted" in capsys.readouterr().err
     _, kept = read_table(out)
     assert calls == [0, 1]  # stopped: the third point never started
     assert [r["controller.eps"] for r in kept] == [0.02]  # the interrupted point is not there
