@@ -44,7 +44,7 @@ def _writable_dir(option: str, path: Path | str) -> Path:
 
 
 def _ensure_built(models_dir: Path, force: bool = False) -> None:
-    from .build import build_fmus
+    from tdpa.build import build_fmus
 
     try:
         built = build_fmus(models_dir, force=force)
@@ -62,7 +62,7 @@ def _ensure_built(models_dir: Path, force: bool = False) -> None:
 
 def _controller(args) -> str:
     """--controller, checked against the built FMUs (the native one needs a C compiler)."""
-    from .experiments import fmu_files
+    from tdpa.loop import fmu_files
 
     path = Path(args.models) / fmu_files(args.controller)["controller"]
     if not path.exists():
@@ -83,7 +83,7 @@ def cmd_build(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from .scenarios import SCENARIOS
+    from tdpa.scenarios import SCENARIOS
 
     width = max(len(n) for n in SCENARIOS)
     for name, sc in SCENARIOS.items():
@@ -93,7 +93,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .paper import run_paper
+    from tdpa.paper import run_paper
 
     if args.update_readme is not None:
         if args.quick:
@@ -114,7 +114,7 @@ def cmd_paper(args) -> int:
     print(out["markdown"])
     print(f"wrote {len(out['paths'])} files into {args.out}/ in {time.perf_counter() - t0:.1f} s")
     if args.update_readme:
-        from .paper import update_readme
+        from tdpa.paper import update_readme
 
         written = update_readme(Path(args.out), Path(args.update_readme))
         print(f"pasted the tables into {args.update_readme} and copied {len(written) - 1} files "
@@ -139,9 +139,9 @@ def format_metric(key: str, value) -> str:
 
 
 def cmd_run(args) -> int:
-    from .experiments import run_scenario
-    from .plots import four_panel_figure
-    from .scenarios import check_start_values, get_scenario, parse_set
+    from tdpa.experiments import run_scenario
+    from tdpa.plots import four_panel_figure
+    from tdpa.scenarios import check_start_values, get_scenario, parse_set
 
     sc = get_scenario(args.scenario)
     overrides = parse_set(args.set)
@@ -178,8 +178,16 @@ starts over). Ctrl-C stops the sweep and keeps the finished rows.
 
 
 def cmd_sweep(args) -> int:
-    from .scenarios import check_start_values, get_scenario, parse_set
-    from .sweep import SweepDefinitionError, grid_points, heat_maps, parse_grid, parse_point, read_points_csv, run_sweep
+    from tdpa.scenarios import check_start_values, get_scenario, parse_set
+    from tdpa.sweep import (
+        SweepDefinitionError,
+        grid_points,
+        heat_maps,
+        parse_grid,
+        parse_point,
+        read_points_csv,
+        run_sweep,
+    )
 
     sc = get_scenario(args.scenario)
     modes = sum(bool(x) for x in (args.grid, args.list, args.point))
@@ -248,8 +256,8 @@ Exit status: 0 when no check failed, 1 when one did, 2 on a usage error.
 
 def cmd_check(args) -> int:
     """The conformance kit (tdpa.kit) on one controller FMU."""
-    from .kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
-    from .kit.report import format_result
+    from tdpa.kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
+    from tdpa.kit.report import format_result
 
     names, groups = parse_map(args.map), parse_configs(args.configs)
     checks = tuple(c.strip() for c in args.checks.split(",") if c.strip()) if args.checks else None
@@ -364,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from .master import CoSimulationError
+    from tdpa.master import CoSimulationError
 
     parser = build_parser()
     args = parser.parse_args(argv)

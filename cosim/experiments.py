@@ -6,36 +6,13 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+from tdpa.loop import CONNECTIONS, ORDER, loop_fmu_files
+from tdpa.master import FmuSpec, Master, System, connect
+from tdpa.metrics import RunMetrics, run_metrics
+from tdpa.scenarios import Scenario, get_scenario, split_name
 
-from .master import FmuSpec, System, connect, simulate_system
-from .metrics import RunMetrics, run_metrics
-from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario, split_name
-
-__all__ = ["FMU_FILES", "CONTROLLER_FILES", "fmu_files", "loop_fmu_files", "loop_system", "closed_loop_system",
-           "ScenarioRun", "run_scenario", "x_wall_of"]
-
-# instance name -> FMU file in the models folder
-FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}
-
-
-# --controller: the pythonfmu controller (default) or the native C one (same variables, same numbers)
-CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu",
-                                    "native": "PassivityControllerNative.fmu"}
-
-
-def fmu_files(controller: str = "python") -> dict[str, str]:
-    """:data:`FMU_FILES` with the controller FMU chosen by ``controller`` ("python" or "native")."""
-    if controller not in CONTROLLER_FILES:
-        raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLER_FILES)}")
-    return {**FMU_FILES, "controller": CONTROLLER_FILES[controller]}
-
-
-def loop_fmu_files(models_dir: Path | str = "models", controller: str = "python") -> dict[str, Path]:
-    """``{instance: FMU file}`` of the loop in ``models_dir``, in coupling order, with the
-    controller FMU chosen by ``controller`` (:func:`fmu_files`)."""
-    files = fmu_files(controller)
-    return {name: Path(models_dir) / files[name] for name in ORDER}
-
+__all__ = ["loop_system", "closed_loop_system", "run_arguments", "run_on", "ScenarioRun", "run_scenario",
+           "x_wall_of"]
 
 def loop_system(fmu_files: Mapping[str, Path | str],
                 start_values: Mapping[str, object] | None = None) -> System:
@@ -44,7 +21,7 @@ def loop_system(fmu_files: Mapping[str, Path | str],
 
     Every caller that builds the loop (``tdpa run``, the sweep's workers, the checks of its
     points) goes through here, so a choice of FMU files reaches them all. The instances are
-    listed in the coupling order (:data:`tdpa.scenarios.ORDER`), the master's default order.
+    listed in the coupling order (:data:`tdpa.loop.ORDER`), the master's default order.
     """
     per_instance: dict[str, dict] = {name: {} for name in ORDER}
     for key, value in (start_values or {}).items():
@@ -77,6 +54,23 @@ class ScenarioRun:
     metrics: RunMetrics
 
 
+def run_arguments(scenario: Scenario) -> dict:
+    """The keyword arguments of :meth:`tdpa.master.Master.run` that run ``scenario``: its stop
+    time, step, coupling, the loop's order and its start values."""
+    return {"stop_time": scenario.stop_time_s, "step_size": scenario.step_size_s,
+            "coupling": scenario.coupling, "order": list(ORDER), "start_values": dict(scenario.start_values)}
+
+
+def run_on(master: Master, scenario: Scenario, *, record: Sequence[str] | None = None,
+           output_file: Path | str | None = None) -> ScenarioRun:
+    """Run ``scenario`` on a :class:`tdpa.master.Master` of the loop (:func:`loop_system`) and
+    measure it: the one path from a scenario to a run (``tdpa run``, :func:`run_scenario` and the
+    sweep's workers, which reuse one master for many runs)."""
+    result = master.run(**run_arguments(scenario), record=list(record) if record is not None else None,
+                        output_file=output_file)
+    return ScenarioRun(scenario, result, run_metrics(result, x_wall_m=x_wall_of(scenario.start_values)))
+
+
 def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
                  overrides: Mapping[str, object] | None = None, coupling: str | None = None,
                  stop_time: float | None = None, record: Sequence[str] | None = None,
@@ -91,7 +85,8 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         stop_time: run length [s]; default: the scenario's.
         record: columns to record (default: every output of both FMUs).
         output_file: also write the result as an fmpy-style CSV here.
-        controller: "python" (the pythonfmu controller) or "native" (the C one).
+        controller: a key of :data:`tdpa.loop.CONTROLLER_FILES` ("python": the pythonfmu
+            controller, "native": the C one).
     """
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}
@@ -100,16 +95,7 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
     if stop_time is not None:
         changes["stop_time_s"] = float(stop_time)
     sc = sc.with_values(overrides or {}, **changes)
-    result = simulate_system(
-        closed_loop_system(models_dir, sc.start_values, controller=controller),
-        stop_time=sc.stop_time_s,
-        step_size=sc.step_size_s,
-        coupling=sc.coupling,
-        order=list(ORDER),
-        record=list(record) if record is not None else None,
-        output_file=output_file,
-        # the FMUs log only refusals (bad parameter or input), so logging costs nothing per
-        # step and a refusal's reason reaches the user in the error message
-        debug_logging=True,
-    )
-    return ScenarioRun(sc, result, run_metrics(result, x_wall_m=x_wall_of(sc.start_values)))
+    # the FMUs log only refusals (bad parameter or input), so logging costs nothing per step and
+    # a refusal's reason reaches the user in the error message
+    with Master(loop_system(loop_fmu_files(models_dir, controller)), debug_logging=True) as master:
+        return run_on(master, sc, record=record, output_file=output_file)

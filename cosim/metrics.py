@@ -10,7 +10,7 @@ Several quantities of the paper can be counted in more than one way (what is "a 
 :func:`definition_table` evaluates every definition at several thresholds for the sensitivity
 table of the main job.
 
-Column names used by :func:`run_metrics` (all in :data:`tdpa.sweep.RECORD`, so a sweep's cheap
+Column names used by :func:`run_metrics` (all in :data:`tdpa.loop.METRIC_INPUTS`, so a sweep's cheap
 recording gives the same metrics): ``time``, ``plant.in_contact``, ``plant.f_ve``,
 ``plant.f_applied``, ``plant.x_true``, ``controller.f_pc``, ``controller.E_obs``,
 ``controller.E_pc``, ``controller.reset_count``.

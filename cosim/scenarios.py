@@ -12,15 +12,13 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Mapping
 
-from .system import VariableNameError
-from .system import split_name as _split_name
+from tdpa.loop import INSTANCES
+from tdpa.variables import VariableNameError, convert_start_value
+from tdpa.variables import split_name as _split_name
 
 __all__ = [
     "Scenario",
     "StartValueError",
-    "CONNECTIONS",
-    "INSTANCES",
-    "ORDER",
     "F_MAX_N",
     "SAMPLE_TIME_S",
     "SCENARIOS",
@@ -54,21 +52,6 @@ def round_value(value) -> Any:
     if isinstance(value, float) and math.isfinite(value):
         return float(f"{value:.{SIGNIFICANT_DIGITS}g}")
     return value
-
-
-# The closed loop of Fig. 2 / Section IV: the PO observes VE + HC + PC.
-CONNECTIONS: tuple[str, ...] = (
-    "plant.v -> controller.v",
-    "plant.f_ve -> controller.f_ve",
-    "plant.f_hc -> controller.f_hc",
-    # 0.0 unless the plant's reset_noise is set (Table 1 reading I3); always connected, because an
-    # unconnected input would be mis-wired by fmpy 0.3.32's SSP reader
-    "plant.f_reset_noise -> controller.f_reset_noise",
-    "controller.f_out -> plant.f_cmd",
-)
-# Gauss-Seidel order: the plant steps, then the controller samples its fresh outputs and its
-# force is held by the plant over the next step (the real read-compute-write 1 kHz loop).
-ORDER: tuple[str, ...] = ("plant", "controller")
 
 
 @dataclass(frozen=True)
@@ -203,10 +186,6 @@ def get_scenario(name: str) -> Scenario:
 # --set, a sweep's --grid/--point/--list, the start values of a run all go through here)
 # --------------------------------------------------------------------------------------------
 
-# instance -> the core module whose parameter table and validate() the instance's FMU uses
-INSTANCES: tuple[str, ...] = ("controller", "plant")
-
-
 class StartValueError(ValueError):
     """A start value's ``instance.variable`` name or its value is invalid; the message names both
     and says why. Raised before anything is built or run."""
@@ -214,7 +193,7 @@ class StartValueError(ValueError):
 
 def split_name(name: str) -> tuple[str, str]:
     """``"plant.k_wall"`` -> ``("plant", "k_wall")``; a :class:`StartValueError` unless the name is
-    ``instance.variable`` with one of :data:`INSTANCES` (:func:`tdpa.system.split_name`, the one
+    ``instance.variable`` with one of :data:`INSTANCES` (:func:`tdpa.variables.split_name`, the one
     name parser, on this loop's instances; their variables have no dots)."""
     try:
         return _split_name(name, INSTANCES, dotted=False, example="controller.eps or plant.k_wall")
@@ -268,8 +247,8 @@ def parse_set(items, option: str = "--set") -> dict[str, float | int | bool]:
 
 
 def _cores():
-    from .fmu_src import tdpa_excalibur_core as plant_core
-    from .fmu_src import tdpa_passivity_core as pc_core
+    from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+    from tdpa.fmu_src import tdpa_passivity_core as pc_core
     return pc_core, plant_core
 
 
@@ -292,14 +271,10 @@ def check_value(name: str, value) -> float | int | bool:
         hint = f"did you mean {close[0]!r}?" if close else f"its parameters are {', '.join(kinds)}"
         raise StartValueError(f"{name.strip()!r}: the {inst} has no parameter {var!r}; {hint}")
     kind = kinds[var]
-    number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if kind == "Boolean" and (isinstance(value, bool) or (number and value in (0, 1))):
-        return bool(value)
-    if kind == "Integer" and number and float(value).is_integer():
-        return int(value)
-    if kind == "Real" and number:
-        return float(value)
-    raise StartValueError(f"{name} = {value!r}: not a valid {kind} value")
+    converted = convert_start_value(kind, value)
+    if converted is None:
+        raise StartValueError(f"{name} = {value!r}: not a valid {kind} value")
+    return converted
 
 
 def check_start_values(values: Mapping[str, object], option: str | None = None,

@@ -17,8 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import expm
-
-from .fmu_src.tdpa_excalibur_core import ExcaliburParams
+from tdpa.fmu_src.tdpa_excalibur_core import ExcaliburParams
 
 __all__ = ["closed_loop_matrix", "spectral_radius", "stability_limit_N_per_m"]
 

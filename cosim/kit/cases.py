@@ -179,9 +179,9 @@ def random_sequence(seed: int, n: int, *, eps: float, dt: float = 1e-3, with_hc:
 @lru_cache(maxsize=None)
 def scenario_sequences(stop_time_s: float = 0.8) -> tuple[Sequence, ...]:
     """v, f_ve, f_hc the controller saw in the paper's closed loops fig5, fig4 and fig6 (in this
-    order), run on the cores alone (``tdpa.reference.run_reference``, no FMI), over their first
+    order), run on the cores alone (``tdpa.build.reference.run_reference``, no FMI), over their first
     ``stop_time_s``."""
-    from tdpa.reference import run_reference
+    from tdpa.build.reference import run_reference
     from tdpa.scenarios import get_scenario
 
     seqs = []

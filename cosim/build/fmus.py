@@ -1,0 +1,206 @@
+"""Build the pythonfmu FMUs (the controller and the plant) from their adapters in ``fmu_src/``.
+
+:func:`build_pythonfmu` packs each adapter with its core and the FMI glue the adapters share
+(``tdpa_fmi_glue.py``, a copy in each FMU) using pythonfmu, then completes the
+``modelDescription.xml`` pythonfmu cannot write (``UnitDefinitions`` and ``unit=`` on every Real
+variable; the unit table is the adapter's ``UNITS``), stores a hash of the sources in
+``resources/build_hash.txt`` so an up-to-date FMU is not rebuilt (:func:`source_hash`: what goes
+into the FMU, not this module's other code or the readmes' prose), and refuses an FMU that
+``fmpy.validation.validate_fmu`` finds fault with. :func:`tdpa.build.build_fmus` builds these and
+everything else.
+"""
+from __future__ import annotations
+
+import hashlib
+import inspect
+import math
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from tdpa.build import pyhost
+from tdpa.build.common import (
+    FMU_NAMES,
+    HASH_ENTRY,
+    SRC_DIR,
+    UNIT_DEFINITIONS,
+    FmuBuildError,
+    atomic_output,
+    adapter_module_names,
+    check_name,
+    isolated_imports,
+    load_adapter,
+    stored_hash,
+)
+from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+
+__all__ = ["fmu_paths", "source_hash", "is_stale", "parameter_ranges", "build_pythonfmu"]
+
+_CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
+_GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
+
+_BUILD_OPTIONS = dict(
+    # the FMU runs Python code: it needs a Python interpreter with pythonfmu where it is loaded
+    needsExecutionTool=True,
+    canHandleVariableCommunicationStepSize=True,
+    canGetAndSetFMUstate=True,
+    canSerializeFMUstate=True,
+)
+
+
+def fmu_paths(out_dir: Path | str = "models") -> dict[str, Path]:
+    """Where each FMU lives (or will) in ``out_dir``."""
+    return {name: Path(out_dir) / f"{name}.fmu" for name in FMU_NAMES}
+
+
+def _source_files(name: str) -> list[Path]:
+    """Adapter, core and glue: the script and the project files of the FMU."""
+    return [SRC_DIR / f"{name}.py", SRC_DIR / _CORE_FILES[name], SRC_DIR / _GLUE_FILE]
+
+
+def source_hash(name: str) -> str:
+    """SHA-256 over what goes into the FMU: its adapter, core and glue, the pythonfmu version,
+    the build options, the unit table and the code that writes the FMU (:data:`_FMU_SHAPING`);
+    not the readmes or the reference results."""
+    check_name(name)
+    import pythonfmu
+
+    h = hashlib.sha256()
+    h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    for path in _source_files(name):
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    h.update(repr(sorted(_BUILD_OPTIONS.items())).encode() + repr(UNIT_DEFINITIONS).encode() + b"\0")
+    for function in _FMU_SHAPING:
+        h.update(inspect.getsource(function).encode() + b"\0")
+    h.update(pyhost.hash_text().encode())  # the C-host loader and the libpython it records
+    return h.hexdigest()
+
+
+def is_stale(out_dir: Path | str, name: str) -> bool:
+    """True when ``out_dir/<name>.fmu`` is missing or was built from other sources."""
+    check_name(name)
+    return stored_hash(fmu_paths(out_dir)[name]) != source_hash(name)
+
+
+def parameter_ranges(name: str) -> dict[str, tuple]:
+    """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the bounds its
+    core's ``validate()`` checks. FMI bounds are inclusive, so a Real that must be > 0 gets the
+    smallest positive double as its min. The controller's table is the native FMU's too."""
+    check_name(name)
+    if name == "PassivityController":
+        from tdpa.build.native import PARAMETER_RANGES
+
+        return dict(PARAMETER_RANGES)
+    ranges = {}
+    for spec in plant_core.PARAMETER_SPECS:
+        if spec.kind == "Boolean":
+            continue
+        lo = spec.minimum
+        if lo is not None and spec.strict_min:
+            lo = 5e-324 if spec.kind == "Real" else lo + 1
+        ranges[spec.name] = (lo, spec.maximum)
+    return ranges
+
+
+def _bound_text(kind: str, value) -> str:
+    return str(int(value)) if kind == "Integer" else repr(float(value))
+
+
+def _add_units(xml_bytes: bytes, units: dict[str, str], ranges: dict[str, tuple] | None = None) -> bytes:
+    """modelDescription.xml with UnitDefinitions, ``unit=`` on each Real variable and the
+    parameters' ``min``/``max`` from ``ranges`` (pythonfmu 0.7.0 writes neither)."""
+    root = ET.fromstring(xml_bytes)
+    missing = []
+    used = set()
+    for sv in root.iter("ScalarVariable"):
+        if sv.get("causality") == "parameter":
+            lo, hi = (ranges or {}).get(sv.get("name"), (None, None))
+            for kind in ("Real", "Integer"):
+                elem = sv.find(kind)
+                if elem is not None:
+                    if lo is not None:
+                        elem.set("min", _bound_text(kind, lo))
+                    if hi is not None:
+                        elem.set("max", _bound_text(kind, hi))
+        real = sv.find("Real")
+        if real is None:
+            continue
+        unit = units.get(sv.get("name"))
+        if unit is None:
+            missing.append(sv.get("name"))
+        elif unit != "1":  # dimensionless Reals are left without a unit
+            real.set("unit", unit)
+            used.add(unit)
+    if missing:
+        raise FmuBuildError(f"no unit for Real variable(s) {', '.join(missing)} in the adapter's UNITS")
+    unknown = used - UNIT_DEFINITIONS.keys()
+    if unknown:
+        raise FmuBuildError(f"unit(s) {', '.join(sorted(unknown))} missing from UNIT_DEFINITIONS")
+    defs = ET.Element("UnitDefinitions")
+    for unit in sorted(used):
+        u = ET.SubElement(defs, "Unit", name=unit)
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNIT_DEFINITIONS[unit].items()})
+    # FMI 2.0 schema order: ModelExchange?, CoSimulation?, UnitDefinitions?, ...
+    children = list(root)
+    pos = max((i + 1 for i, c in enumerate(children) if c.tag in ("ModelExchange", "CoSimulation")),
+              default=0)
+    root.insert(pos, defs)
+    ET.indent(root)
+    text = ET.tostring(root, encoding="unicode")
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + text.encode("utf-8") + b"\n"
+
+
+def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str,
+                 ranges: dict[str, tuple] | None = None) -> None:
+    with zipfile.ZipFile(raw_fmu) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = _add_units(data, units, ranges)
+            zout.writestr(item, data)
+        zout.writestr(HASH_ENTRY, digest + "\n")
+
+
+def _build_one(name: str, dest: Path) -> None:
+    from fmpy.validation import validate_fmu
+    from pythonfmu.builder import FmuBuilder
+
+    units = load_adapter(name).UNITS
+    digest = source_hash(name)
+    script, *project_files = _source_files(name)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f"tdpa_build_{name}_") as tmp:
+        with isolated_imports(*adapter_module_names(name)):
+            raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / "raw", project_files=project_files,
+                                       **_BUILD_OPTIONS)
+        pyhost.add_loader(raw, name)  # so C hosts load it (tdpa.build.pyhost)
+        # write next to the destination and rename, so a reader never sees a half-written FMU
+        with atomic_output(dest) as partial:
+            _postprocess(Path(raw), Path(partial), units, digest, parameter_ranges(name))
+            problems = validate_fmu(str(partial))
+            if problems:
+                raise FmuBuildError(f"{name}.fmu failed validation:\n  " + "\n  ".join(problems))
+
+
+# the code that writes an FMU: its source is part of the FMU build hash (add a new build step here)
+_FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _postprocess, _build_one)
+
+
+def build_pythonfmu(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:
+    """Build the pythonfmu FMUs (all of :data:`FMU_NAMES`, or ``names``) into ``out_dir`` when
+    stale or ``force``; returns ``{name: path}``. Says in one line (stderr) when C hosts will not
+    load them (no shared libpython, no C compiler for the loader)."""
+    out_dir = Path(out_dir)
+    names = FMU_NAMES if names is None else tuple(names)
+    for name in names:
+        check_name(name)
+    paths = fmu_paths(out_dir)
+    stale = [name for name in names if force or is_stale(out_dir, name)]
+    note = pyhost.problem() if stale else None
+    if note:
+        print(note, file=sys.stderr)  # one line: C hosts will not load these FMUs
+    for name in stale:
+        _build_one(name, paths[name])
+    return {name: paths[name] for name in names}

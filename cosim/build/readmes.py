@@ -1,0 +1,320 @@
+"""The models' readmes (``models/<Model>/readme.md``), generated from the adapters and cores.
+
+Prose lives here, not in :mod:`tdpa.build.fmus`, so editing it rewrites the readmes but never
+rebuilds an FMU (the FMU build hash covers what goes into the FMUs only).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+from tdpa.fmu_src import tdpa_passivity_core as pc_core
+
+from tdpa.build.common import FMU_NAMES, load_adapter
+from tdpa.build.native import CFLAGS, NATIVE_NAME, PARAMETER_RANGES, controller_adapter, start_text, start_values
+from tdpa.build.reference_results import controller_reference_case, plant_reference_case
+
+__all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes"]
+
+
+def _cell(text) -> str:
+    return str(text).replace("|", "\\|")
+
+
+def _unit_cell(kind: str, unit: str) -> str:
+    return unit if kind == "Real" else ""
+
+
+def _variable_table(variables) -> list[str]:
+    lines = ["| Variable | Causality | Type | Unit | Start | Description |", "|---|---|---|---|---|---|"]
+    for name, kind, causality, unit, description, start in variables:
+        lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {start} "
+                     f"| {_cell(description)} |")
+    return lines
+
+
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def controller_readme_text() -> str:
+    """models/PassivityController/readme.md: equations and the variable table (from the adapter)."""
+    adapter = load_adapter("PassivityController")
+    defaults = pc_core.PassivityParams()
+    rows = []
+    for name, kind, causality, unit, description in adapter.VARIABLES:
+        start = _fmt(getattr(defaults, name)) if causality == "parameter" else ("0" if causality == "input" else "")
+        rows.append((name, kind, causality, unit, description, start))
+    case = controller_reference_case()
+    text = [
+        "# PassivityController",
+        "",
+        "Time domain passivity observer (PO) and series passivity controller (PC) with impedance",
+        "causality and the Kim & Hannaford (2001) reset heuristic, as an FMI 2.0 co-simulation FMU",
+        "(pythonfmu). Each `fmi2DoStep` takes one sample with the inputs currently set and",
+        "`dT` = the communication step size.",
+        "",
+        "Forces are those the computer side produces, positive when they push the device toward",
+        "negative x (out of a wall at positive x); `f v > 0` is energy flowing into the observed network.",
+        "",
+        "## Equations (sample n)",
+        "",
+        "```",
+        "f2(n)    = f_ve(n) + f_hc(n)",
+        "E(n)     = E(n-1) + v(n) f2(n) dT + f_pc(n-1) v(n-1) dT      pairing = 0 (paper)",
+        "E(n)     = E(n-1) + f_out(n-1) v(n) dT                        pairing = 1 (held)",
+        "reset    : if reset_enabled and |f_ve| < eps for the last round(tau/dT) samples including n:",
+        "           E(n) = 0 (reset_mode = 0)   or   E(n) = min(E(n), 0) (reset_mode = 1)",
+        "alpha(n) = min(a_max, -E(n) / (dT v(n)^2))   if pc_enabled, E(n) < 0 and |v(n)| > v_min, else 0",
+        "f_out(n) = clip(f2(n) + alpha(n) v(n), -f_max, f_max)",
+        "f_pc(n)  = f_out(n) - clip(f2(n), -f_max, f_max)              (PC force actually delivered)",
+        "E_obs    = E(n);  E_pc = sum f_pc v dT;  E_undelivered = sum (alpha v^2 - f_pc v) dT",
+        "```",
+        "",
+        "Only the delivered dissipation is credited to the PO, so what the actuator limit eats stays owed.",
+        "Before the first sample all outputs are 0 / false.",
+        "",
+        "## Variables",
+        "",
+        *_variable_table(rows),
+        "",
+        "## Behaviour",
+        "",
+        "- A NaN or infinite input, an input beyond 1e100 in magnitude, or a sample whose state or",
+        "  outputs would not be finite: the step returns `fmi2Discard`, logs an error naming the",
+        "  variable and its value (with logging on) and leaves the state unchanged.",
+        "- `currentCommunicationPoint` must be the instance's time (the start time, then the end of the",
+        "  last accepted step) to a relative 1e-9; otherwise `fmi2Discard` naming both times.",
+        "- One warning is logged when the step size differs from 1 ms: `tau` and the PO's `dT` follow it.",
+        "- Invalid parameters (`eps < 0`, `tau < 0`, `f_max <= 0`, `v_min < 0`, `a_max < 0`, unknown",
+        "  `pairing`, `reset_mode`, `reset_signal` or `reset_order`): `fmi2ExitInitializationMode` logs",
+        "  the parameter and value and fails (`fmi2Fatal`: pythonfmu 0.7.0 maps every Python exception",
+        "  to fatal); the instance stays in initialisation mode.",
+        "- FMU state get/set/serialise covers all variables, the time and the whole PO/PC state; a state",
+        "  of another model or version, or with any bad field, is refused whole, nothing overwritten.",
+        "- `fmi2Reset` returns to the state after instantiation (parameters at their start values);",
+        "  the host reapplies its parameters before `fmi2ExitInitializationMode`.",
+        "",
+        "## Reference result",
+        "",
+        f"`reference.csv`: the core alone, {len(case['v'])} samples at dT = {case['dt']:g} s, parameters",
+        f"{', '.join(f'{k} = {_fmt(v)}' for k, v in case['parameters'].items())} (others default),",
+        "inputs from `tdpa.build.reference_results.controller_reference_case()`: a free-space approach with friction",
+        "compensation (the PC fires, then the reset), a contact whose force lags the position (energy",
+        "generated, the PC force clipped at f_max, a stop with v = 0 and a debt) and a release.",
+        "",
+    ]
+    return "\n".join(text)
+
+
+def _plant_equations() -> str:
+    doc = plant_core.__doc__ or ""
+    start = doc.find("Continuous model")
+    return (doc[start:] if start >= 0 else doc).strip()
+
+
+def plant_readme_text() -> str:
+    """models/ExcaliburWall/readme.md: equations (core docstring) and tables from PARAMETER_SPECS."""
+    adapter = load_adapter("ExcaliburWall")
+    case = plant_reference_case()
+    lines = [
+        "# ExcaliburWall",
+        "",
+        "One axis of the Excalibur haptic device (Kim & Hannaford 2001, Sec. IV) along the wall normal:",
+        "device and hand mass-spring-damper, actuator saturation, encoder quantisation, the sampled",
+        "virtual wall and the haptic controller's compensation, as an FMI 2.0 co-simulation FMU",
+        "(pythonfmu). `x` is positive into the wall; computer-side forces (`f_cmd`, `f_ve`, `f_hc`)",
+        "are positive when they push the device out of the wall. Each `fmi2DoStep` integrates over the",
+        "given communication step with `f_cmd` held (zero-order hold).",
+        "",
+        "## Equations",
+        "",
+        "```",
+        _plant_equations(),
+        "```",
+        "",
+        "## Inputs and outputs",
+        "",
+        "| Variable | Causality | Type | Unit | Description |",
+        "|---|---|---|---|---|",
+    ]
+    for name, kind, causality, unit, description in adapter.VARIABLES:
+        if causality != "parameter":
+            lines.append(f"| `{name}` | {causality} | {kind} | {_unit_cell(kind, unit)} | {_cell(description)} |")
+    lines += [
+        "",
+        "Outputs after initialisation are those of the initial state, with the previous encoder sample",
+        f"taken one default step ({adapter.DEFAULT_STEP:g} s) earlier.",
+        "",
+        "## Parameters",
+        "",
+        "| Name | Unit | Default | Description | Source / reason |",
+        "|---|---|---|---|---|",
+    ]
+    for s in plant_core.PARAMETER_SPECS:
+        lines.append(f"| `{s.name}` | {_unit_cell(s.kind, s.unit)} | {_fmt(s.default)} | {_cell(s.description)} "
+                     f"| {_cell(s.source)} |")
+    lines += [
+        "",
+        "## Behaviour",
+        "",
+        "- A NaN or infinite `f_cmd`, a step longer than the RK4 sub-steps can integrate",
+        "  (`max_step_size`: their step times the fastest eigenvalue of the plant, friction at its",
+        "  steepest, within 2.5; 43 ms with the defaults) or one whose state or outputs would not be",
+        "  finite: the step returns `fmi2Discard`, logs an error naming the variable and its value",
+        "  (with logging on) and leaves the state unchanged.",
+        "- `currentCommunicationPoint` must be the instance's time (the start time, then the end of the",
+        "  last accepted step) to a relative 1e-9; otherwise `fmi2Discard` naming both times.",
+        "- One warning is logged for a step above 10 ms, where the sampled wall no longer stands for",
+        "  the 1 kHz device.",
+        "- Invalid parameters (the ranges are in the table; the integers are bounded so that memory and",
+        "  time per step stay bounded): `fmi2ExitInitializationMode` logs the parameter, its value and",
+        "  the requirement, and fails (`fmi2Fatal`); the instance stays in initialisation mode. Reals",
+        "  have lower bounds only: an extreme finite value is caught by the step's finiteness check.",
+        "- FMU state get/set/serialise covers all variables, the time and the whole plant state",
+        "  (the delay line is a ring buffer, saved in order); a state of another model or version, or",
+        "  with any bad field, is refused whole. `fmi2Reset` returns to the state after instantiation",
+        "  (the host reapplies its parameters).",
+        "",
+        "## Reference result",
+        "",
+        f"`reference.csv`: the core alone with default parameters, {len(case['f_cmd'])} steps of {case['h']:g} s,",
+        "`f_cmd` from `tdpa.build.reference_results.plant_reference_case()` (a sine, a burst beyond the actuator",
+        "limit, a negative hold, then zero).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def native_readme_text() -> str:
+    """models/PassivityControllerNative/readme.md: what the C FMU is, its equations, the variable
+    table (from the adapter, the core's defaults and :data:`tdpa.build.native.PARAMETER_RANGES`),
+    exactness, behaviour and how it is built."""
+
+    adapter = controller_adapter()
+    starts = start_values()
+    lines = [
+        f"# {NATIVE_NAME}",
+        "",
+        "The PassivityController (time domain passivity observer and series passivity controller with",
+        "the Kim & Hannaford 2001 reset heuristic) as a native FMI 2.0 co-simulation FMU: a small C99",
+        "library with its sources inside, no Python needed where it is loaded. Same variables, value",
+        "references, units, start values and behaviour as the pythonfmu `PassivityController.fmu`; its own",
+        f"modelIdentifier `{NATIVE_NAME}` and GUID, so both load in one process.",
+        "",
+        "- `fmu_src/native/passivity_model.c` / `.h`: parameters, state and `passivity_step`, a",
+        "  line-for-line mirror of `fmu_src/tdpa_passivity_core.py`;",
+        "- `fmu_src/native/fmi2_controller.c`: the FMI 2.0 glue (instance, call sequence, time check,",
+        "  FMU state, logging).",
+        "",
+        "## Equations (sample n, dT = the communication step)",
+        "",
+        "```",
+        "f2(n)    = f_ve(n) + f_hc(n)",
+        "f_r(n)   = f_ve(n) (reset_signal = 0)  or  f2(n) (reset_signal = 1)",
+        "quiet    : |f_r(n) + f_reset_noise(n)| < eps;  quiet_time = quiet_time + dT while quiet, else 0",
+        "fire     = reset_enabled and quiet and quiet_time >= tau - dT/2 (round(tau/dT) samples)",
+        "reset    : E = 0 (reset_mode = 0) or E = min(E, 0) (reset_mode = 1), applied to E(n-1) before",
+        "           the update (reset_order = 1) or to E(n) after it (reset_order = 0, the paper)",
+        "E(n)     = E(n-1) + v(n) f2(n) dT + f_pc(n-1) v(n-1) dT          pairing = 0 (paper)",
+        "E(n)     = E(n-1) + f_out(n-1) v(n) dT                            pairing = 1 (held)",
+        "alpha(n) = 0 unless pc_enabled, E(n) < 0 and |v(n)| > v_min (v(n) != 0); then, in doubles:",
+        "           den      = dT v(n)^2, evaluated as (dT v(n)) v(n)",
+        "           a        = -E(n) / den if den >= DBL_MIN, else a_max  (a subnormal den lost digits)",
+        "           a        = max(a, DBL_MIN)               (a subnormal damping would not pay the debt)",
+        "           alpha(n) = min(a, a_max)",
+        "           DBL_MIN = 2.2250738585072014e-308, the smallest positive normal double",
+        "f_out(n) = clip(f2(n) + alpha(n) v(n), -f_max, f_max)",
+        "f_pc(n)  = f_out(n) - clip(f2(n), -f_max, f_max)",
+        "E_pc = sum f_pc v dT;  E_undelivered = sum (alpha v^2 - f_pc v) dT;  reset_count: rising edges",
+        "```",
+        "",
+        "## Variables",
+        "",
+        "| Variable | vr | Causality | Type | Unit | Start | Range | Description |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for vr, (name, kind, causality, unit, description) in enumerate(adapter.VARIABLES):
+        lo, hi = PARAMETER_RANGES.get(name, (None, None)) if causality == "parameter" else (None, None)
+        rng = "" if lo is None else (f">= {start_text(kind, lo)}" if hi is None else
+                                     f"{start_text(kind, lo)} .. {start_text(kind, hi)}")
+        lines.append(f"| `{name}` | {vr} | {causality} | {kind} | {_unit_cell(kind, unit)} | "
+                     f"{start_text(kind, starts.get(name, 0.0))} | {rng} | {_cell(description)} |")
+    flags = " ".join(CFLAGS)
+    lines += [
+        "",
+        "## Exactness",
+        "",
+        "Every output is the same double as the Python core's for the same inputs and parameters, bit",
+        "for bit (`tests/fmus/test_native_controller.py` compares with `==` on seeded random input sequences in",
+        "every configuration, through fmpy, fmusim and the closed loop). This holds because the C code",
+        "performs the same IEEE 754 double operations in the same order (`v * f2 * dT` is `(v * f2) * dT`",
+        "in both), and it is compiled without fast-math and without FMA contraction (`-ffp-contract=off`).",
+        "A compiler that contracts `a * b + c` into one fused multiply-add, or `-ffast-math`, breaks it.",
+        "",
+        "## Behaviour",
+        "",
+        "- NaN, infinite or |x| > 1e100 inputs, or a sample whose results would not be finite:",
+        "  `fmi2Discard`, a message naming the variable and its value, state and outputs as before the step.",
+        "- Invalid parameters: `fmi2ExitInitializationMode` returns `fmi2Error` naming the parameter, its",
+        "  value and the valid range; the instance stays in initialization mode.",
+        "- `currentCommunicationPoint` must equal the instance's own time (start time plus the steps taken,",
+        "  to 1e-9 relative): otherwise `fmi2Error` with both times.",
+        "- A communication step other than 1 ms is allowed (tau and dT follow the step), with one warning.",
+        "- Calls out of the FMI 2.0 sequence, unknown value references, setting an output or a parameter",
+        "  after initialisation: `fmi2Error` and a message; the instance is unchanged.",
+        "- FMU state: get/set/free and serialise/deserialise over the whole instance; the serialised",
+        "  layout is fixed (magic `TDPAPCN`, layout version 1, total size, GUID, fields, FNV-1a checksum);",
+        "  a foreign, truncated or corrupt blob is refused with `fmi2Error` and the reason.",
+        "- `fmi2Reset`: as after `fmi2Instantiate`, parameters back to their start values.",
+        "- Messages reach the host's logger only with logging on; categories `logStatusWarning`,",
+        "  `logStatusDiscard`, `logStatusError`.",
+        "",
+        "## Build",
+        "",
+        "`tdpa build` compiles it with the machine's C compiler (`$CC`, else `gcc`, else `cc`), the FMI 2.0",
+        "headers taken from fmpy's `c-code` folder:",
+        "",
+        "```sh",
+        f"gcc {flags} -I <fmpy>/c-code -I sources \\",
+        f"    -o binaries/linux64/{NATIVE_NAME}.so sources/passivity_model.c sources/fmi2_controller.c -lm",
+        "```",
+        "",
+        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs.",
+        "",
+        "## On another platform",
+        "",
+        "The FMU is also a source FMU (`sources/` with `buildDescription.xml`, and `SourceFiles` in",
+        "modelDescription.xml). Compile the two `.c` files with the FMI 2.0 headers on the include path",
+        "into `binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
+        "contraction (`-ffp-contract=off` for gcc/clang, `/fp:precise` for MSVC; on 32-bit x86 also",
+        "`-msse2 -mfpmath=sse`, so no x87 extended precision), or let fmpy do it:",
+        "",
+        "```python",
+        "from fmpy import extract",
+        "from fmpy.build import build_platform_binary",
+        "",
+        f"d = extract('{NATIVE_NAME}.fmu')",
+        "build_platform_binary(d, cmake_options={'CMAKE_C_FLAGS:STRING': '-ffp-contract=off'})",
+        "```",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _write_if_changed(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.exists() or path.read_text() != text:
+        path.write_text(text)
+    return path
+
+
+def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Path]:
+    """Write ``out_dir/<name>/readme.md`` for each pythonfmu FMU (or ``names``, which may also
+    name ``PassivityControllerNative``)."""
+    makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text,
+              "PassivityControllerNative": native_readme_text}
+    names = FMU_NAMES if names is None else tuple(names)
+    return {n: _write_if_changed(Path(out_dir) / n / "readme.md", makers[n]()) for n in names}

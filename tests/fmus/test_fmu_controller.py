@@ -1,0 +1,527 @@
+"""The PassivityController FMU through fmpy: interface, equality with the core, state, reset,
+bad inputs and parameters, fmpy simulate, the reference result, and the build itself."""
+from __future__ import annotations
+
+import ast
+import csv
+import dataclasses
+import gc
+import inspect
+import json
+import math
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import pythonfmu
+from fmpy import read_model_description
+from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
+from fmpy.util import read_csv
+from fmpy.validation import validate_fmu
+from tdpa.build import common, project, readmes, reference_results
+from tdpa.build import fmus as build
+from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+from tdpa.fmu_src import tdpa_passivity_core as core
+
+NAME = "PassivityController"
+REPO = Path(__file__).resolve().parents[2]
+SRC = REPO / "fmu_src"
+REFERENCE_CSV = REPO / "models" / NAME / "reference.csv"
+OUTPUTS = tuple(f.name for f in dataclasses.fields(core.PassivityOutputs))
+INPUTS = ("v", "f_ve", "f_hc")
+
+# the FMU's public API (name: causality, type, unit)
+EXPECTED_INTERFACE = {
+    "v": ("input", "Real", "m/s"),
+    "f_ve": ("input", "Real", "N"),
+    "f_hc": ("input", "Real", "N"),
+    "f_reset_noise": ("input", "Real", "N"),
+    "f_out": ("output", "Real", "N"),
+    "E_obs": ("output", "Real", "J"),
+    "alpha": ("output", "Real", "N.s/m"),
+    "f_pc": ("output", "Real", "N"),
+    "E_pc": ("output", "Real", "J"),
+    "E_undelivered": ("output", "Real", "J"),
+    "reset_count": ("output", "Integer", None),
+    "reset_active": ("output", "Boolean", None),
+    "pc_enabled": ("parameter", "Boolean", None),
+    "reset_enabled": ("parameter", "Boolean", None),
+    "eps": ("parameter", "Real", "N"),
+    "tau": ("parameter", "Real", "s"),
+    "pairing": ("parameter", "Integer", None),
+    "reset_mode": ("parameter", "Integer", None),
+    "f_max": ("parameter", "Real", "N"),
+    "v_min": ("parameter", "Real", "m/s"),
+    "a_max": ("parameter", "Real", "N.s/m"),
+    "reset_signal": ("parameter", "Integer", None),
+    "reset_order": ("parameter", "Integer", None),
+}
+
+PARAMETER_SETS = [
+    {},
+    {"reset_enabled": True},
+    {"reset_enabled": True, "reset_mode": core.RESET_CREDIT_ONLY, "pairing": core.PAIRING_HELD,
+     "eps": 0.5, "tau": 0.005},
+    {"f_max": 20.0, "v_min": 0.01, "a_max": 500.0},
+    {"pc_enabled": False, "reset_enabled": True},
+]
+
+
+@pytest.fixture(scope="module")
+def fmu(built_fmus) -> Path:
+    return built_fmus[NAME]
+
+
+def random_inputs(seed: int, n: int = 300, variable_dt: bool = False) -> list[tuple]:
+    """(v, f_ve, f_hc, dt) samples: alternating quiet and contact blocks, some v = 0, forces
+    beyond 200 N now and then."""
+    rng = np.random.default_rng(seed)
+    seq = []
+    quiet = bool(rng.integers(2))
+    while len(seq) < n:
+        for _ in range(int(rng.integers(3, 30))):
+            v = 0.0 if rng.random() < 0.05 else float(rng.normal(0.0, 0.2))
+            f_ve = float(rng.uniform(0.0, 0.1)) if quiet else float(abs(rng.normal(0.0, 90.0)))
+            f_hc = -math.copysign(1.0, v) if (v != 0.0 and rng.random() < 0.7) else 0.0
+            dt = float(rng.uniform(0.5e-3, 2e-3)) if variable_dt else 1e-3
+            seq.append((v, f_ve, f_hc, dt))
+        quiet = not quiet
+    return seq[:n]
+
+
+def core_outputs(parameters: dict, seq, state=None) -> list[dict]:
+    p = core.PassivityParams(**parameters).validate()
+    state = core.initial_state() if state is None else state
+    outs = []
+    for v, f_ve, f_hc, dt in seq:
+        state, o = core.passivity_step(p, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt)
+        outs.append(dataclasses.asdict(o))
+    return outs
+
+
+def fmu_outputs(inst, seq, t0: float = 0.0) -> list[dict]:
+    t = t0
+    outs = []
+    for v, f_ve, f_hc, dt in seq:
+        inst.set({"v": v, "f_ve": f_ve, "f_hc": f_hc})
+        assert inst.step(t, dt) == fmi2OK, inst.messages
+        t += dt
+        outs.append(inst.get(OUTPUTS))
+    return outs
+
+
+def assert_same(got: list[dict], expected: list[dict]) -> None:
+    assert len(got) == len(expected)
+    for n, (g, e) in enumerate(zip(got, expected, strict=False)):
+        assert g == e, f"sample {n}: FMU {g} != core {e}"
+
+
+# --- interface ------------------------------------------------------------------------------
+
+def test_validation_is_clean(fmu):
+    assert validate_fmu(str(fmu)) == []
+
+
+def test_interface_matches_the_issue(fmu):
+    md = read_model_description(str(fmu))
+    got = {v.name: (v.causality, v.type, v.unit) for v in md.modelVariables}
+    assert got == EXPECTED_INTERFACE
+    defined = {u.name for u in md.unitDefinitions}
+    defaults = core.PassivityParams()
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit in defined, v.name
+        if v.causality == "output":
+            assert v.initial == "exact", v.name
+        if v.causality == "parameter":
+            assert v.variability == "fixed", v.name
+            expected = getattr(defaults, v.name)
+            start = {"Real": float, "Integer": int, "Boolean": lambda s: s == "true"}[v.type](v.start)
+            assert start == expected, v.name
+    assert {n for n, (c, _, _) in got.items() if c == "output"} == set(OUTPUTS)
+    assert float({v.name: v for v in md.modelVariables}["f_hc"].start) == 0.0
+    de = md.defaultExperiment
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 3.0, 0.001)
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    assert md.coSimulation.canHandleVariableCommunicationStepSize
+
+
+def test_fmu_code_imports_only_stdlib_and_its_core():
+    allowed = set(sys.stdlib_module_names)
+    for path, extra in ((SRC / f"{NAME}.py", {"pythonfmu"}), (SRC / "tdpa_fmi_glue.py", {"pythonfmu"}),
+                        (SRC / "tdpa_passivity_core.py", set())):
+        tree = ast.parse(path.read_text())
+        imported = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                imported |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                imported.add(node.module.split(".")[0])
+        assert imported - allowed - {"__future__"} <= extra, (path.name, imported - allowed)
+
+
+def test_fmu_runs_its_bundled_core(fmu, open_fmu):
+    inst = open_fmu(fmu)
+    assert inst.initialize() == fmi2OK
+    adapter = Path(sys.modules[NAME].__file__)
+    assert adapter.parent.name == "resources"
+    for module, source in (("_PassivityController_core", "tdpa_passivity_core.py"),
+                           ("_PassivityController_glue", "tdpa_fmi_glue.py")):
+        bundled = Path(sys.modules[module].__file__)
+        assert bundled.parent == adapter.parent and bundled.name == source
+        assert bundled.resolve() != (SRC / source).resolve()
+
+
+# --- equality with the core -----------------------------------------------------------------
+
+@pytest.mark.parametrize("variable_dt", [False, True], ids=["fixed_dt", "variable_dt"])
+@pytest.mark.parametrize("index", range(len(PARAMETER_SETS)))
+def test_fmu_equals_core_sample_by_sample(fmu, open_fmu, index, variable_dt):
+    parameters = PARAMETER_SETS[index]
+    seq = random_inputs(seed=100 + index, variable_dt=variable_dt)
+    inst = open_fmu(fmu)
+    assert inst.initialize(parameters) == fmi2OK
+    assert inst.get(OUTPUTS) == dict(f_out=0.0, E_obs=0.0, alpha=0.0, f_pc=0.0, E_pc=0.0, E_undelivered=0.0,
+                                     reset_count=0, reset_active=False)
+    assert_same(fmu_outputs(inst, seq), core_outputs(parameters, seq))
+
+
+# --- FMU state, reset, instances ------------------------------------------------------------
+
+def test_get_set_and_serialised_state_round_trip(fmu, open_fmu):
+    parameters = {"reset_enabled": True, "pairing": core.PAIRING_HELD, "f_max": 40.0}
+    seq = random_inputs(seed=7, n=120)
+    head, tail = seq[:60], seq[60:]
+    t_mid = sum(s[3] for s in head)
+    inst = open_fmu(fmu)
+    assert inst.initialize(parameters) == fmi2OK
+    fmu_outputs(inst, head)
+    at_snapshot = inst.get(OUTPUTS)
+    state = inst.fmu.getFMUstate()
+    first = fmu_outputs(inst, tail, t_mid)
+    inst.fmu.setFMUstate(state)
+    assert inst.get(OUTPUTS) == at_snapshot
+    second = fmu_outputs(inst, tail, t_mid)
+    assert_same(second, first)
+    assert_same(first, core_outputs(parameters, seq)[60:])
+
+    # serialised: JSON with the whole core state, restored into an instance with other parameters
+    blob = inst.fmu.serializeFMUstate(state)
+    inst.fmu.freeFMUstate(state)
+    assert set(json.loads(blob)["core"]) == {f.name for f in dataclasses.fields(core.PassivityState)}
+    other = open_fmu(fmu, "other")
+    assert other.initialize({"pc_enabled": False}) == fmi2OK
+    restored = other.fmu.deSerializeFMUstate(blob)
+    other.fmu.setFMUstate(restored)
+    other.fmu.freeFMUstate(restored)
+    assert other.get(list(parameters) + ["pc_enabled"]) == parameters | {"pc_enabled": True}
+    assert_same(fmu_outputs(other, tail, t_mid), first)
+
+
+def test_reset_then_reapplied_parameters_repeat_the_run(fmu, open_fmu):
+    parameters = {"reset_enabled": True, "eps": 0.3, "f_max": 60.0, "reset_mode": core.RESET_CREDIT_ONLY}
+    seq = random_inputs(seed=11, n=150)
+    inst = open_fmu(fmu)
+    assert inst.initialize(parameters) == fmi2OK
+    first = fmu_outputs(inst, seq)
+    assert inst.call(inst.fmu.reset) == fmi2OK
+    # fmi2Reset = back to the state after instantiation: parameters at their start values
+    defaults = core.PassivityParams()
+    assert inst.get(parameters) == {k: getattr(defaults, k) for k in parameters}
+    assert inst.get(OUTPUTS)["E_obs"] == 0.0
+    assert inst.initialize(parameters) == fmi2OK  # the host reapplies them
+    assert_same(fmu_outputs(inst, seq), first)
+    assert_same(first, core_outputs(parameters, seq))
+    # and without reapplying, the run is the default-parameter one
+    assert inst.call(inst.fmu.reset) == fmi2OK
+    assert inst.initialize() == fmi2OK
+    assert_same(fmu_outputs(inst, seq), core_outputs({}, seq))
+
+
+def test_two_instances_are_independent(fmu, open_fmu):
+    pa, pb = {"reset_enabled": True}, {"pairing": core.PAIRING_HELD, "f_max": 15.0}
+    sa, sb = random_inputs(seed=21, n=100), random_inputs(seed=22, n=100, variable_dt=True)
+    a, b = open_fmu(fmu, "a"), open_fmu(fmu, "b")
+    assert a.initialize(pa) == fmi2OK and b.initialize(pb) == fmi2OK
+    ta = tb = 0.0
+    oa, ob = [], []
+    for (va, fa, ha, da), (vb, fb, hb, db) in zip(sa, sb, strict=False):  # interleaved
+        a.set({"v": va, "f_ve": fa, "f_hc": ha})
+        b.set({"v": vb, "f_ve": fb, "f_hc": hb})
+        assert a.step(ta, da) == fmi2OK and b.step(tb, db) == fmi2OK
+        ta, tb = ta + da, tb + db
+        oa.append(a.get(OUTPUTS))
+        ob.append(b.get(OUTPUTS))
+    assert_same(oa, core_outputs(pa, sa))
+    assert_same(ob, core_outputs(pb, sb))
+
+
+# --- bad inputs and parameters --------------------------------------------------------------
+
+@pytest.mark.parametrize("name", INPUTS)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
+def test_non_finite_input_is_refused_and_the_state_kept(fmu, open_fmu, name, bad):
+    parameters = {"reset_enabled": True}
+    seq = random_inputs(seed=31, n=80)
+    head, tail = seq[:40], seq[40:]
+    t = sum(s[3] for s in head)
+    inst = open_fmu(fmu)
+    assert inst.initialize(parameters) == fmi2OK
+    fmu_outputs(inst, head)
+    before = inst.get(OUTPUTS)
+    good = dict(zip(INPUTS, tail[0][:3], strict=False))
+    inst.set(good | {name: bad})
+    assert inst.step(t, tail[0][3]) == fmi2Discard
+    errors = inst.error_messages()
+    assert len(errors) == 1 and f"input {name} = {bad!r}" in errors[0], inst.messages
+    assert inst.get(OUTPUTS) == before
+    # the host retries the same step with good inputs: as if the bad sample never happened
+    assert_same(fmu_outputs(inst, tail, t), core_outputs(parameters, seq)[40:])
+
+
+@pytest.mark.parametrize("name, value", [
+    ("eps", -0.1), ("tau", -0.001), ("f_max", 0.0), ("f_max", -5.0), ("pairing", 7),
+    ("reset_mode", 2), ("v_min", -1.0), ("a_max", -1.0),
+])
+def test_bad_parameter_fails_initialisation_with_a_message(fmu, open_fmu, name, value):
+    inst = open_fmu(fmu)
+    status = inst.initialize({name: value})
+    assert status >= fmi2Error  # pythonfmu 0.7.0 turns the refusal into fmi2Fatal
+    assert any(f"parameter {name} = {value!r} is invalid" in m for m in inst.error_messages()), inst.messages
+
+
+def test_refused_instances_can_be_freed_or_reset(fmu, open_fmu):
+    # pythonfmu 0.7.0 mis-counts references after an exception; without the adapter's offset,
+    # freeing refused instances crashes the process (a few of these were enough)
+    for k in range(10):
+        inst = open_fmu(fmu, f"refused{k}")
+        assert inst.initialize({"eps": -1.0}) >= fmi2Error
+        inst.free()
+    gc.collect()
+    inst = open_fmu(fmu, "retried")
+    assert inst.initialize({"tau": -1.0}) >= fmi2Error
+    assert inst.call(inst.fmu.reset) == fmi2OK
+    seq = random_inputs(seed=41, n=50)
+    assert inst.initialize({"reset_enabled": True}) == fmi2OK
+    assert_same(fmu_outputs(inst, seq), core_outputs({"reset_enabled": True}, seq))
+
+
+# --- fmpy simulate --------------------------------------------------------------------------
+
+def _read_result_csv(path: Path) -> list[dict]:
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    literal = {"True": 1.0, "False": 0.0}
+    return [{k: literal[x] if x in literal else float(x) for k, x in r.items()} for r in rows]
+
+
+def test_fmpy_simulate_command_equals_core(fmu, tmp_path):
+    case = reference_results.controller_reference_case()
+    n, h = len(case["v"]), 0.001
+    inputs = tmp_path / "inputs.csv"
+    with open(inputs, "w") as f:
+        f.write('"time","v","f_ve","f_hc"\n')
+        for k in range(n):
+            f.write(f"{k * h!r},{case['v'][k]!r},{case['f_ve'][k]!r},{case['f_hc'][k]!r}\n")
+    result = tmp_path / "result.csv"
+    cmd = [sys.executable, "-m", "fmpy.cli", "simulate", str(fmu), "--output-interval", "0.001",
+           "--stop-time", f"{n * h!r}", "--input-file", str(inputs), "--output-file", str(result),
+           "--start-values", "reset_enabled", "true", "f_max", "30"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    got = _read_result_csv(result)
+    # fmpy's communication points are k * interval, so its steps differ from 1 ms in the last bits
+    times = [k * h for k in range(n + 1)]
+    seq = [(case["v"][k], case["f_ve"][k], case["f_hc"][k], times[k + 1] - times[k]) for k in range(n)]
+    expected = core_outputs({"reset_enabled": True, "f_max": 30.0}, seq)
+    assert len(got) == n + 1
+    assert [r["time"] for r in got] == times
+    for k, e in enumerate(expected):
+        assert got[k + 1] == {"time": times[k + 1], **{key: float(x) for key, x in e.items()}}, k
+
+
+def test_fresh_process_needs_no_project_module(fmu):
+    script = textwrap.dedent(f"""
+        import sys
+        from fmpy import read_model_description, extract
+        from fmpy.fmi2 import FMU2Slave
+        md = read_model_description({str(fmu)!r})
+        vr = {{v.name: v.valueReference for v in md.modelVariables}}
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract({str(fmu)!r}),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="i")
+        f.instantiate(); f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
+        f.setReal([vr["v"], vr["f_ve"], vr["f_hc"]], [0.2, 0.0, -1.0]); f.doStep(0.0, 0.001)
+        print(f.getReal([vr["alpha"]])[0], "fmu_src" in sys.modules, sys.modules["_PassivityController_core"].__file__,
+              sys.modules["_PassivityController_glue"].__file__)
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600, cwd="/")
+    assert done.returncode == 0, done.stderr
+    alpha, imported_project, core_file, glue_file = done.stdout.split()
+    assert float(alpha) == 5.0  # -(0.2 * -1 * 1e-3) / (1e-3 * 0.2**2)
+    assert imported_project == "False"
+    assert Path(core_file).parent.name == "resources" and Path(glue_file).parent.name == "resources"
+
+
+# --- reference result -----------------------------------------------------------------------
+
+def _assert_rows_match_csv(rows: list[dict], path: Path) -> None:
+    ref = read_csv(path)
+    assert list(ref.dtype.names) == list(reference_results.reference_columns(NAME))
+    assert len(ref) == len(rows)
+    for col in ref.dtype.names:
+        got = np.array([float(r[col]) for r in rows])
+        scale = max(1.0, float(np.max(np.abs(ref[col]))))
+        np.testing.assert_allclose(got, ref[col], rtol=1e-12, atol=1e-12 * scale, err_msg=col)
+
+
+def test_regression_reference_csv_is_what_the_core_computes():
+    """Regression (golden file): the core still computes the committed reference.csv."""
+    _assert_rows_match_csv(reference_results.controller_reference_rows(), REFERENCE_CSV)
+
+
+def test_regression_fmu_reproduces_the_reference_csv(fmu, open_fmu):
+    """Regression (golden file): the built FMU reproduces the committed reference.csv."""
+    case = reference_results.controller_reference_case()
+    inst = open_fmu(fmu)
+    assert inst.initialize(case["parameters"]) == fmi2OK
+    rows = [{"time": 0.0, **inst.get(OUTPUTS)}]
+    for k, (v, f_ve, f_hc) in enumerate(zip(case["v"], case["f_ve"], case["f_hc"], strict=False)):
+        inst.set({"v": v, "f_ve": f_ve, "f_hc": f_hc})
+        assert inst.step(k * case["dt"], case["dt"]) == fmi2OK
+        rows.append({"time": (k + 1) * case["dt"], **inst.get(OUTPUTS)})
+    _assert_rows_match_csv(rows, REFERENCE_CSV)
+
+
+def test_reference_case_exercises_pc_clipping_and_reset():
+    ref = read_csv(REFERENCE_CSV)
+    case = reference_results.controller_reference_case()
+    assert np.any(ref["alpha"] > 0)  # the PC fires
+    assert np.any(np.diff(ref["E_undelivered"]) > 0)  # the actuator limit eats PC force
+    assert ref["reset_count"][-1] >= 2 and np.any(ref["reset_active"] == 1)
+    v = np.array([0.0] + case["v"])
+    assert np.any((v == 0.0) & (ref["E_obs"] < 0))  # a debt while the device stands still
+
+
+# --- the build ------------------------------------------------------------------------------
+
+def test_up_to_date_fmus_are_not_rebuilt(built_fmus):
+    out_dir = built_fmus[NAME].parent
+    stamps = {n: p.stat().st_mtime_ns for n, p in built_fmus.items()}
+    assert not any(build.is_stale(out_dir, n) for n in common.FMU_NAMES)
+    assert project.build_fmus(out_dir) == built_fmus
+    assert {n: p.stat().st_mtime_ns for n, p in built_fmus.items()} == stamps
+
+
+def test_stale_check_reads_the_stored_source_hash(built_fmus, tmp_path):
+    assert build.is_stale(tmp_path, NAME)  # missing
+    copy = tmp_path / f"{NAME}.fmu"
+    with zipfile.ZipFile(built_fmus[NAME]) as zin, zipfile.ZipFile(copy, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            zout.writestr(item, b"0" * 64 + b"\n" if item.filename == build.HASH_ENTRY else data)
+    assert build.is_stale(tmp_path, NAME)
+    with zipfile.ZipFile(built_fmus[NAME]) as zf:
+        assert zf.read(build.HASH_ENTRY).decode().strip() == build.source_hash(NAME)
+
+
+def test_rebuilding_in_one_process_leaves_imports_clean(tmp_path, open_fmu):
+    path_before = list(sys.path)
+    for _ in range(2):
+        built = project.build_fmus(tmp_path, names=[NAME], force=True)
+        assert validate_fmu(str(built[NAME])) == []
+    assert sys.path == path_before
+    for mod in (NAME, "_PassivityController_core", "_PassivityController_glue"):
+        if mod in sys.modules:  # left by an FMU instance of this session, never by the build
+            assert Path(sys.modules[mod].__file__).parent.name == "resources", mod
+    inst = open_fmu(built[NAME])
+    assert inst.initialize() == fmi2OK
+    inst.set({"v": 0.2, "f_ve": 0.0, "f_hc": -1.0})
+    assert inst.step(0.0, 0.001) == fmi2OK and inst.get(["alpha"]) == {"alpha": 5.0}
+
+
+def test_the_glue_is_bundled_into_both_fmus_and_part_of_their_hash(built_fmus, tmp_path, monkeypatch):
+    for name in common.FMU_NAMES:
+        with zipfile.ZipFile(built_fmus[name]) as zf:
+            assert zf.read("resources/tdpa_fmi_glue.py") == (SRC / "tdpa_fmi_glue.py").read_bytes(), name
+    src = tmp_path / "fmu_src"
+    shutil.copytree(SRC, src, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(build, "SRC_DIR", src)
+    before = {name: build.source_hash(name) for name in common.FMU_NAMES}
+    with open(src / "tdpa_fmi_glue.py", "a") as f:
+        f.write("# a change to the glue\n")
+    assert all(build.source_hash(name) != before[name] for name in common.FMU_NAMES)
+
+
+@pytest.mark.parametrize("name", common.FMU_NAMES)
+def test_pythonfmu_finds_the_adapter_class(name):
+    """Older pythonfmu wrappers take the first match of this regex in the script's source as the
+    model class, 0.7.0's the class deepest below Fmi2Slave in the re-executed source, and its
+    builder the non-abstract Fmi2Slave subclass with the longest MRO: the glue's CheckedSlave
+    (bound to the name Fmi2Slave, abstract) must compete in none of them."""
+    source = (SRC / f"{name}.py").read_text()
+    assert re.findall(r"^class (\w+)\(\s*Fmi2Slave\s*\)\s*:", source, re.MULTILINE) == [name]
+    adapter = common.load_adapter(name)
+    candidates = [c for _, c in inspect.getmembers(adapter, inspect.isclass)
+                  if issubclass(c, pythonfmu.Fmi2Slave) and not inspect.isabstract(c)]
+    assert [c.__name__ for c in candidates] == [name]
+    assert inspect.isabstract(adapter.Fmi2Slave)
+
+
+def test_readmes_are_generated_from_the_sources():
+    assert (REPO / "models" / NAME / "readme.md").read_text() == readmes.controller_readme_text()
+    assert (REPO / "models" / "ExcaliburWall" / "readme.md").read_text() == readmes.plant_readme_text()
+
+
+def test_the_build_hash_covers_the_build_options_and_units(monkeypatch):
+    """What shapes the FMU besides its sources is hashed; the readmes' prose (tdpa.build.readmes) is
+    not (editing it must not rebuild the FMUs)."""
+    before = build.source_hash(NAME)
+    monkeypatch.setattr(build, "UNIT_DEFINITIONS", {**build.UNIT_DEFINITIONS, "W": {"kg": 1}})
+    assert build.source_hash(NAME) != before
+    monkeypatch.undo()
+    monkeypatch.setattr(build, "_BUILD_OPTIONS", {**build._BUILD_OPTIONS, "canGetAndSetFMUstate": False})
+    assert build.source_hash(NAME) != before
+    monkeypatch.undo()
+    assert build.source_hash(NAME) == before
+    assert all(f.__module__ == "tdpa.build.fmus" for f in build._FMU_SHAPING)
+
+
+def test_parameter_ranges_are_declared_like_the_native_controllers(built_fmus):
+    """Both controller FMUs declare the same min/max (the bounds the core's validate() checks);
+    the plant declares its PARAMETER_SPECS bounds. pythonfmu writes none: tdpa build adds them."""
+    ranges = build.parameter_ranges("PassivityController")
+    assert ranges["eps"] == (0.0, None) and ranges["reset_order"] == (0, 1)
+
+    def declared(path):
+        return {v.name: (v.min, v.max) for v in read_model_description(str(path)).modelVariables
+                if v.causality == "parameter" and v.type != "Boolean"}
+
+    def as_text(bounds):
+        lo, hi = bounds
+        return (None if lo is None else repr(lo) if isinstance(lo, float) else str(lo),
+                None if hi is None else repr(hi) if isinstance(hi, float) else str(hi))
+
+    python_side = declared(built_fmus["PassivityController"])
+    assert python_side == {name: as_text(b) for name, b in ranges.items()}
+    native = built_fmus["PassivityController"].with_name("PassivityControllerNative.fmu")
+    if native.exists():
+        assert declared(native) == python_side
+    plant = declared(built_fmus["ExcaliburWall"])
+    assert plant["delay_samples"] == ("0", "1000") and plant["n_substeps"] == ("1", "1000")
+    assert plant["k_wall"] == ("0.0", None) and plant["m_device"] == ("5e-324", None)  # m_device > 0
+    # each declared lower bound is the core's own: the bound is accepted, just below it refused
+    for name, (lo, _hi) in build.parameter_ranges("ExcaliburWall").items():
+        spec = plant_core.SPEC_BY_NAME[name]
+        if lo is None or spec.strict_min:
+            continue
+        plant_core.validate_parameter(name, int(lo) if spec.kind == "Integer" else lo)
+        below = lo - 1 if spec.kind == "Integer" else -1e-9 if lo == 0 else lo * (1 - 1e-9)
+        with pytest.raises(plant_core.PlantParameterError):
+            plant_core.validate_parameter(name, below)

@@ -1,0 +1,1131 @@
+"""The native C PassivityController FMU: same interface as the pythonfmu controller,
+the same doubles as the Python core, the FMI 2.0 behaviour a C host relies on, and that it
+loads and runs without Python (fmuCheck, fmusim, a recompiled source FMU, the closed loop)."""
+from __future__ import annotations
+
+import csv
+import ctypes
+import dataclasses
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK, fmi2Warning
+from fmpy.validation import validate_fmu
+from tdpa.build import common as files
+from tdpa.build import native as native_build
+from tdpa.fmu_src import tdpa_passivity_core as core
+
+NATIVE = "PassivityControllerNative"
+PYTHON = "PassivityController"
+TESTS = Path(__file__).resolve().parents[1]
+REALS = ("f_out", "E_obs", "alpha", "f_pc", "E_pc", "E_undelivered")
+OUTPUTS = tuple(f.name for f in dataclasses.fields(core.PassivityOutputs))
+CLEAN_ENV = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp")}
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def native(built_fmus) -> Path:
+    """The native FMU that build_fmus (the session's build, tests/conftest.py) built alongside."""
+    path = built_fmus[PYTHON].parent / f"{NATIVE}.fmu"
+    if not path.exists():
+        pytest.skip("no C compiler on this machine: tdpa build did not build the native controller")
+    return path
+
+
+def host_tool(env_var: str, name: str) -> str:
+    """The C FMI host from ``$env_var`` or PATH; skips the test when it is absent."""
+    path = os.environ.get(env_var) or shutil.which(name)
+    if not path or not os.access(path, os.X_OK):
+        pytest.skip(f"{name} not found (set {env_var} or put it on PATH, e.g. ../shared/tools/fmi-hosts/bin)")
+    return path
+
+
+# --- driving the FMU and the core side by side -----------------------------------------------
+
+class Driver:
+    """An FmuInstance (tests/conftest.py) plus raw calls that return the status."""
+
+    def __init__(self, inst):
+        self.inst = inst
+        self.fmu = inst.fmu
+        v = inst.variables
+        self.in_vr = [v[n].valueReference for n in ("v", "f_ve", "f_hc", "f_reset_noise")]
+        self.real_vr = [v[n].valueReference for n in REALS]
+        self.int_vr = [v["reset_count"].valueReference]
+        self.bool_vr = [v["reset_active"].valueReference]
+
+    def raw(self, name, *args) -> int:
+        return self.fmu._functions[name](self.fmu.component, *args)
+
+    def step(self, t, h) -> int:
+        return self.raw("fmi2DoStep", t, h, 1)
+
+    def set_inputs(self, v, f_ve, f_hc, noise):
+        self.fmu.setReal(self.in_vr, [v, f_ve, f_hc, noise])
+
+    def outputs(self) -> dict:
+        out = dict(zip(REALS, self.fmu.getReal(self.real_vr), strict=False))
+        out["reset_count"] = self.fmu.getInteger(self.int_vr)[0]
+        out["reset_active"] = bool(self.fmu.getBoolean(self.bool_vr)[0])
+        return {n: out[n] for n in OUTPUTS}
+
+    def last_message(self) -> str:
+        return self.inst.messages[-1][2] if self.inst.messages else ""
+
+
+def open_native(open_fmu, path, parameters=None, start_time=0.0, name="native", logging_on=True) -> Driver:
+    inst = open_fmu(path, name, logging_on)
+    assert inst.initialize(parameters or {}, start_time=start_time) == fmi2OK, inst.messages
+    return Driver(inst)
+
+
+def random_inputs(seed: int, n: int = 400, *, noise: float = 0.0, extremes: bool = False) -> list[tuple]:
+    """(v, f_ve, f_hc, f_reset_noise) samples: quiet and contact blocks, v = 0 now and then,
+    forces beyond any f_max; with ``extremes`` also subnormal, tiny, huge, NaN, inf and
+    beyond-limit values, and samples whose results overflow."""
+    rng = np.random.default_rng(seed)
+    seq = []
+    quiet = bool(rng.integers(2))
+    while len(seq) < n:
+        for _ in range(int(rng.integers(3, 30))):
+            v = 0.0 if rng.random() < 0.08 else float(rng.normal(0.0, 0.2))
+            f_ve = float(rng.uniform(-0.15, 0.15)) if quiet else float(rng.normal(0.0, 120.0))
+            f_hc = -math.copysign(float(rng.uniform(0.0, 1.5)), v) if (v != 0.0 and rng.random() < 0.7) else 0.0
+            seq.append((v, f_ve, f_hc, float(rng.normal(0.0, noise)) if noise else 0.0))
+        quiet = not quiet
+    seq = seq[:n]
+    if extremes:
+        specials = [
+            (5e-324, 1.0, 0.0, 0.0), (-1e-310, -50.0, 0.0, 0.0), (1e-170, 3.0, -1.0, 0.0),  # subnormal, tiny
+            (1e99, 1e99, 1e99, 0.0), (-1e100, 1e100, -1e100, 1e100),  # huge but allowed
+            (1e100, 1e100, 1e100, 0.0),  # allowed inputs whose results overflow
+            (float("nan"), 0.0, 0.0, 0.0), (0.1, float("inf"), 0.0, 0.0), (0.1, 0.0, -float("inf"), 0.0),
+            (0.1, 0.0, 0.0, float("nan")), (2e100, 0.0, 0.0, 0.0), (0.1, -1.0000000000000002e100, 0.0, 0.0),
+            (1.0, 1e-320, -1e-320, 5e-324),
+        ]
+        for s in specials + specials:
+            seq.insert(int(rng.integers(0, len(seq))), s)
+    return seq
+
+
+def run_both(drv: Driver, parameters: dict, seq, *, t0: float = 0.0, dt: float = DT, state=None):
+    """Step the FMU and the core through ``seq`` (time from an integer counter); every output is
+    compared with ``==``; a sample the core refuses must be discarded by the FMU with the same
+    message and no change. Returns (core state, refused samples, outputs per accepted sample)."""
+    p = core.PassivityParams(**parameters).validate()
+    state = core.initial_state() if state is None else state
+    k, refused, outs = 0, 0, []
+    before = drv.outputs()
+    for n, (v, f_ve, f_hc, noise) in enumerate(seq):
+        t = t0 + k * dt
+        drv.set_inputs(v, f_ve, f_hc, noise)
+        status = drv.step(t, dt)
+        try:
+            state, o = core.passivity_step(p, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt, f_reset_noise=noise)
+        except core.PassivityInputError as err:
+            assert status == fmi2Discard, (n, seq[n], status)
+            assert drv.last_message() == f"{NATIVE} step at t = {t!r} s refused: {err}"
+            assert drv.outputs() == before, n
+            refused += 1
+            continue
+        assert status == fmi2OK, (n, seq[n], drv.inst.messages[-3:])
+        expected = dataclasses.asdict(o)
+        got = drv.outputs()
+        assert got == expected, f"sample {n} {seq[n]}: FMU {got} != core {expected}"
+        before = got
+        outs.append(got)
+        k += 1
+    return state, refused, outs
+
+
+# every combination of the switches; the real parameters vary with the index so that clipping at
+# f_max, the a_max cap, v_min and the reset-noise input all occur in many of them
+CONFIGS = []
+for i in range(64):
+    bits = [(i >> b) & 1 for b in range(6)]
+    CONFIGS.append({
+        "pc_enabled": bool(bits[0]), "reset_enabled": bool(bits[1]), "pairing": bits[2], "reset_mode": bits[3],
+        "reset_signal": bits[4], "reset_order": bits[5],
+        "f_max": (200.0, 40.0, 90.0)[i % 3], "a_max": (core.A_MAX_NO_CAP, 400.0)[(i // 3) % 2],
+        "v_min": (0.0, 0.02)[(i // 5) % 2], "eps": (0.2, 0.5)[(i // 7) % 2], "tau": (0.01, 0.004)[(i // 2) % 2],
+    })
+
+
+def _id(c):
+    return ("pc{pc_enabled:d}-reset{reset_enabled:d}-pair{pairing}-mode{reset_mode}"
+            "-sig{reset_signal}-ord{reset_order}").format(**c)
+
+
+# --- interface -------------------------------------------------------------------------------
+
+def test_interface_is_the_pythonfmu_controllers(native, built_fmus):
+    nat, py = (read_model_description(str(p)) for p in (native, built_fmus[PYTHON]))
+    assert len(nat.modelVariables) == len(py.modelVariables) == 23
+    for a, b in zip(nat.modelVariables, py.modelVariables, strict=False):
+        assert (a.name, a.valueReference, a.causality, a.variability, a.type, a.unit, a.description, a.initial) == \
+               (b.name, b.valueReference, b.causality, b.variability, b.type, b.unit, b.description, b.initial)
+        conv = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1")}[a.type]
+        assert conv(a.start) == conv(b.start), a.name
+    assert nat.coSimulation.modelIdentifier == NATIVE != py.coSimulation.modelIdentifier
+    assert nat.guid != py.guid
+    assert not nat.coSimulation.needsExecutionTool
+    assert nat.coSimulation.canGetAndSetFMUstate and nat.coSimulation.canSerializeFMUstate
+    assert float(nat.defaultExperiment.stepSize) == 0.001
+    assert {u.name for u in nat.unitDefinitions} == {u.name for u in py.unitDefinitions}
+    assert [u.index for u in nat.outputs] == [u.index for u in py.outputs]
+
+
+def test_start_values_are_what_the_instance_reports(native, open_fmu):
+    inst = open_fmu(native)
+    md = inst.md
+    for v in md.modelVariables:
+        got = inst.get([v.name])[v.name]
+        want = {"Real": float, "Integer": int, "Boolean": lambda s: s == "true"}[v.type](v.start)
+        assert got == want, v.name
+    assert {v.name: v for v in md.modelVariables}["a_max"].start == repr(core.A_MAX_NO_CAP)
+
+
+BOUNDS = [  # (parameter, lowest valid value, a value just below it)
+    ("eps", 0.0, -5e-324), ("tau", 0.0, -5e-324), ("f_max", 5e-324, 0.0), ("v_min", 0.0, -5e-324),
+    ("a_max", 0.0, -5e-324), ("pairing", 0, -1), ("reset_mode", 0, -1), ("reset_signal", 0, -1),
+    ("reset_order", 0, -1),
+]
+
+
+@pytest.mark.parametrize("name,lowest,below", BOUNDS, ids=[b[0] for b in BOUNDS])
+def test_parameter_min_is_the_cores_boundary_from_both_sides(native, open_fmu, name, lowest, below):
+    md = read_model_description(str(native))
+    var = {v.name: v for v in md.modelVariables}[name]
+    assert type(lowest)(var.min) == lowest
+    core.PassivityParams(**{name: lowest}).validate()
+    with pytest.raises(core.PassivityParameterError) as err:
+        core.PassivityParams(**{name: below}).validate()
+    inst = open_fmu(native)
+    assert inst.initialize({name: below}) == fmi2Error
+    assert inst.error_messages()[-1] == f"{NATIVE} refused its parameters: {err.value}"
+    inst.set({name: lowest})  # still in initialization mode: fix it and go on
+    assert inst.call(inst.fmu.exitInitializationMode) == fmi2OK
+
+
+@pytest.mark.parametrize("name,highest,above", [("pairing", 1, 2), ("reset_mode", 1, 2), ("reset_signal", 1, 2),
+                                                ("reset_order", 1, 7)])
+def test_integer_parameter_max_from_both_sides(native, open_fmu, name, highest, above):
+    var = {v.name: v for v in read_model_description(str(native)).modelVariables}[name]
+    assert int(var.max) == highest
+    core.PassivityParams(**{name: highest}).validate()
+    with pytest.raises(core.PassivityParameterError) as err:
+        core.PassivityParams(**{name: above}).validate()
+    inst = open_fmu(native)
+    assert inst.initialize({name: above}) == fmi2Error
+    assert inst.error_messages()[-1] == f"{NATIVE} refused its parameters: {err.value}"
+
+
+@pytest.mark.parametrize("name", ["eps", "tau", "f_max", "v_min", "a_max"])
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")], ids=["nan", "inf", "-inf"])
+def test_non_finite_parameters_are_refused_naming_them(native, open_fmu, name, value):
+    with pytest.raises(core.PassivityParameterError) as err:
+        core.PassivityParams(**{name: value}).validate()
+    inst = open_fmu(native)
+    assert inst.initialize({name: value}) == fmi2Error
+    assert inst.error_messages()[-1] == f"{NATIVE} refused its parameters: {err.value}"
+    assert f"parameter {name} = " in inst.error_messages()[-1]
+
+
+def test_fmpy_validation_is_clean(native):
+    assert validate_fmu(str(native)) == []
+
+
+# --- bit-for-bit equality with the core ------------------------------------------------------
+
+@pytest.mark.parametrize("config", CONFIGS, ids=[_id(c) for c in CONFIGS])
+def test_outputs_equal_the_core_bit_for_bit(native, open_fmu, config):
+    i = CONFIGS.index(config)
+    seq = random_inputs(seed=900 + i, noise=(0.0, 0.05)[i % 2])
+    drv = open_native(open_fmu, native, config)
+    assert drv.outputs() == dataclasses.asdict(core.initial_outputs(core.initial_state()))
+    _, refused, outs = run_both(drv, config, seq)
+    assert refused == 0 and len(outs) == len(seq)
+    if config["reset_enabled"]:
+        assert outs[-1]["reset_count"] > 0  # the reset rule did fire
+    if config["pc_enabled"]:
+        assert any(o["alpha"] > 0 for o in outs)
+
+
+@pytest.mark.parametrize("index", [0, 13, 27, 42, 63])
+def test_extreme_inputs_equal_the_core_or_are_discarded_like_it(native, open_fmu, index):
+    config = CONFIGS[index]
+    seq = random_inputs(seed=50 + index, n=300, extremes=True, noise=0.01)
+    drv = open_native(open_fmu, native, config)
+    _, refused, outs = run_both(drv, config, seq)
+    assert refused == 2 * 6  # NaN, inf, -inf, NaN noise, 2e100, -1.0000000000000002e100: twice each
+    assert len(outs) == len(seq) - refused
+
+
+def test_a_sample_whose_result_would_overflow_is_discarded_like_the_core(native, open_fmu):
+    """Inputs within the limit but a step size so long that v f2 dT overflows."""
+    drv = open_native(open_fmu, native, {})
+    state, _, _ = run_both(drv, {}, random_inputs(seed=5, n=20))
+    drv.set_inputs(1e100, 1e100, 0.0, 0.0)
+    before = drv.outputs()
+    with pytest.raises(core.PassivityInputError) as err:
+        core.passivity_step(core.PassivityParams(), state, v=1e100, f_ve=1e100, dt=1e300)
+    assert drv.step(20 * DT, 1e300) == fmi2Discard
+    assert drv.last_message() == f"{NATIVE} step at t = {20 * DT!r} s refused: {err.value}"
+    assert "result E_obs = inf would result from these inputs" in drv.last_message()
+    assert drv.outputs() == before
+    for h in (0.0, -DT, float("nan"), float("inf")):  # a step size the core refuses
+        with pytest.raises(core.PassivityInputError) as err:
+            core.passivity_step(core.PassivityParams(), state, v=1e100, f_ve=1e100, dt=h)
+        assert drv.step(20 * DT, h) == fmi2Discard
+        assert drv.last_message() == f"{NATIVE} step at t = {20 * DT!r} s refused: {err.value}"
+    run_both(drv, {}, random_inputs(seed=6, n=20), t0=20 * DT, state=state)  # time did not move either
+
+
+@pytest.mark.parametrize("a_max", [core.A_MAX_NO_CAP, 150.0])
+def test_the_cases_that_need_care_occur(native, open_fmu, a_max):
+    """The reference case (tdpa.build.fmus): the PC force clipped at f_max with the shortfall owed, a stop
+    with v = 0 and a debt, the reset; with a_max the cap; then v so small that dT v^2 underflows."""
+    from tdpa.build.reference_results import controller_reference_case
+
+    case = controller_reference_case()
+    config = {**case["parameters"], "a_max": a_max}
+    seq = [(v, f_ve, f_hc, 0.0) for v, f_ve, f_hc in zip(case["v"], case["f_ve"], case["f_hc"], strict=False)]
+    assert seq[58][0] == 0.0  # stopped with a debt: insert a v so small that dT v^2 underflows
+    seq[58:58] = [(1e-170, seq[58][1], 0.0, 0.0), (-5e-324, seq[58][1], 0.0, 0.0)]
+    drv = open_native(open_fmu, native, config)
+    _, _, outs = run_both(drv, config, seq)
+    f_max = config["f_max"]
+    assert any(abs(o["f_out"]) == f_max for o in outs)  # clipped
+    assert any(o["alpha"] > 0 and o["E_undelivered"] > p["E_undelivered"] for p, o in zip(outs, outs[1:], strict=False))
+    assert any(v == 0.0 and o["E_obs"] < 0 for (v, *_), o in zip(seq, outs, strict=False))  # v = 0 with a debt
+    assert outs[-1]["reset_count"] >= 1
+    assert outs[58]["alpha"] == outs[59]["alpha"] == a_max  # den underflows to 0: a = a_max
+    if a_max != core.A_MAX_NO_CAP:
+        assert sum(o["alpha"] == a_max for o in outs) > 3  # capped
+
+
+def test_variable_step_warns_once_and_follows_the_step(native, open_fmu):
+    config = {"reset_enabled": True}
+    drv = open_native(open_fmu, native, config)
+    p = core.PassivityParams(**config).validate()
+    state = core.initial_state()
+    rng = np.random.default_rng(3)
+    t, statuses = 0.0, []
+    for v, f_ve, f_hc, noise in random_inputs(seed=4, n=200):
+        h = float(rng.uniform(0.5e-3, 4e-3))
+        drv.set_inputs(v, f_ve, f_hc, noise)
+        statuses.append(drv.step(t, h))
+        state, o = core.passivity_step(p, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=h, f_reset_noise=noise)
+        assert drv.outputs() == dataclasses.asdict(o)
+        t += h
+    assert statuses[0] == fmi2Warning and set(statuses[1:]) == {fmi2OK}
+    warnings = [m for s, c, m in drv.inst.messages if s == fmi2Warning]
+    assert len(warnings) == 1 and "is not the 1 ms" in warnings[0]
+    assert drv.inst.messages[0][1] == "logStatusWarning"
+
+
+# --- FMU state, reset, instances -------------------------------------------------------------
+
+def test_get_set_free_state_reproduces_the_continuation(native, open_fmu):
+    config = CONFIGS[45]
+    head, tail = random_inputs(seed=1, n=150), random_inputs(seed=2, n=150)
+    drv = open_native(open_fmu, native, config)
+    state, _, _ = run_both(drv, config, head)
+    saved = drv.fmu.getFMUstate()
+    _, _, first = run_both(drv, config, tail, t0=150 * DT, state=state)
+    drv.fmu.setFMUstate(saved)
+    _, _, again = run_both(drv, config, tail, t0=150 * DT, state=state)
+    assert again == first
+    # fmi2GetFMUstate on a state it gave out overwrites that state in place
+    assert drv.raw("fmi2GetFMUstate", ctypes.byref(saved)) == fmi2OK
+    after = drv.outputs()
+    drv.fmu.setFMUstate(saved)
+    assert drv.outputs() == after == first[-1]
+    drv.fmu.freeFMUstate(saved)
+    assert saved.value is None  # fmi2FreeFMUstate sets the pointer to NULL
+
+
+def test_serialised_state_continues_in_a_fresh_instance(native, open_fmu):
+    config = CONFIGS[30]
+    head, tail = random_inputs(seed=11, n=120), random_inputs(seed=12, n=120)
+    a = open_native(open_fmu, native, config, start_time=2.0, name="a")
+    state, _, _ = run_both(a, config, head, t0=2.0)
+    st = a.fmu.getFMUstate()
+    blob = a.fmu.serializeFMUstate(st)
+    a.fmu.freeFMUstate(st)
+    _, _, first = run_both(a, config, tail, t0=2.0 + 120 * DT, state=state)
+    b = Driver(open_fmu(native, "b"))  # instantiated only: parameters, time and mode come with the state
+    st = b.fmu.deSerializeFMUstate(blob)
+    b.fmu.setFMUstate(st)
+    b.fmu.freeFMUstate(st)
+    _, _, again = run_both(b, config, tail, t0=2.0 + 120 * DT, state=state)
+    assert again == first
+    assert b.fmu.serializeFMUstate(b.fmu.getFMUstate()) == a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+
+
+def _fnv1a(data: bytes) -> int:
+    h = 14695981039346656037
+    for x in data:
+        h = ((h ^ x) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def _resealed(blob: bytes) -> bytes:
+    """``blob`` with a correct checksum (to reach the checks behind it)."""
+    return blob[:-8] + _fnv1a(blob[:-8]).to_bytes(8, "little")
+
+
+def _patched(blob: bytes, offset: int, data: bytes) -> bytes:
+    return _resealed(blob[:offset] + data + blob[offset + len(data):])
+
+
+def _bad_blobs(blob: bytes, foreign: bytes) -> dict[str, tuple[bytes, str]]:
+    flipped = bytearray(blob)
+    flipped[100] ^= 0x10
+    return {
+        "foreign": (foreign, "wrong magic bytes"),
+        "empty": (b"", "too short"),
+        "truncated": (blob[:-1], "truncated"),
+        "header only": (blob[:20], "truncated"),
+        "padded": (blob + b"\0", "truncated or padded"),
+        "corrupt": (bytes(flipped), "checksum"),
+        "version": (_patched(blob, 8, (2).to_bytes(4, "little")), "layout version"),
+        "guid": (_patched(blob, 17, b"0"), "another GUID"),
+        "mode": (_patched(blob, 56, (3).to_bytes(4, "little")), "FMI mode"),
+        "nan time": (_patched(blob, 60, b"\x00" * 6 + b"\xf8\x7f"), "non-finite"),
+        # the accepted parameters: after header 56, mode 4, time 8, inputs 32, the set parameters 64;
+        # pairing after pc_enabled 4, reset_enabled 4, eps 8, tau 8
+        "bad pairing": (_patched(blob, 56 + 4 + 8 + 32 + 64 + 24, (5).to_bytes(4, "little")),
+                        "parameters the FMU would not have accepted"),
+    }
+
+
+def test_foreign_truncated_and_corrupt_blobs_are_refused_and_change_nothing(native, built_fmus, open_fmu):
+    config = dict(CONFIGS[7], pairing=0)
+    head, tail = random_inputs(seed=21, n=80), random_inputs(seed=22, n=80)
+    py = open_fmu(built_fmus[PYTHON], "python")
+    assert py.initialize() == fmi2OK
+    foreign = py.fmu.serializeFMUstate(py.fmu.getFMUstate())
+    # opened last: fmpy's logger proxy (one per process) now delivers to this instance's list
+    drv = open_native(open_fmu, native, config)
+    state, _, _ = run_both(drv, config, head)
+    blob = drv.fmu.serializeFMUstate(drv.fmu.getFMUstate())
+    assert drv.fmu.deSerializeFMUstate(blob)  # the good blob is accepted
+    bad = _bad_blobs(blob, foreign)
+    assert _fnv1a(blob[:-8]).to_bytes(8, "little") == blob[-8:]  # the test's checksum is the FMU's
+    before = drv.outputs()
+    for what, (data, reason) in bad.items():
+        with pytest.raises(FMICallException) as exc:
+            drv.fmu.deSerializeFMUstate(data)
+        assert exc.value.status == fmi2Error, what
+        msg = drv.inst.error_messages()[-1]
+        assert f"fmi2DeSerializeFMUstate refused a blob of {len(data)} bytes" in msg and reason in msg, (what, msg)
+        assert drv.outputs() == before
+    # the instance continues exactly as if nothing had happened
+    _, _, outs = run_both(drv, config, tail, t0=80 * DT, state=state)
+    assert len(outs) == len(tail)
+
+
+def test_set_state_refuses_a_pointer_that_is_not_a_state(native, open_fmu):
+    drv = open_native(open_fmu, native, {})
+    junk = ctypes.create_string_buffer(512)
+    assert drv.raw("fmi2SetFMUstate", ctypes.cast(junk, ctypes.c_void_p)) == fmi2Error
+    assert "not a state of this FMU" in drv.last_message()
+    ptr = ctypes.c_void_p(ctypes.addressof(junk))
+    assert drv.raw("fmi2FreeFMUstate", ctypes.byref(ptr)) == fmi2Error
+
+
+def test_reset_gives_a_fresh_run(native, open_fmu):
+    config = CONFIGS[55]
+    seq = random_inputs(seed=31, n=150)
+    drv = open_native(open_fmu, native, config)
+    _, _, first = run_both(drv, config, seq[:70])
+    drv.fmu.reset()  # mid-run
+    defaults = core.PassivityParams()
+    for name in ("eps", "tau", "pairing", "reset_enabled", "f_max", "a_max", "reset_order"):
+        assert drv.inst.get([name])[name] == getattr(defaults, name)
+    assert drv.outputs() == dataclasses.asdict(core.initial_outputs(core.initial_state()))
+    assert drv.inst.initialize(config) == fmi2OK
+    _, _, again = run_both(drv, config, seq[:70])
+    assert again == first
+    drv.fmu.terminate()
+    drv.fmu.reset()  # after terminate
+    assert drv.inst.initialize(config) == fmi2OK
+    run_both(drv, config, seq)
+
+
+def test_time_mismatch_is_an_error_with_both_times(native, open_fmu):
+    config = {"reset_enabled": True}
+    seq = random_inputs(seed=41, n=60)
+    drv = open_native(open_fmu, native, config, start_time=0.5)
+    assert drv.step(0.0, DT) == fmi2Error
+    assert "currentCommunicationPoint = 0.0 s but the instance's time is 0.5 s" in drv.last_message()
+    state, _, _ = run_both(drv, config, seq[:30], t0=0.5)
+    t_own = 0.5 + 29 * DT + DT
+    assert drv.step(0.5 + 29 * DT, DT) == fmi2Error  # the last step's time again
+    assert f"currentCommunicationPoint = {0.5 + 29 * DT!r} s but the instance's time is {t_own!r} s" in \
+        drv.last_message()
+    assert drv.step(float("nan"), DT) == fmi2Error
+    # within 1e-9 relative the step is taken; the run continues as if never disturbed
+    run_both(drv, config, seq[30:], t0=0.5 + 30 * DT + 1e-13, state=state)
+
+
+def test_native_and_pythonfmu_controllers_in_one_process(native, built_fmus, open_fmu):
+    config = CONFIGS[61]
+    seq = random_inputs(seed=61, n=200, noise=0.02)
+    a, b = open_native(open_fmu, native, config, name="n1"), open_native(open_fmu, native, CONFIGS[2], name="n2")
+    py = open_native(open_fmu, built_fmus[PYTHON], config, name="py")
+    for k, (v, f_ve, f_hc, noise) in enumerate(seq):
+        for d in (a, b, py):
+            d.set_inputs(v, f_ve, f_hc, noise)
+            assert d.step(k * DT, DT) == fmi2OK
+        assert a.outputs() == py.outputs(), k
+    # the second native instance, interleaved, is its own run
+    c = open_native(open_fmu, native, CONFIGS[2], name="n3")
+    for k, sample in enumerate(seq):
+        c.set_inputs(*sample)
+        assert c.step(k * DT, DT) == fmi2OK
+    assert c.outputs() == b.outputs()
+
+
+def test_logging_only_when_on_and_by_category(native, open_fmu):
+    drv = open_native(open_fmu, native, {}, logging_on=False)
+    drv.set_inputs(float("nan"), 0.0, 0.0, 0.0)
+    assert drv.step(0.0, DT) == fmi2Discard
+    assert drv.step(1.0, DT) == fmi2Error
+    assert drv.inst.messages == []
+    cats = (ctypes.c_char_p * 1)(b"logStatusDiscard")
+    assert drv.raw("fmi2SetDebugLogging", 1, 1, cats) == fmi2OK
+    assert drv.step(0.0, DT) == fmi2Discard
+    assert drv.step(1.0, DT) == fmi2Error  # logStatusError still off
+    assert [(c, m.split(":")[0]) for _, c, m in drv.inst.messages] == [
+        ("logStatusDiscard", f"{NATIVE} step at t = 0.0 s refused")]
+    assert "input v = nan is not a finite number" in drv.last_message()
+    bad = (ctypes.c_char_p * 1)(b"logNoSuchThing")
+    assert drv.raw("fmi2SetDebugLogging", 1, 0, None) == fmi2OK
+    assert drv.raw("fmi2SetDebugLogging", 1, 1, bad) == fmi2Error
+    assert "unknown log category logNoSuchThing" in drv.last_message()
+
+
+# --- illegal call sequences, in a subprocess --------------------------------------------------
+
+ILLEGAL = r"""
+import ctypes, json, sys
+sys.path.insert(0, sys.argv[1])
+from conftest import FmuInstance
+from fmpy.fmi2 import fmi2OK
+
+out = {}
+inst = FmuInstance(sys.argv[2], "probe")
+fmu, f = inst.fmu, inst.fmu._functions
+c = fmu.component
+vr = {v.name: v.valueReference for v in inst.md.modelVariables}
+R, I, B = ctypes.c_double, ctypes.c_int, ctypes.c_int
+def arr(t, *xs): return (t * len(xs))(*xs)
+def vrs(*xs): return arr(ctypes.c_uint, *xs)
+def probe(name, call):
+    n = len(inst.messages)
+    status = call()
+    out[name] = [status, [m for _, _, m in inst.messages[n:]]]
+
+probe("doStep before init", lambda: f["fmi2DoStep"](c, 0.0, 0.001, 1))
+probe("exit without enter", lambda: f["fmi2ExitInitializationMode"](c))
+probe("terminate before init", lambda: f["fmi2Terminate"](c))
+probe("set output", lambda: f["fmi2SetReal"](c, vrs(vr["f_out"]), 1, arr(R, 1.0)))
+probe("unknown vr", lambda: f["fmi2GetReal"](c, vrs(99), 1, arr(R, 0.0)))
+probe("wrong type", lambda: f["fmi2GetInteger"](c, vrs(vr["v"]), 1, arr(I, 0)))
+probe("null arrays", lambda: f["fmi2GetReal"](c, None, 2, None))
+probe("null component", lambda: f["fmi2DoStep"](None, 0.0, 0.001, 1))
+probe("null component get", lambda: f["fmi2GetReal"](None, vrs(0), 1, arr(R, 0.0)))
+probe("bad start time", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, float("inf"), 0, 0.0))
+probe("stop before start", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, 1.0, 1, 0.5))
+assert f["fmi2EnterInitializationMode"](c) == fmi2OK
+probe("enter twice", lambda: f["fmi2EnterInitializationMode"](c))
+probe("setup after enter", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, 0.0, 0, 0.0))
+assert f["fmi2ExitInitializationMode"](c) == fmi2OK
+probe("exit twice", lambda: f["fmi2ExitInitializationMode"](c))
+probe("parameter after init", lambda: f["fmi2SetReal"](c, vrs(vr["eps"]), 1, arr(R, 0.5)))
+probe("integer parameter after init", lambda: f["fmi2SetInteger"](c, vrs(vr["pairing"]), 1, arr(I, 1)))
+probe("boolean parameter after init", lambda: f["fmi2SetBoolean"](c, vrs(vr["pc_enabled"]), 1, arr(B, 0)))
+probe("cancel step", lambda: f["fmi2CancelStep"](c))
+probe("derivatives", lambda: f["fmi2GetDirectionalDerivative"](c, vrs(4), 1, vrs(0), 1, arr(R, 1.0), arr(R, 0.0)))
+probe("string", lambda: f["fmi2GetString"](c, vrs(0), 1, (ctypes.c_char_p * 1)()))
+# the refusals changed nothing: the instance steps from time 0 with its parameters
+ok = f["fmi2SetReal"](c, vrs(vr["v"], vr["f_ve"], vr["f_hc"]), 3, arr(R, 0.2, 0.0, -1.0))
+out["step after refusals"] = [f["fmi2DoStep"](c, 0.0, 0.001, 1), ok]
+value = arr(R, 0.0)
+f["fmi2GetReal"](c, vrs(vr["E_obs"]), 1, value)
+out["E_obs"] = value[0]
+assert f["fmi2Terminate"](c) == fmi2OK
+probe("doStep after terminate", lambda: f["fmi2DoStep"](c, 0.001, 0.001, 1))
+probe("terminate twice", lambda: f["fmi2Terminate"](c))
+probe("set input after terminate", lambda: f["fmi2SetReal"](c, vrs(vr["v"]), 1, arr(R, 1.0)))
+# instantiate refusals: NULL, with the reason logged
+from fmpy.fmi2 import fmi2CoSimulation, fmi2ModelExchange
+n = len(inst.messages)
+bad_guid = f["fmi2Instantiate"](b"x", fmi2CoSimulation, b"{not-the-guid}", b"", ctypes.byref(inst._callbacks), 0, 1)
+me = f["fmi2Instantiate"](b"x", fmi2ModelExchange, inst.md.guid.encode(), b"", ctypes.byref(inst._callbacks), 0, 1)
+empty = f["fmi2Instantiate"](b"", fmi2CoSimulation, inst.md.guid.encode(), b"", ctypes.byref(inst._callbacks), 0, 1)
+out["instantiate"] = [[bad_guid, me, empty], [m for _, _, m in inst.messages[n:]]]
+f["fmi2FreeInstance"](c)
+f["fmi2FreeInstance"](None)
+print("RESULT " + json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def illegal(native):
+    done = subprocess.run([sys.executable, "-c", ILLEGAL, str(TESTS), str(native)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    line = next(x for x in done.stdout.splitlines() if x.startswith("RESULT "))
+    return json.loads(line[len("RESULT "):])
+
+
+EXPECTED_REFUSALS = {
+    "doStep before init": "fmi2DoStep refused: the instance is in instantiated mode",
+    "exit without enter": "fmi2ExitInitializationMode refused: the instance is in instantiated mode",
+    "terminate before init": "fmi2Terminate refused",
+    "set output": "f_out is an output",
+    "unknown vr": "unknown value reference 99",
+    "wrong type": "v (value reference 0) is not of type Integer",
+    "null arrays": "2 value references but a NULL array",
+    "bad start time": "startTime = inf s is not a finite number",
+    "stop before start": "stopTime = 0.5 s is before startTime = 1.0 s",
+    "enter twice": "fmi2EnterInitializationMode refused: the instance is in initialization mode",
+    "setup after enter": "fmi2SetupExperiment refused",
+    "exit twice": "fmi2ExitInitializationMode refused: the instance is in step mode",
+    "parameter after init": "eps cannot be set after fmi2ExitInitializationMode",
+    "integer parameter after init": "pairing cannot be set after fmi2ExitInitializationMode",
+    "boolean parameter after init": "pc_enabled cannot be set after fmi2ExitInitializationMode",
+    "cancel step": "fmi2CancelStep refused",
+    "derivatives": "providesDirectionalDerivative is false",
+    "string": "is not of type String",
+    "doStep after terminate": "fmi2DoStep refused: the instance is in terminated mode",
+    "terminate twice": "fmi2Terminate refused: the instance is in terminated mode",
+    "set input after terminate": "fmi2SetReal refused: the instance is in terminated mode",
+}
+
+
+@pytest.mark.parametrize("case", sorted(EXPECTED_REFUSALS))
+def test_illegal_calls_are_errors_with_a_message(illegal, case):
+    status, messages = illegal[case]
+    assert status == fmi2Error
+    assert len(messages) == 1 and EXPECTED_REFUSALS[case] in messages[0], messages
+
+
+def test_calls_on_a_null_instance_are_errors_without_a_crash(illegal):
+    assert illegal["null component"] == [fmi2Error, []]
+    assert illegal["null component get"] == [fmi2Error, []]
+
+
+def test_refusals_leave_the_instance_as_it_was(illegal):
+    assert illegal["step after refusals"] == [fmi2OK, fmi2OK]
+    p = core.PassivityParams()
+    _, o = core.passivity_step(p, core.initial_state(), v=0.2, f_ve=0.0, f_hc=-1.0, dt=0.001)
+    assert illegal["E_obs"] == o.E_obs
+
+
+def test_instantiate_refuses_a_wrong_guid_model_exchange_and_no_name(illegal):
+    handles, messages = illegal["instantiate"]
+    assert handles == [None, None, None]
+    assert "GUID {not-the-guid} is not this FMU's" in messages[0]
+    assert "co-simulation only" in messages[1]
+    assert "instance name is empty" in messages[2]
+
+
+# --- a C library that loads anywhere ---------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def binary(native, tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("native_bin")
+    with zipfile.ZipFile(native) as zf:
+        zf.extract(f"binaries/linux64/{NATIVE}.so", d)
+    return d / "binaries" / "linux64" / f"{NATIVE}.so"
+
+
+def test_the_library_needs_no_python(binary, built_fmus, tmp_path):
+    for tool in ("nm", "ldd"):
+        if not shutil.which(tool):
+            pytest.skip(f"{tool} not found")
+    defined = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True,
+                             check=True).stdout.split()
+    undefined = subprocess.run(["nm", "-D", "--undefined-only", str(binary)], capture_output=True, text=True,
+                               check=True).stdout
+    exported = {s for s in defined if s.startswith("fmi2")}
+    assert "fmi2DoStep" in exported and "fmi2DeSerializeFMUstate" in exported
+    assert not [s for s in defined if s.startswith(("passivity_", "Py", "_Py"))]  # only the FMI API is exported
+    assert "Py" not in undefined
+    libs = subprocess.run(["ldd", str(binary)], capture_output=True, text=True, check=True).stdout
+    assert "libpython" not in libs and "libc.so" in libs
+    # the check can fail: the pythonfmu controller's own binary (behind its C-host loader,
+    # tdpa.build.pyhost) does reference Python
+    d = tmp_path / "py"
+    inner = f"binaries/linux64/{PYTHON}.pythonfmu.so"
+    with zipfile.ZipFile(built_fmus[PYTHON]) as zf:
+        zf.extract(inner, d)
+    py_undefined = subprocess.run(["nm", "-D", "--undefined-only", str(d / inner)],
+                                  capture_output=True, text=True, check=True).stdout
+    assert "Py" in py_undefined
+
+
+
+def _tool_output(*cmd) -> str:
+    if not shutil.which(cmd[0]):
+        pytest.skip(f"{cmd[0]} (binutils) not found")
+    return subprocess.run([str(c) for c in cmd], capture_output=True, text=True, check=True).stdout
+
+
+def our_objects(sources: Path, tmp: Path) -> set[str]:
+    """Names of the data objects our C sources define: ``nm`` on each compiled alone (-c, the
+    build's flags), so the toolchain's own objects in the library (crtstuff, _DYNAMIC ...)
+    are not counted as ours."""
+    cc = native_build.find_compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    flags = [f for f in native_build.CFLAGS if f not in ("-shared", "-Wl,-z,defs")]
+    names = set()
+    for name in native_build.SOURCE_FILES:
+        obj = tmp / (name + ".o")
+        subprocess.run([cc, *flags, "-c", "-I", str(native_build.fmi_include_dir()), "-I", str(sources),
+                        "-o", str(obj), str(sources / name)], check=True, capture_output=True)
+        for line in _tool_output("nm", "--defined-only", obj).splitlines():
+            _, kind, symbol = line.split()
+            if kind in "bBdDrRgGsSvVC":
+                names.add(symbol)
+    return names
+
+
+def writable_state(library: Path, ours: set[str]) -> tuple[dict[str, str], dict[str, str]]:
+    """Our data objects that ``nm`` lists in ``library`` as writable data or bss (``b``, ``B``,
+    ``d``, ``D``), split into ``(mutable, relro)``: ``{symbol: section}``. ``relro`` are those in
+    the GNU_RELRO segment, which the loader makes read-only once relocated (const tables of
+    pointers land there, in .data.rel.ro); ``mutable`` are the rest, writable while it runs."""
+    sections = []
+    for m in re.finditer(r"^\s*\[\s*\d+\]\s+(\S+)\s+\S+\s+([0-9a-f]+)\s+[0-9a-f]+\s+([0-9a-f]+)",
+                         _tool_output("readelf", "-S", "-W", library), re.M):
+        sections.append((m[1], int(m[2], 16), int(m[3], 16)))
+    relro = [(int(m[1], 16), int(m[2], 16)) for m in re.finditer(
+        r"GNU_RELRO\s+0x[0-9a-f]+\s+0x([0-9a-f]+)\s+0x[0-9a-f]+\s+0x[0-9a-f]+\s+0x([0-9a-f]+)",
+        _tool_output("readelf", "-l", "-W", library))]
+    mutable, protected = {}, {}
+    for line in _tool_output("nm", "--defined-only", library).splitlines():
+        fields = line.split()
+        if len(fields) != 3 or fields[1] not in "bBdD" or fields[2] not in ours:
+            continue
+        addr = int(fields[0], 16)
+        section = next((n for n, start, size in sections if start <= addr < start + size), "?")
+        read_only = any(start <= addr < start + size for start, size in relro)
+        (protected if read_only else mutable)[fields[2]] = section
+    return mutable, protected
+
+
+def test_no_global_or_static_mutable_state(binary, native, tmp_path):
+    """No global or static mutable state. Of our sources' objects, ``nm`` finds in the
+    library only the const tables VARIABLES and CATEGORIES as data (type ``d``: arrays of
+    pointers, so in .data.rel.ro), and those lie in GNU_RELRO, read-only after relocation; no
+    ``b``/``B`` (bss) and no other ``d``/``D``. A deliberately broken copy of the sources with a
+    global counter and a static flag is caught."""
+    sources = tmp_path / "sources"
+    with zipfile.ZipFile(native) as zf:
+        for name in zf.namelist():
+            if name.startswith("sources/") and name.endswith((".c", ".h")):
+                zf.extract(name, tmp_path)
+    ours = our_objects(sources, tmp_path)
+    assert {"VARIABLES", "CATEGORIES", "BLOB_MAGIC"} <= ours  # nm sees our static tables
+    mutable, relro = writable_state(binary, ours)
+    assert mutable == {}, f"writable global/static objects: {mutable}"
+    assert relro == {"VARIABLES": ".data.rel.ro", "CATEGORIES": ".data.rel.ro"}, relro
+    # the check finds mutable state where there is some
+    broken = tmp_path / "broken"
+    shutil.copytree(sources, broken)
+    glue = broken / "fmi2_controller.c"
+    glue.write_text(glue.read_text() + "\nint tdpa_calls;\nint tdpa_seen = 1;\n")
+    library = tmp_path / "broken.so"
+    native_build.compile_binary(native_build.find_compiler(), library, broken)
+    mutable, _ = writable_state(library, our_objects(broken, tmp_path))
+    assert sorted(mutable) == ["tdpa_calls", "tdpa_seen"], mutable
+    assert mutable["tdpa_calls"] == ".bss" and mutable["tdpa_seen"] == ".data"
+
+
+def test_do_step_allocates_nothing(native, tmp_path):
+    """No allocation in fmi2DoStep. The instance gets counting allocateMemory and
+    freeMemory callbacks; over 1000 fmi2DoStep calls (accepted ones, refused ones with NaN or
+    overflowing inputs, a wrong-time error, a step of another size with its warning, all with
+    logging on) neither count changes. The counter does count: fmi2Instantiate allocates, an FMU
+    state allocates and frees, fmi2FreeInstance frees all."""
+    from fmpy.fmi1 import calloc, free
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
+    from fmpy.logging import addLoggerProxy
+
+    counts = {"allocate": 0, "free": 0}
+    messages = []
+
+    def allocate(nobj, size):
+        counts["allocate"] += 1
+        return calloc(nobj, size)
+
+    def release(ptr):
+        if ptr:
+            counts["free"] += 1
+        free(ptr)
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, message: messages.append(
+        (status, message.decode(errors="replace") if message else "")))
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(allocate)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(release)
+    addLoggerProxy(ctypes.byref(callbacks))
+    md = read_model_description(str(native))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(native), str(tmp_path / "unzipped")),
+                    modelIdentifier=NATIVE, instanceName="counted")
+    fmu.instantiate(callbacks=callbacks, loggingOn=True)
+    assert counts["allocate"] >= 1 and counts["free"] == 0  # the instance (and its name) come from the host
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    inputs = [vr[n] for n in ("v", "f_ve", "f_hc", "f_reset_noise")]
+    outputs = [vr[n] for n in REALS]
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setBoolean([vr["reset_enabled"]], [True])
+    fmu.exitInitializationMode()
+    before = dict(counts)
+    do_step = fmu._functions["fmi2DoStep"]
+    seq = random_inputs(seed=91, n=1000, noise=0.05)
+    statuses = []
+    t = 0.0
+    for k, sample in enumerate(seq):
+        h = DT
+        if k % 10 == 3:
+            sample = (float("nan"), *sample[1:])  # refused: not a finite number
+        elif k % 97 == 5:
+            sample = (1e100, 1e100, 1e100, 0.0)  # refused: the results would overflow
+        elif k == 500:
+            h = 2 * DT  # another step size: one warning
+        fmu.setReal(inputs, list(sample))
+        at = t + 1.0 if k % 250 == 7 else t  # not the instance's time: an error
+        status = do_step(fmu.component, at, h, 1)
+        statuses.append(status)
+        if status in (fmi2OK, fmi2Warning):
+            t += h
+        fmu.getReal(outputs)
+    assert len(statuses) == 1000
+    assert statuses.count(fmi2Discard) >= 100 and statuses.count(fmi2Error) == 4
+    assert statuses.count(fmi2Warning) == 1 and statuses.count(fmi2OK) >= 850
+    assert sum("refused" in m for _, m in messages) >= 100  # the refusals were logged
+    assert counts == before, (before, counts)  # no allocation, no free in fmi2DoStep
+    state = fmu.getFMUstate()  # this does allocate, and the counter sees it
+    assert counts["allocate"] > before["allocate"]
+    fmu.freeFMUstate(state)
+    fmu.terminate()
+    fmu.freeInstance()
+    assert counts["free"] == counts["allocate"]  # and everything allocated was freed
+
+
+def test_fmu_compliance_checker_is_clean_in_a_clean_environment(native, tmp_path):
+    checker = host_tool("FMUCHECK", "fmuCheck.linux64")
+    cmd = [checker, "-h", "0.001", "-s", "0.2", "-n", "0", "-l", "3", "-o", str(tmp_path / "out.csv"),
+           "-t", str(tmp_path)]
+    done = subprocess.run([*cmd, str(native)], env=CLEAN_ENV, capture_output=True, text=True, timeout=120)
+    text = done.stdout + done.stderr
+    assert done.returncode == 0, text[-2000:]
+    assert "0 Warning(s)" in text and "0 Error(s)" in text, text[-2000:]
+    assert (tmp_path / "out.csv").read_text().splitlines()[0].startswith('"time","f_out"')
+    # the checker does find fault: the same FMU with a GUID that is not the binary's
+    broken = tmp_path / "broken.fmu"
+    with zipfile.ZipFile(native) as zin, zipfile.ZipFile(broken, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(read_model_description(str(native)).guid.encode(), b"{0-0-0-0-0}")
+            zout.writestr(item, data)
+    bad = subprocess.run([*cmd, str(broken)], env=CLEAN_ENV, capture_output=True, text=True, timeout=120)
+    assert bad.returncode != 0 or "0 Error(s)" not in bad.stdout + bad.stderr
+
+
+def test_fmusim_runs_it_and_its_csv_is_the_cores(native, tmp_path):
+    fmusim = host_tool("FMUSIM", "fmusim")
+    config = {"reset_enabled": True, "f_max": 40.0, "pairing": 1, "reset_order": 1}
+    n = 300
+    seq = [(v, f_ve, f_hc, noise) for v, f_ve, f_hc, noise in random_inputs(seed=71, n=n + 1, noise=0.05)]
+    seq = [tuple(0.0 if x == 0 else x for x in s) for s in seq]  # no -0.0 (fmusim interpolates: -0.0 + 0.0)
+    inputs = tmp_path / "inputs.csv"
+    with inputs.open("w") as fh:
+        fh.write('"time","v","f_ve","f_hc","f_reset_noise"\n')
+        for k, s in enumerate(seq):
+            fh.write(",".join(repr(x) for x in (k * DT, *s)) + "\n")
+    out = tmp_path / "out.csv"
+    starts = [a for k, v in config.items() for a in ("--start-value", k, str(v).lower())]
+    done = subprocess.run([fmusim, "--interface-type", "cs", "--output-interval", "0.001", "--stop-time",
+                           repr(n * DT), "--log-level", "warning", *starts, "--input-file", str(inputs),
+                           "--output-file", str(out), str(native)], env=CLEAN_ENV, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    rows = list(csv.reader(out.open()))
+    columns = [*REALS, "reset_count", "reset_active"]  # modelDescription order
+    assert rows[0] == ["time", *columns]
+    # the core on fmusim's grid: t_k = k * 1 ms, step t_(k+1) - t_k, inputs of row k; fmusim
+    # prints doubles with %.16g, so the comparison is of those strings
+    p = core.PassivityParams(**config).validate()
+    state, expected = core.initial_state(), [core.initial_outputs(core.initial_state())]
+    for k in range(n):
+        v, f_ve, f_hc, noise = seq[k]
+        state, o = core.passivity_step(p, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=(k + 1) * DT - k * DT,
+                                       f_reset_noise=noise)
+        expected.append(o)
+    assert len(rows) - 1 == len(expected)
+    for k, (row, o) in enumerate(zip(rows[1:], expected, strict=False)):
+        want = ["%.16g" % getattr(o, name) if name in REALS else str(int(getattr(o, name))) for name in columns]
+        assert row[1:] == want, k
+    assert expected[-1].reset_count > 0 and any(o.f_out in (40.0, -40.0) for o in expected)
+
+
+def test_source_fmu_recompiles_with_fmpy_and_gives_the_same_outputs(native, tmp_path, open_fmu):
+    if not shutil.which("cmake"):
+        pytest.skip("cmake not found: fmpy.build.build_platform_binary needs it")
+    from fmpy.build import build_platform_binary
+
+    d = Path(extract(str(native), str(tmp_path / "unzipped")))
+    shutil.rmtree(d / "binaries")
+    build_platform_binary(d, cmake_options={"CMAKE_C_FLAGS:STRING": "-ffp-contract=off"})
+    assert (d / "binaries" / "linux64" / f"{NATIVE}.so").exists()
+    rebuilt = tmp_path / f"{NATIVE}.fmu"
+    shutil.make_archive(str(rebuilt.with_suffix("")), "zip", d)
+    shutil.move(str(rebuilt.with_suffix(".zip")), rebuilt)
+    config = CONFIGS[22]
+    drv = open_native(open_fmu, rebuilt, config, name="rebuilt")
+    _, refused, outs = run_both(drv, config, random_inputs(seed=81, n=300, extremes=True))
+    assert refused > 0 and len(outs) > 250
+
+
+# --- the closed loop ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scenario", ["fig4", "fig5", "fig6"])
+def test_closed_loop_trajectories_are_identical(native, scenario):
+    from tdpa.experiments import run_scenario
+
+    models = native.parent
+    py = run_scenario(scenario, models_dir=models).result
+    nat = run_scenario(scenario, models_dir=models, controller="native").result
+    assert py.dtype.names == nat.dtype.names
+    for name in py.dtype.names:
+        assert np.array_equal(py[name], nat[name]), name
+    assert py["controller.reset_count"][-1] == nat["controller.reset_count"][-1]
+
+
+def test_tdpa_run_fig6_native_equals_the_default(native, tmp_path, capsys):
+    from tdpa.cli import main
+
+    models = str(native.parent)
+    assert main(["--models", models, "run", "fig6", "--out", str(tmp_path / "py")]) == 0
+    assert main(["--models", models, "run", "fig6", "--controller", "native", "--out", str(tmp_path / "c")]) == 0
+    a, b = (tmp_path / "py" / "fig6.csv").read_bytes(), (tmp_path / "c" / "fig6.csv").read_bytes()
+    assert a == b and len(a) > 100_000
+
+
+def test_the_paper_job_passes_the_controller_choice_on(native, tmp_path, monkeypatch):
+    """tdpa paper --controller native reaches the scenario runs and the map sweeps (the runs
+    themselves are the ones the tests above show identical)."""
+    from tdpa import paper, paper_maps
+    from tdpa.cli import main
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def record(*args, **kwargs):
+        seen.append(kwargs.get("controller"))
+        raise Stop
+
+    monkeypatch.setattr(paper, "run_scenario", record)
+    monkeypatch.setattr(paper_maps, "sweep_robust", record)
+    with pytest.raises(Stop):
+        main(["--models", str(native.parent), "paper", "--controller", "native", "--out", str(tmp_path)])
+    with pytest.raises(Stop):
+        paper.run_maps(out_dir=tmp_path, models_dir=native.parent, workers=0, controller="native")
+    assert seen == ["native", "native"]
+
+
+def test_tdpa_sweep_native_gives_the_same_table(native, tmp_path):
+    from tdpa.cli import main
+    from tdpa.sweep import read_table
+
+    tables = {}
+    for c in ("python", "native"):
+        out = tmp_path / f"{c}.csv"
+        assert main(["--models", str(native.parent), "sweep", "fig6", "--point", "controller.eps=0.02",
+                     "--point", "controller.eps=2", "--stop-time", "0.8", "--workers", "0", "--quiet",
+                     "--controller", c, "--out", str(out)]) == 0
+        _, rows = read_table(out)
+        tables[c] = [{k: v for k, v in r.items() if k not in ("run_s", "worker")} for r in rows]
+    assert tables["python"] == tables["native"] and len(tables["native"]) == 2
+    assert not any(r["error"] for r in tables["native"])
+
+
+def test_controller_choice_names_a_missing_fmu(built_fmus, tmp_path, monkeypatch, capsys):
+    from tdpa.cli import main
+    from tdpa.loop import fmu_files
+
+    with pytest.raises(ValueError, match="unknown controller 'matlab'"):
+        fmu_files("matlab")
+    for f in Path(built_fmus[PYTHON]).parent.glob("*.fmu"):
+        if f.name != f"{NATIVE}.fmu":
+            shutil.copy(f, tmp_path / f.name)
+    monkeypatch.setattr(native_build, "find_compiler", lambda: None)  # a machine without a C compiler
+    assert main(["--models", str(tmp_path), "run", "fig6", "--controller", "native", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"tdpa run: error: --controller native: {tmp_path / (NATIVE + '.fmu')} was not built "
+                       "(tdpa build needs a C compiler for it)")
+
+
+# --- the build ---------------------------------------------------------------------------------
+
+def test_build_says_one_line_without_a_compiler(tmp_path, monkeypatch):
+    lines = []
+    monkeypatch.setattr(native_build, "find_compiler", lambda: None)
+    assert native_build.build_native(tmp_path, say=lines.append) is None
+    assert len(lines) == 1 and "no C compiler" in lines[0]
+    assert not (tmp_path / f"{NATIVE}.fmu").exists()
+
+
+def test_build_refuses_a_c_table_that_differs_from_the_adapters():
+    adapter = native_build.controller_adapter()
+    native_build._check_c_table(adapter.VARIABLES)  # the real table passes
+    swapped = list(adapter.VARIABLES)
+    swapped[0], swapped[1] = swapped[1], swapped[0]
+    with pytest.raises(native_build.NativeBuildError, match="VARIABLES table"):
+        native_build._check_c_table(swapped)
+    renamed = [("velocity", *adapter.VARIABLES[0][1:]), *adapter.VARIABLES[1:]]
+    with pytest.raises(native_build.NativeBuildError):
+        native_build._check_c_table(renamed)
+
+
+def test_build_hash_covers_the_sources_and_the_interface(tmp_path, monkeypatch):
+    base = native_build.native_source_hash()
+    monkeypatch.setitem(native_build.PARAMETER_RANGES, "eps", (0.1, None))
+    assert native_build.native_source_hash() != base
+    monkeypatch.setitem(native_build.PARAMETER_RANGES, "eps", (0.0, None))
+    assert native_build.native_source_hash() == base
+    copy = tmp_path / "native"
+    shutil.copytree(native_build.NATIVE_DIR, copy)
+    (copy / "passivity_model.c").write_text((copy / "passivity_model.c").read_text() + "\n/* changed */\n")
+    monkeypatch.setattr(native_build, "NATIVE_DIR", copy)
+    assert native_build.native_source_hash() != base
+
+
+def test_an_up_to_date_fmu_is_not_rebuilt(native):
+    stamp = native.stat().st_mtime_ns
+    assert native_build.build_native(native.parent) == native
+    assert native.stat().st_mtime_ns == stamp
+
+
+def test_the_fmu_carries_its_sources_and_build_description(native):
+    with zipfile.ZipFile(native) as zf:
+        names = set(zf.namelist())
+        bd = zf.read("sources/buildDescription.xml").decode()
+    assert {"sources/passivity_model.c", "sources/passivity_model.h", "sources/fmi2_controller.c",
+            f"binaries/linux64/{NATIVE}.so", "modelDescription.xml"} <= names
+    assert not any(n.endswith(("fmi2Functions.h", "fmi2TypesPlatform.h", "fmi2FunctionTypes.h")) for n in names)
+    assert 'language="C99"' in bd and "fmi2_controller.c" in bd
+    md = read_model_description(str(native))
+    assert md.buildConfigurations[0].sourceFileSets[0].sourceFiles == ["passivity_model.c", "fmi2_controller.c"]
+
+
+def test_the_readme_is_the_generated_one():
+    from tdpa.build import readmes
+
+    repo = TESTS.parent
+    assert (repo / "models" / NATIVE / "readme.md").read_text() == readmes.native_readme_text()
+
+
+def test_the_readme_states_the_subnormal_damping_rule():
+    from tdpa.build import readmes
+
+    text = readmes.native_readme_text()
+    for rule in ("den      = dT v(n)^2", "a        = -E(n) / den if den >= DBL_MIN, else a_max",
+                 "a        = max(a, DBL_MIN)", "alpha(n) = min(a, a_max)", repr(core.DBL_MIN)):
+        assert rule in text, rule
+
+
+def test_readme_prose_is_not_in_the_build_hash(native, tmp_path, monkeypatch):
+    """Editing the readme's prose rewrites the readme and leaves the FMU alone: no prose line is
+    among the hash inputs (no whole Python file is), and a changed readme text keeps the hash."""
+    from tdpa.build import readmes
+
+    parts = native_build.hash_inputs()
+    blob = b"\n".join(data for _, data in parts)
+    prose = [line.strip() for line in readmes.native_readme_text().splitlines()
+             if len(line.strip()) > 30 and not line.startswith("|")]  # the table rows come from the XML's data
+    assert len(prose) > 40
+    assert [line for line in prose if line.encode() in blob] == []
+    assert not [name for name, _ in parts if name.endswith(".py")]
+    assert b"def native_readme_text" not in blob
+    base = native_build.native_source_hash()
+    monkeypatch.setattr(readmes, "native_readme_text", lambda: "# PassivityControllerNative\n\nedited prose\n")
+    assert native_build.native_source_hash() == base
+    shutil.copy(native, tmp_path / native.name)
+    stamp = (tmp_path / native.name).stat().st_mtime_ns
+    assert native_build.build_native(tmp_path) == tmp_path / native.name
+    assert (tmp_path / native.name).stat().st_mtime_ns == stamp  # not rebuilt
+    readmes.write_readmes(tmp_path, names=(NATIVE,))
+    assert (tmp_path / NATIVE / "readme.md").read_text() == "# PassivityControllerNative\n\nedited prose\n"
+    # what shapes the FMU does change the hash: the code that writes it
+    monkeypatch.setattr(native_build, "_FMU_SHAPING", native_build._FMU_SHAPING[:-1])
+    assert native_build.native_source_hash() != base
+
+
+def test_two_builds_give_byte_identical_fmus(native, tmp_path):
+    a = native_build.build_native(tmp_path / "a", force=True)
+    b = native_build.build_native(tmp_path / "b", force=True)
+    assert a.read_bytes() == b.read_bytes()
+    with zipfile.ZipFile(a) as zf:
+        assert {i.date_time for i in zf.infolist()} == {files.ZIP_DATE}
+        assert zf.read(files.HASH_ENTRY).decode().strip() == native_build.native_source_hash()
+    assert files.stored_hash(a) == files.stored_hash(native)  # and the session build's is the same
+
+
+def test_readme_native_host_commands_run_as_written(native, tmp_path):
+    """README's fmuCheck / fmusim block for the native FMU, run as written from a folder whose
+    models/ is the test build (H pointing at wherever the hosts are found)."""
+    import re
+
+    checker = Path(host_tool("FMUCHECK", "fmuCheck.linux64"))
+    fmusim = Path(host_tool("FMUSIM", "fmusim"))
+    if checker.parent != fmusim.parent:
+        pytest.skip("fmuCheck.linux64 and fmusim are in different folders; README's block assumes one $H")
+    readme = (TESTS.parent / "README.md").read_text()
+    start = readme.index("The native controller, `models/PassivityControllerNative.fmu`, needs no Python")
+    block = re.search(r"```sh\n(.*?)\n```", readme[start:], re.S).group(1)
+    assert block.startswith("H=../shared/tools/fmi-hosts/bin")
+    block = block.replace("H=../shared/tools/fmi-hosts/bin", f"H={checker.parent}", 1)
+    (tmp_path / "models").symlink_to(native.parent)
+    with (tmp_path / "inputs.csv").open("w") as fh:
+        fh.write('"time","v","f_ve","f_hc","f_reset_noise"\n')
+        for k in range(101):
+            fh.write(f"{k * DT!r},0.2,{0.0 if k < 50 else 5.0},-1.0,0.0\n")
+    done = subprocess.run(["bash", "-euc", block], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          env={**CLEAN_ENV, "PATH": os.environ["PATH"]})
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    text = done.stdout + done.stderr
+    assert "0 Warning(s)" in text and "0 Error(s)" in text
+    rows = list(csv.reader((tmp_path / "native.csv").open()))
+    assert len(rows) == 102 and float(rows[-1][0]) == pytest.approx(0.1)
+    assert float(rows[20][2]) == 0.0 and float(rows[60][2]) != 0.0  # E_obs: reset in the quiet start, then not
