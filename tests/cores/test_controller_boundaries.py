@@ -364,7 +364,7 @@ BIG = 1.7976931348623157e308  # the largest double
     (pc.PassivityState(quiet_time=BIG), dict(v=0.0, f_ve=0.0, dt=1e300), "quiet_time"),
 ])
 def test_each_sum_that_would_overflow_is_refused_by_its_name(state, kw, name):
-    p = pc.PassivityParams(f_max=1e300 if name == "E_pc" else 200.0, reset_enabled=True)
+    p = pc.PassivityParams(f_max=1e300 if name == "E_pc" else 200.0, reset_enabled=name == "quiet_time")
     with pytest.raises(pc.PassivityInputError) as ei:
         pc.passivity_step(p, state, **kw)
     assert ei.value.name == name and ei.value.value == INF
