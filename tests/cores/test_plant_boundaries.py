@@ -235,8 +235,9 @@ def test_a_real_parameter_must_be_a_finite_number(value):
 
 def test_integer_and_boolean_parameters():
     ec.validate_parameter("n_substeps", 3.0)  # a whole float is a whole number
-    with pytest.raises(ec.PlantParameterError, match=r"^parameter n_substeps = 2\.5 is invalid: must be a whole number$"):
+    with pytest.raises(ec.PlantParameterError) as ei:
         ec.validate_parameter("n_substeps", 2.5)
+    assert str(ei.value) == "parameter n_substeps = 2.5 is invalid: must be a whole number"
     for ok in (True, False, 0, 1):
         ec.validate_parameter("obj_enabled", ok)
     for bad in (2, -1, 0.5, "1", None):
