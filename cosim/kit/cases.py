@@ -27,6 +27,7 @@ __all__ = [
     "Sample",
     "Sequence",
     "random_sequence",
+    "boundary_samples",
     "scenario_sequences",
     "core_run",
 ]
@@ -143,8 +144,10 @@ class Sequence:
 
 
 def random_sequence(seed: int, n: int, *, eps: float, dt: float = 1e-3, with_hc: bool = True,
-                    noise: bool = False, v_nonzero: bool = False) -> Sequence:
-    """Seeded samples in alternating quiet and contact blocks.
+                    noise: bool = False, v_nonzero: bool = False, v_min: float = 0.0, f_max: float = 200.0,
+                    tau: float = 0.01) -> Sequence:
+    """Seeded samples in alternating quiet and contact blocks, ending (for ``n`` at least three
+    times their number) in the :func:`boundary_samples` of ``eps``, ``v_min``, ``f_max``, ``tau``.
 
     Quiet blocks (|f_ve| < eps, the reset rule's ground) hold now and then a sample with |f_ve|
     exactly eps and no other force, so ``<`` and ``<=`` give different resets; half of them have
@@ -173,7 +176,46 @@ def random_sequence(seed: int, n: int, *, eps: float, dt: float = 1e-3, with_hc:
                 f_ve = float(abs(rng.normal(0.0, 90.0)))
             out.append(Sample(v, f_ve, f_hc, f_noise, dt))
         quiet = not quiet
-    return Sequence(f"random(seed={seed}, n={n}, dT={dt:g} s)", tuple(out[:n]))
+    out = out[:n]
+    edge = boundary_samples(eps=eps, v_min=v_min, f_max=f_max, tau=tau, dt=dt, v_nonzero=v_nonzero,
+                            with_hc=with_hc)
+    if n >= 3 * len(edge):
+        out[n - len(edge):] = edge
+    return Sequence(f"random(seed={seed}, n={n}, dT={dt:g} s)", tuple(out))
+
+
+def boundary_samples(*, eps: float, v_min: float = 0.0, f_max: float = 200.0, tau: float = 0.01,
+                     dt: float = 1e-3, v_nonzero: bool = False, with_hc: bool = True) -> list[Sample]:
+    """Samples that put every comparison of the controller at its threshold and one ulp either
+    side: |f_ve| (and f_ve + f_hc) at eps; runs of round(tau/dT) - 1, round(tau/dT) and one more
+    quiet samples with no force, so the PO is exactly 0 after a reset; |v| at v_min, and v = +-1,
+    each right after a sample that leaves a debt; f_ve at +-f_max with a debt to pay."""
+    def up(x):
+        return math.nextafter(x, math.inf)
+
+    def down(x):
+        return math.nextafter(x, -math.inf)
+
+    # v f2 dT = -0.075 J: energy generated; the PC pays it in this sample, so the next sample's PO
+    # is that sample's own v f2 dT (paper pairing), negative in the samples that follow a debt
+    debt = Sample(0.5, -150.0, 0.0, 0.0, dt)
+    loud = Sample(0.1, 50.0, 0.0, 0.0, dt)
+    out = [Sample(0.05, f, 0.0, 0.0, dt) for f in (eps, down(eps), up(eps), -eps, up(-eps), down(-eps))]
+    if with_hc:
+        out.append(Sample(0.05, 0.5 * eps, 0.5 * eps, 0.0, dt))  # f_ve + f_hc = eps exactly
+    n_quiet = max(1, round(tau / dt))
+    for length in (n_quiet - 1, n_quiet, n_quiet + 1):
+        out += [loud] + [Sample(0.1, 0.0, 0.0, 0.0, dt)] * length
+    velocities = [v_min, up(v_min), down(v_min), 1.0]
+    for v in velocities + [-x for x in velocities]:
+        if v == 0.0 and v_nonzero:
+            continue
+        push = -math.copysign(2.0, v)  # opposes v: generates energy in this very sample
+        out += [debt, Sample(v, 0.0, push, 0.0, dt) if with_hc else Sample(v, push, 0.0, 0.0, dt)]
+    for f in (f_max, up(f_max), down(f_max)):
+        for sign in (1.0, -1.0):
+            out += [debt, Sample(sign * 0.1, sign * f, 0.0, 0.0, dt), Sample(-sign * 0.1, sign * f, 0.0, 0.0, dt)]
+    return out
 
 
 @lru_cache(maxsize=None)

@@ -1,0 +1,62 @@
+"""The native C controller against the core at every comparison's threshold and one ulp either
+side (``tdpa.kit.cases.boundary_samples``), bit for bit, for the configurations that move each
+threshold. ``benchmarks/mutation_native.py`` runs this file against one-line mutants of the C
+model."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+from fmpy.fmi2 import fmi2OK
+from tdpa.fmu_src import tdpa_passivity_core as core
+from tdpa.kit import cases
+
+NATIVE = "PassivityControllerNative"
+DT = 1e-3
+CONFIGS = {
+    "defaults": {},
+    "v_min": {"v_min": 0.05},
+    "clip": {"f_max": 20.0},
+    "a_max": {"a_max": 100.0},
+    "reset": {"reset_enabled": True},
+    "reset_tau0_eps0": {"reset_enabled": True, "tau": 0.0, "eps": 0.0},
+    "credit_only_before": {"reset_enabled": True, "reset_mode": core.RESET_CREDIT_ONLY,
+                           "reset_order": core.RESET_BEFORE_UPDATE, "tau": 0.004},
+    "held_reset_f_hc": {"pairing": core.PAIRING_HELD, "reset_enabled": True, "eps": 0.5,
+                        "reset_signal": core.RESET_SIGNAL_F_VE_PLUS_F_HC},
+    "pc_off_reset": {"pc_enabled": False, "reset_enabled": True, "v_min": 1.0},
+}
+REALS = ("f_out", "E_obs", "alpha", "f_pc", "E_pc", "E_undelivered")
+
+
+@pytest.fixture(scope="module")
+def native(tmp_path_factory) -> Path:
+    """The native controller alone, built from the sources of this tree (the session's full
+    build is not needed, so a mutant of the C model costs one compile)."""
+    from tdpa.build import native as native_build
+
+    path = native_build.build_native(tmp_path_factory.mktemp("native"), force=True, say=lambda line: None)
+    if path is None:
+        pytest.skip("no C compiler on this machine: the native controller is not built")
+    return path
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_native_equals_the_core_at_every_threshold(native, open_fmu, name):
+    params = core.PassivityParams(**CONFIGS[name]).validate()
+    samples = cases.boundary_samples(eps=params.eps, v_min=params.v_min, f_max=params.f_max, tau=params.tau, dt=DT)
+    inst = open_fmu(native, name)
+    assert inst.initialize(CONFIGS[name]) == fmi2OK, inst.messages
+    state = core.initial_state()
+    active = 0
+    for k, s in enumerate(samples):
+        inst.set(s.inputs())
+        assert inst.step(k * DT, DT) == fmi2OK, (k, s, inst.messages[-2:])
+        state, o = core.passivity_step(params, state, v=s.v, f_ve=s.f_ve, f_hc=s.f_hc, dt=DT,
+                                       f_reset_noise=s.f_reset_noise)
+        want = dataclasses.asdict(o)
+        got = inst.get(list(want))
+        assert got == want, f"sample {k} {s}: native {got} != core {want}"
+        active += o.alpha > 0
+    assert active > 0 or not params.pc_enabled
