@@ -5,10 +5,11 @@ model."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import pytest
-from fmpy.fmi2 import fmi2OK
+from fmpy.fmi2 import fmi2Discard, fmi2OK
 from tdpa.fmu_src import tdpa_passivity_core as core
 from tdpa.kit import cases
 
@@ -26,7 +27,16 @@ CONFIGS = {
     "held_reset_f_hc": {"pairing": core.PAIRING_HELD, "reset_enabled": True, "eps": 0.5,
                         "reset_signal": core.RESET_SIGNAL_F_VE_PLUS_F_HC},
     "pc_off_reset": {"pc_enabled": False, "reset_enabled": True, "v_min": 1.0},
+    # the quiet time lands on the threshold itself at the second sample (see test_controller_boundaries)
+    "reset_tau_at_2": {"reset_enabled": True, "tau": 0.0025000000000025002},
 }
+EXTREMES = [  # (v, f_ve, f_hc, f_reset_noise, dt): refused by the core (and so discarded), or huge but fine
+    (float("nan"), 0.0, 0.0, 0.0, DT), (0.1, float("inf"), 0.0, 0.0, DT), (0.1, 0.0, 0.0, float("nan"), DT),
+    (1e100, 0.0, 0.0, 0.0, DT), (math.nextafter(1e100, 2e100), 0.0, 0.0, 0.0, DT),
+    (0.1, -1e100, 0.0, 0.0, DT), (0.1, 0.0, math.nextafter(-1e100, -2e100), 0.0, DT),
+    (1e100, 1e100, 0.0, 0.0, 1e300),  # v f2 dT overflows: E_obs would be inf
+    (5e-324, 1.0, 0.0, 0.0, DT), (1e-170, 3.0, -1.0, 0.0, DT),
+]
 REALS = ("f_out", "E_obs", "alpha", "f_pc", "E_pc", "E_undelivered")
 
 
@@ -60,3 +70,41 @@ def test_native_equals_the_core_at_every_threshold(native, open_fmu, name):
         assert got == want, f"sample {k} {s}: native {got} != core {want}"
         active += o.alpha > 0
     assert active > 0 or not params.pc_enabled
+
+
+def _run(inst, params, samples):
+    """Both side by side; a sample the core refuses must be discarded with the outputs unchanged."""
+    state = core.initial_state()
+    k = 0
+    before = inst.get(list(dataclasses.asdict(core.initial_outputs(state))))
+    for n, (v, f_ve, f_hc, noise, dt) in enumerate(samples):
+        inst.set({"v": v, "f_ve": f_ve, "f_hc": f_hc, "f_reset_noise": noise})
+        status = inst.step(k * DT, dt)
+        try:
+            state, o = core.passivity_step(params, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt, f_reset_noise=noise)
+        except core.PassivityInputError:
+            assert status == fmi2Discard, (n, samples[n], status)
+            assert inst.get(list(before)) == before, n
+            continue
+        assert status == fmi2OK, (n, samples[n], inst.messages[-2:])
+        want = dataclasses.asdict(o)
+        got = inst.get(list(want))
+        assert got == want, f"sample {n} {samples[n]}: native {got} != core {want}"
+        before = got
+        if dt == DT:
+            k += 1
+        else:
+            return  # a step of another size ends the run (the time grid moved on)
+
+
+@pytest.mark.parametrize("name", ["defaults", "v_min", "clip", "reset", "credit_only_before", "held_reset_f_hc"])
+def test_native_equals_the_core_on_random_and_extreme_inputs(native, open_fmu, name):
+    params = core.PassivityParams(**CONFIGS[name]).validate()
+    seq = cases.random_sequence(70 + len(name), 300, eps=params.eps, v_min=params.v_min, f_max=params.f_max,
+                                tau=params.tau, noise=True)
+    samples = [(s.v, s.f_ve, s.f_hc, s.f_reset_noise, DT) for s in seq.samples]
+    for k, extreme in enumerate(EXTREMES[:-1]):
+        samples.insert(25 * k + 7, extreme)
+    inst = open_fmu(native, name)
+    assert inst.initialize(CONFIGS[name]) == fmi2OK, inst.messages
+    _run(inst, params, samples + [EXTREMES[-1]])
