@@ -142,7 +142,10 @@ def main(argv=None) -> int:
     work = Path(tempfile.mkdtemp(prefix="tdpa-mutation-native-"))
     try:
         stage(work)
-        target = work / "tdpa" / source.relative_to(ROOT / "fmu_src")
+        target = work / "tdpa" / "fmu_src" / source.relative_to(ROOT / "fmu_src")
+        baseline = run_tests(work, args.timeout)
+        if baseline != "survived":  # a kill must come from the mutant, not from the copy
+            sys.exit(f"the tests fail on the unmutated copy in {work} ({baseline}): fix that first")
         results = {}
         for k in picked:
             i, old, new = todo[k]
