@@ -57,8 +57,8 @@ EQUIVALENT: tuple[tuple[str, str, str, str], ...] = (
     ("passivity", "passivity_step", "_check_finite(E_obs=E, alpha=a, f_pc=f_pc",
      "f_out is clip(...) of a finite or infinite sum (f2 is finite, a v cannot be NaN): within +-f_max"),
     ("passivity", "passivity_step", "_check_finite(E_obs=E, alpha=a, f_out=f_out, D_prev",
-     "f_pc = clip(f2 + a v) - clip(f2) is a difference of two values within +-f_max, f_max <= 1e100 "
-     "whenever clip(f2) = -f_max: finite"),
+     "f_pc = f_out - clip(f2) with |f_out| <= f_max and |clip(f2)| <= |f_ve + f_hc| <= 2e100: at most "
+     "f_max + 2e100, which rounds to at most the largest double"),
     ("passivity", "passivity_step", "_check_finite(E_obs=E, alpha=a, f_out=f_out, f_pc=f_pc, E_pc",
      "|D_prev| = |f_pc v dT| <= a v^2 dT, which is -E_obs, or a_max dT v^2 < a_max DBL_MIN, or "
      "DBL_MIN dT v^2 (a floored): finite whenever E_obs is, and E_pc is checked after it"),
