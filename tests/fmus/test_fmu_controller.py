@@ -28,6 +28,7 @@ from tdpa.build import common, project, readmes, reference_results
 from tdpa.build import fmus as build
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_passivity_core as core
+from tdpa.kit import oracle
 
 NAME = "PassivityController"
 REPO = Path(__file__).resolve().parents[2]
@@ -382,7 +383,8 @@ def _assert_rows_match_csv(rows: list[dict], path: Path) -> None:
 
 
 def test_regression_reference_csv_is_what_the_core_computes():
-    """Regression (golden file): the core still computes the committed reference.csv."""
+    """Regression (golden file): the core still computes the committed reference.csv (paired with
+    the independent check test_reference_case_exercises_pc_clipping_and_reset)."""
     _assert_rows_match_csv(reference_results.controller_reference_rows(), REFERENCE_CSV)
 
 
@@ -400,13 +402,29 @@ def test_regression_fmu_reproduces_the_reference_csv(fmu, open_fmu):
 
 
 def test_reference_case_exercises_pc_clipping_and_reset():
-    ref = read_csv(REFERENCE_CSV)
+    """The reference case, computed here by the core (not read from the committed CSV), does what
+    controller_reference_case says; and, independently of the core's own bookkeeping, the kit's
+    oracle finds the port passive from v, f_ve, f_hc and f_out alone, with the limit withholding
+    energy and the resets where the rule puts them. This is the independent check that the
+    golden-file regression tests above are paired with."""
     case = reference_results.controller_reference_case()
-    assert np.any(ref["alpha"] > 0)  # the PC fires
-    assert np.any(np.diff(ref["E_undelivered"]) > 0)  # the actuator limit eats PC force
-    assert ref["reset_count"][-1] >= 2 and np.any(ref["reset_active"] == 1)
-    v = np.array([0.0] + case["v"])
-    assert np.any((v == 0.0) & (ref["E_obs"] < 0))  # a debt while the device stands still
+    rows = reference_results.controller_reference_rows(case)[1:]  # rows[n]: after sample n
+    params = core.PassivityParams(**case["parameters"]).validate()
+    col = {k: np.array([float(r[k]) for r in rows]) for k in ("alpha", "E_obs", "E_undelivered", "f_out")}
+    v, f_ve = np.array(case["v"]), np.array(case["f_ve"])
+    assert np.any(col["alpha"][:30] > 0) and np.any(col["alpha"][30:130] > 0)  # the PC fires in both phases
+    # the actuator limit eats PC force exactly where f_ve is beyond f_max with a debt to pay
+    grew = np.flatnonzero(np.diff(np.concatenate(([0.0], col["E_undelivered"]))) > 0)
+    assert list(grew) == [55, 56] and np.all(f_ve[grew] > params.f_max)
+    # a debt while the device stands still (n = 57..59), not paid until it moves
+    assert np.all(v[57:60] == 0.0) and np.all(col["E_obs"][57:60] < 0) and np.all(col["alpha"][57:60] == 0)
+    fired = [n for n, r in enumerate(rows) if r["reset_active"]]
+    assert fired[0] == 9 and any(n >= 130 for n in fired) and rows[-1]["reset_count"] == 2
+    verdict = oracle.judge_port(v=case["v"], f_ve=case["f_ve"], f_hc=case["f_hc"], f_out=list(col["f_out"]),
+                                dt=case["dt"], params=params,
+                                reported={k: [r[k] for r in rows] for k in oracle.REPORTED})
+    assert verdict.passed, verdict.message
+    assert verdict.limited > 0 and verdict.resets == len(fired)
 
 
 # --- the build ------------------------------------------------------------------------------

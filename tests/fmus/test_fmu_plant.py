@@ -290,7 +290,9 @@ def _assert_rows_match_csv(rows: list[dict], path: Path, name: str) -> None:
 
 
 def test_regression_reference_csv_is_what_the_core_computes():
-    """Fails on any change of the plant physics or defaults: rerun tdpa.build.fmus.write_reference_results()."""
+    """Regression (golden file): fails on any change of the plant physics or defaults (rerun
+    tdpa.build.fmus.write_reference_results()); paired with the independent energy balance of
+    test_reference_case_reaches_contact_and_saturation."""
     _assert_rows_match_csv(reference_results.plant_reference_rows(), REFERENCE_CSV, NAME)
 
 
@@ -308,10 +310,23 @@ def test_regression_fmu_reproduces_the_reference_csv(fmu, open_fmu):
 
 
 def test_reference_case_reaches_contact_and_saturation():
-    ref = read_csv(REFERENCE_CSV)
+    """The reference case, computed here by the core (not read from the committed CSV): contact
+    and free motion both occur, the actuator saturates exactly while the command is beyond the
+    limit (one step late: the output after step k is f_applied of step k), and, independently of
+    any stored number, the energy balance closes: actuator work + hand work = change of kinetic
+    energy + dissipation. The golden-file regression tests above are paired with this check."""
+    case = reference_results.plant_reference_case()
+    rows = reference_results.plant_reference_rows(case)
     limit = SPECS["f_max"].default
-    assert np.any(ref["in_contact"] == 1) and np.any(ref["in_contact"] == 0)
-    assert np.any(np.abs(ref["f_applied"]) == limit)
+    contact = [bool(r["in_contact"]) for r in rows]
+    assert any(contact) and not all(contact)
+    saturated = [k for k, r in enumerate(rows) if abs(r["f_applied"]) == limit]
+    assert saturated == [k + 1 for k, f in enumerate(case["f_cmd"]) if abs(f) > limit]
+    first, last = rows[0], rows[-1]
+    supplied = last["E_actuator"] + last["W_hand"]
+    spent = last["E_kinetic"] - first["E_kinetic"] + last["D_damping"] + last["D_friction"]
+    assert min(abs(last["E_actuator"]), abs(last["W_hand"]), last["D_damping"], last["D_friction"]) > 1e-3
+    assert abs(supplied - spent) < 1e-6 * (abs(last["E_actuator"]) + abs(last["W_hand"]))
 
 
 def test_descriptions_and_readmes_cite_published_sources(built_fmus):
