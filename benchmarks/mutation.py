@@ -64,6 +64,10 @@ EQUIVALENT: tuple[tuple[str, str, str, str], ...] = (
      "DBL_MIN dT v^2 (a floored): finite whenever E_obs is, and E_pc is checked after it"),
     ("passivity", "run_sequence", "strict=None", "strict=None is falsy: zip stops at the shortest as with False"),
     ("passivity", "run_sequence", "zip(v, f_ve, f_hc, )", "zip's default is strict=False"),
+    ("excalibur", "validate", "total_mass_kg < 0",
+     "m_device > 0 and m_hand >= 0 are checked first, so the total mass is > 0 whenever this line runs"),
+    ("excalibur", "validate", "m_hand",
+     "the refusal of a total mass <= 0 cannot be reached (see above): its words are never seen"),
 )
 
 
@@ -133,10 +137,23 @@ def main(argv=None) -> int:
     ap.add_argument("--core", choices=[*CORES, "both"], default="both")
     ap.add_argument("--jobs", type=int, default=1, help="mutmut's parallel children (default 1: a shared machine)")
     ap.add_argument("--keep", type=Path, help="scratch folder to use and keep (default: a temporary one)")
+    ap.add_argument("--recheck", type=Path, metavar="DIR",
+                    help="a folder kept by an earlier run: copy the tests anew and run its mutants that "
+                         "were not killed again (after adding tests)")
     args = ap.parse_args(argv)
     if shutil.which("mutmut") is None:
         sys.exit("mutmut is not installed: pip install mutmut")
     cores = list(CORES) if args.core == "both" else [args.core]
+    if args.recheck:
+        work = args.recheck
+        for sub in (work / "tests", work / "mutants" / "tests"):
+            shutil.rmtree(sub, ignore_errors=True)
+            shutil.copytree(ROOT / "tests", sub, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        first = [n for n, s in results(work).items() if s not in KILLED]
+        print(f"running the {len(first)} mutants not killed in {work} again with the tests of the tree ...", flush=True)
+        if first:
+            mutmut(work, "run", "--max-children", str(args.jobs), *first)
+        return report(work, cores, keep=True)
     work = args.keep or Path(tempfile.mkdtemp(prefix="tdpa-mutation-"))
     if work.exists() and any(work.iterdir()):
         shutil.rmtree(work)
@@ -148,9 +165,14 @@ def main(argv=None) -> int:
     first = [n for n, s in results(work).items() if s not in KILLED]
     if first:  # a second, separate run of each survivor
         mutmut(work, "run", "--max-children", str(args.jobs), *first)
+    return report(work, cores, keep=args.keep is not None)
+
+
+def report(work: Path, cores: list[str], *, keep: bool) -> int:
+    """Print the score of each core and every mutant not killed; 1 if any non-equivalent survived."""
     status = results(work)
     failed = 0
-    for core in cores:
+    for core in [c for c in cores if any(core_of(n) == c for n in status)]:
         names = [n for n in status if core_of(n) == core]
         killed = [n for n in names if status[n] in KILLED]
         survivors, equivalent = [], []
@@ -173,7 +195,7 @@ def main(argv=None) -> int:
         for n, _, _, plus, reason in equivalent:
             print(f"  equivalent {n}: {' / '.join(plus)[:100]}\n      because {reason}")
         failed += len(survivors)
-    if args.keep is None:
+    if not keep:
         shutil.rmtree(work, ignore_errors=True)
     return 1 if failed else 0
 

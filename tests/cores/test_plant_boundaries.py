@@ -287,3 +287,33 @@ def test_reset_noise_is_exactly_zero_when_off_and_in_range_when_on():
     assert all(-0.5 <= u < 0.5 for u in values) and len(set(values)) == len(values)
     assert abs(sum(values) / len(values)) < 0.03  # mean of a uniform on [-0.5, 0.5)
     assert values != [ec.reset_noise_force(replace(p, noise_seed=8), n) for n in range(2000)]
+
+
+def test_an_unknown_parameter_name_is_refused_with_its_value_and_the_known_names():
+    with pytest.raises(ec.PlantParameterError) as ei:
+        ec.ExcaliburParams.from_fmu_values({"k_wall": 1.0, "wall_k": 2.5})
+    assert (ei.value.name, ei.value.value) == ("wall_k", 2.5)
+    assert str(ei.value) == ("parameter wall_k = 2.5 is invalid: is not a plant parameter (known: "
+                             + ", ".join(s.name for s in ec.PARAMETER_SPECS) + ")")
+
+
+def test_delay_lines_are_equal_only_with_the_same_commands_in_the_same_order():
+    assert ec.DelayLine([1.0, 2.0]) == ec.DelayLine([2.0, 1.0], oldest=1)  # the same fifo
+    assert ec.DelayLine([1.0, 2.0]) != ec.DelayLine([2.0, 1.0])
+    assert ec.DelayLine([1.0]) != ec.DelayLine([1.0, 1.0])
+    assert ec.DelayLine([1.0]) != [1.0]
+
+
+def test_the_initial_state_assumes_the_default_1_ms_step():
+    assert ec.initial_state(DEFAULT) == ec.initial_state(DEFAULT, 1e-3)
+    assert ec.initial_state(DEFAULT).v_meas != ec.initial_state(DEFAULT, 2e-3).v_meas
+
+
+def test_a_step_whose_result_would_be_infinite_is_refused_by_the_results_name():
+    # 2 m deep in a wall of 1e308 N/m: f_ve = 2e308 N overflows
+    p = replace(DEFAULT, k_wall=1e308, encoder_resolution=0.0)
+    s = ec.PlantState(x=2.0, v=0.0, x_meas=2.0, v_meas=0.0)
+    with pytest.raises(ec.PlantInputError) as ei:
+        ec.plant_step(p, s, f_cmd=0.0, h=H)
+    assert (ei.value.name, ei.value.value) == ("f_ve", INF)
+    assert str(ei.value) == "result f_ve = inf would result from this step; the plant state was left unchanged"
