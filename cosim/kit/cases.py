@@ -189,7 +189,8 @@ def boundary_samples(*, eps: float, v_min: float = 0.0, f_max: float = 200.0, ta
     """Samples that put every comparison of the controller at its threshold and one ulp either
     side: |f_ve| (and f_ve + f_hc) at eps; runs of round(tau/dT) - 1, round(tau/dT) and one more
     quiet samples with no force, so the PO is exactly 0 after a reset; |v| at v_min, and v = +-1,
-    each right after a sample that leaves a debt; f_ve at +-f_max with a debt to pay."""
+    each right after a sample that leaves a debt; f_ve at +-f_max with a debt to pay. With
+    ``v_nonzero`` no velocity is 0 or so small that dT v^2 underflows (where no PC can pay)."""
     def up(x):
         return math.nextafter(x, math.inf)
 
@@ -208,7 +209,7 @@ def boundary_samples(*, eps: float, v_min: float = 0.0, f_max: float = 200.0, ta
         out += [loud] + [Sample(0.1, 0.0, 0.0, 0.0, dt)] * length
     velocities = [v_min, up(v_min), down(v_min), 1.0]
     for v in velocities + [-x for x in velocities]:
-        if v == 0.0 and v_nonzero:
+        if v_nonzero and abs(v) < 1e-150:  # no v = 0, nor a v whose dT v^2 underflows
             continue
         push = -math.copysign(2.0, v)  # opposes v: generates energy in this very sample
         out += [debt, Sample(v, 0.0, push, 0.0, dt) if with_hc else Sample(v, push, 0.0, 0.0, dt)]

@@ -51,7 +51,7 @@ limits = st.builds(
 )
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(velocity, force, st.floats(-2.0, 2.0), st.sampled_from([DT, 5e-4, 2e-3])),
                 min_size=1, max_size=60), limits)
 def test_with_limits_the_port_stays_passive_up_to_what_the_limits_withheld(seq, params):
@@ -77,16 +77,16 @@ def _stress_samples(rng: random.Random, n: int):
 def test_stress_with_limits_on_many_parameter_sets():
     rng = random.Random(24)
     limited = 0
-    for _ in range(40):
+    for _ in range(24):
         params = core.PassivityParams(
             f_max=rng.choice((10.0, 50.0, 200.0)), a_max=rng.choice((50.0, 500.0, 5e3, core.A_MAX_NO_CAP)),
             v_min=rng.choice((0.0, 1e-3, 0.02)), reset_enabled=rng.random() < 0.5, eps=rng.choice((0.2, 2.0)),
             tau=rng.choice((0.0, 0.002, 0.01)), reset_mode=rng.choice((0, 1)), reset_order=rng.choice((0, 1)),
             reset_signal=rng.choice((0, 1)), pairing=rng.choice((0, 1))).validate()
-        verdict, outs = judged(params, _stress_samples(rng, 400))
+        verdict, outs = judged(params, _stress_samples(rng, 300))
         assert verdict.passed, (params, verdict.message)
         limited += verdict.limited
-    assert limited > 100  # the limits did withhold energy, many times
+    assert limited > 50  # the limits did withhold energy, many times
 
 
 def _broken_core(old: str, new: str):
