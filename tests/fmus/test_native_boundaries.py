@@ -108,3 +108,25 @@ def test_native_equals_the_core_on_random_and_extreme_inputs(native, open_fmu, n
     inst = open_fmu(native, name)
     assert inst.initialize(CONFIGS[name]) == fmi2OK, inst.messages
     _run(inst, params, samples + [EXTREMES[-1]])
+
+
+V_DEN_MIN = 2.0 ** -511  # with dT = 1 s: dT v^2 = 2^-1022, the least normal double
+
+
+@pytest.mark.parametrize("v", [V_DEN_MIN, math.nextafter(V_DEN_MIN, 1.0), math.nextafter(V_DEN_MIN, 0.0)])
+def test_native_equals_the_core_at_the_denominator_floor(native, open_fmu, v):
+    params = core.PassivityParams().validate()
+    # a debt of 2 v J at v around 2^-511 m/s from the start, then v = 1 m/s
+    samples = [(v, 0.0, -2.0), (v, 0.0, -2.0), (1.0, 0.0, 0.0)]
+    inst = open_fmu(native, "floor")
+    assert inst.initialize({}) == fmi2OK, inst.messages
+    state, alphas = core.initial_state(), []
+    for k, (vk, f_ve, f_hc) in enumerate(samples):
+        inst.set({"v": vk, "f_ve": f_ve, "f_hc": f_hc, "f_reset_noise": 0.0})
+        assert inst.step(float(k), 1.0) == fmi2OK, inst.messages[-2:]
+        state, o = core.passivity_step(params, state, v=vk, f_ve=f_ve, f_hc=f_hc, dt=1.0)
+        want = dataclasses.asdict(o)
+        assert inst.get(list(want)) == want, (k, vk)
+        alphas.append(o.alpha)
+    # at the floor and above it -E / den, below it (den subnormal) the cap
+    assert alphas[0] == (params.a_max if v < V_DEN_MIN else 2.0 * v / (1.0 * v * v))
