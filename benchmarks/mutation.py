@@ -42,7 +42,9 @@ FAST_TESTS = (
     "tests/cores/test_plant_core.py",
     "tests/cores/test_plant_boundaries.py",
 )
-KILLED = {"killed", "timeout"}  # a mutant that makes a test hang is caught by the time limit
+# mutmut's time limit is a multiple of the tests' time in its first, clean run: on a loaded machine
+# a mutant can run out of it without hanging, so a timeout is not counted as a kill
+KILLED = {"killed"}
 
 # (core, function, text of the mutated line, reason): a survivor whose function matches and whose
 # mutated line contains the text is equivalent, i.e. no input can tell it from the original
@@ -180,7 +182,8 @@ def report(work: Path, cores: list[str], *, keep: bool) -> int:
             if status[n] in KILLED:
                 continue
             minus, plus = diff_lines(work, n)
-            reason = equivalent_reason(core, function_of(n), plus) if status[n] == "survived" else None
+            # an equivalent mutant cannot be killed: a timeout of one is the machine's
+            reason = equivalent_reason(core, function_of(n), plus) if status[n] in ("survived", "timeout") else None
             (equivalent if reason else survivors).append((n, status[n], minus, plus, reason))
         counted = len(names) - len(equivalent)
         score = 100.0 * len(killed) / counted if counted else 100.0
