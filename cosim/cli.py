@@ -241,6 +241,7 @@ CHECK_EPILOG = """examples:
   tdpa check my_controller.fmu --map v=velocity,f_ve=F_env,f_hc=F_hc,f_out=F_cmd
   tdpa check my_controller.fmu --configs pc,reset,clip --rtol 1e-12 --json > report.json
   tdpa check models/PassivityControllerNative.fmu --configs auto,time --checks numbers,lifecycle
+  tdpa check variant.fmu --checks model_description,passivity,bad_input --assume reset_enabled=true
 
 Exit status: 0 when no check failed, 1 when one did, 2 on a usage error.
 """
@@ -250,6 +251,7 @@ def cmd_check(args) -> int:
     """The conformance kit (tdpa.kit) on one controller FMU."""
     from .kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
     from .kit.report import format_result
+    from .kit.runner import parse_assume
 
     names, groups = parse_map(args.map), parse_configs(args.configs)
     checks = tuple(c.strip() for c in args.checks.split(",") if c.strip()) if args.checks else None
@@ -258,7 +260,7 @@ def cmd_check(args) -> int:
         raise ValueError(f"--checks: unknown check(s) {', '.join(unknown)}; known: {', '.join(CHECK_NAMES)}")
     if not Path(args.fmu).is_file():
         raise ValueError(f"no FMU file at {args.fmu}")
-    options = Options(rtol=args.rtol, atol=args.atol, configs=groups)
+    options = Options(rtol=args.rtol, atol=args.atol, configs=groups, assume=parse_assume(args.assume))
     if not args.json:
         print(f"tdpa check {args.fmu}", flush=True)
     progress = None if args.json else (lambda r: print("\n".join(format_result(r, verbose=args.verbose)),
@@ -357,6 +359,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rtol", type=float, default=0.0,
                    help="relative tolerance of the numbers check (default 0: exact)")
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance of the numbers check (default 0)")
+    p.add_argument("--assume", default=None, metavar="PARAMETER=VALUE,...",
+                   help="parameters the FMU does not expose, with the values it has built in, "
+                        "e.g. reset_enabled=true,pairing=0")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("-v", "--verbose", action="store_true", help="also the details of the checks that pass")
     p.set_defaults(func=cmd_check)

@@ -34,8 +34,9 @@ __all__ = [
 INPUTS = ("v", "f_ve", "f_hc", "f_reset_noise")
 OUTPUTS = tuple(f.name for f in dataclasses.fields(core.PassivityOutputs))
 PARAMETERS = tuple(f.name for f in dataclasses.fields(core.PassivityParams))
-# without these the kit cannot say anything about the algorithm
-REQUIRED = ("v", "f_ve", "f_out", "E_obs")
+# the port: without these the kit cannot say anything about the algorithm (the passivity check
+# needs nothing more; E_obs and the other outputs are compared where the FMU has them)
+REQUIRED = ("v", "f_ve", "f_out")
 
 _UNITS = {"v": "m/s", "f_ve": "N", "f_hc": "N", "f_reset_noise": "N", "f_out": "N", "E_obs": "J",
           "alpha": "N.s/m", "f_pc": "N", "E_pc": "J", "E_undelivered": "J", "eps": "N", "tau": "s",

@@ -29,7 +29,8 @@ PASS, FAIL, SKIP = "pass", "fail", "skip"
 DESCRIPTIONS = {
     "model_description": "the required variables exist with the core's causality, variability, type and unit",
     "numbers": "outputs equal the reference core sample by sample, in every supported configuration",
-    "passivity": "with the PC on and no clipping, E_obs(n) + f_pc(n) v(n) dT >= -tol at every sample",
+    "passivity": "the port's energy, from v, f_ve, f_hc and f_out alone, stays above its bound: the PC pays the "
+                 "debt since the last reset up to what f_max/a_max let through; reported values agree with it",
     "bad_input": "NaN, inf and overflowing inputs are refused (non-OK) and a good retry continues undisturbed",
     "bad_parameters": "invalid parameters are refused at initialisation; the valid limits are accepted",
     "state": "get/set and serialise/deserialise FMU state reproduce the continuation bit for bit",
@@ -59,7 +60,11 @@ class Options:
 
     rtol: float = 0.0
     atol: float = 0.0
-    passivity_tol_J: float = 1e-12  # plus 1e-9 of the sample's energies
+    passivity_tol_J: float = 1e-12  # J, absolute tolerance of the port's energy bound (tdpa.kit.oracle)
+    passivity_rtol: float = 1e-9  # of the energy through the account since the last reset, and of the forces
+    # parameters the FMU does not expose, with the values it has built in (e.g. reset_enabled=True
+    # for an FMU whose reset rule is always on); the core and the oracle use them
+    assume: dict | None = None
     configs: tuple | None = None  # group names asked for; None: every group the FMU has variables for
     random_samples: int = 300  # per random sequence
     scenario_time_s: float = 0.8  # of each fig4/5/6 recording: the approach and the first bounces
@@ -126,20 +131,32 @@ def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict
     return Result("model_description", PASS, summary), found
 
 
-def covered_groups(found: set, asked) -> set:
+def covered_groups(found: set, asked, assumed: dict | None = None) -> set:
     """The configuration groups to cover: ``asked`` (``None`` or ``"auto"`` in it: every group
-    the FMU has the variables for, opt-in ones excepted), always with ``base``."""
+    the FMU has the variables for, or has built in (``assumed``), opt-in ones excepted), always
+    with ``base``."""
+    found = set(found) | set(assumed or ())
     groups = {"base"}
     if asked is None or "auto" in asked:
         groups |= {g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= found}
     return groups | (set(asked or ()) - {"auto"})
 
 
-def select_configs(found: set, asked) -> tuple[list[Config], list[str]]:
+def select_configs(found: set, asked, assumed: dict | None = None) -> tuple[list[Config], list[str]]:
     """The configurations to run and the problems with ``asked`` (group names the FMU lacks
-    variables for)."""
-    problems = []
-    groups = covered_groups(found, asked)
+    variables for) and with ``assumed`` (parameters the FMU has, or values the core refuses).
+
+    A configuration runs when the FMU has every parameter it sets, or has it built in with the
+    same value (``assumed``)."""
+    assumed = dict(assumed or {})
+    problems = [f"--assume {n}: the FMU has this parameter; the kit sets it" for n in sorted(set(assumed) & found)]
+    try:
+        dataclasses.replace(core.PassivityParams(), **assumed).validate()
+    except (core.PassivityParameterError, TypeError) as err:
+        problems.append(f"--assume: {err}")
+        assumed = {}
+    groups = covered_groups(found, asked, assumed)
+    found = set(found) | set(assumed)
     if asked is not None:
         for g in asked:
             if g == "auto":
@@ -152,7 +169,8 @@ def select_configs(found: set, asked) -> tuple[list[Config], list[str]]:
                     problems.append(f"configuration group {g} needs variable(s) {', '.join(missing)}, "
                                     f"which the FMU lacks")
     chosen = [c for c in CONFIGS if set(c.groups) <= groups
-              and set(c.overrides) <= found and (not c.noise or "f_reset_noise" in found)]
+              and set(c.overrides) <= found and (not c.noise or "f_reset_noise" in found)
+              and all(c.overrides[n] == v for n, v in assumed.items() if n in c.overrides)]
     return chosen, problems
 
 
@@ -195,9 +213,18 @@ class Kit:
             inst.free()
         self._instances.clear()
 
+    def params(self, config: Config) -> core.PassivityParams:
+        """The configuration's parameters as the FMU has them: its overrides over the core's
+        defaults, and the values the FMU has built in (``Options.assume``)."""
+        return dataclasses.replace(config.params(), **(self.options.assume or {})).validate()
+
+    def describe(self, config: Config) -> str:
+        built_in = ", ".join(f"{k}={v}" for k, v in (self.options.assume or {}).items() if k not in config.overrides)
+        return config.describe() + (f" with built-in {built_in}" if built_in else "")
+
     def parameters(self, config: Config | core.PassivityParams) -> dict:
         """Values of every parameter the FMU has, from the configuration (core defaults elsewhere)."""
-        params = config.params() if isinstance(config, Config) else config
+        params = self.params(config) if isinstance(config, Config) else config
         return {n: getattr(params, n) for n in PARAMETERS if n in self.has}
 
     def adapt(self, samples) -> tuple[Sample, ...]:
@@ -289,7 +316,7 @@ def numbers(kit: Kit) -> Result:
     total = 0
     seqs_per_config = 0
     for i, cfg in enumerate(kit.configs):
-        params = cfg.params()
+        params = kit.params(cfg)
         seqs = [cases.random_sequence(1000 + 17 * i + k, opt.random_samples, eps=params.eps, noise=cfg.noise,
                                       with_hc="f_hc" in kit.has) for k in range(2)]
         # one closed-loop recording each, in turn; fig5, fig4, fig6 first meet their own
@@ -318,57 +345,11 @@ def numbers(kit: Kit) -> Result:
                   details=["configurations: " + ", ".join(c.name for c in kit.configs)])
 
 
-_PASSIVE_GROUPS = {"base", "reset", "pairing", "reset_mode", "reset_signal", "reset_order", "noise"}
-
-
 def passivity(kit: Kit) -> Result:
-    configs = [c for c in kit.configs if set(c.groups) <= _PASSIVE_GROUPS]
-    if not configs:
-        return Result("passivity", SKIP, "no configuration with the PC on and no clipping")
-    unclipped = {"f_max": 1e6} if "f_max" in kit.has else {}
-    judged = skipped_v0 = skipped_clip = 0
-    opt = kit.options
-    for i, cfg in enumerate(configs):
-        params = dataclasses.replace(cfg.params(), **unclipped)
-        seqs = [cases.random_sequence(3000 + 11 * i, opt.random_samples, eps=params.eps, noise=cfg.noise,
-                                      with_hc="f_hc" in kit.has, v_nonzero=True)]
-        seqs.append(cases.scenario_sequences(opt.scenario_time_s)[i % 3])
-        for seq in seqs:
-            samples = kit.adapt(seq.samples)
-            probe(f"passivity: {cfg.name} on {seq.name}")
-            inst = kit.start(params)
-            outs = kit.run(inst, samples)
-            for n, (s, o) in enumerate(zip(samples, outs, strict=True)):
-                where = dict(config=f"{cfg.describe()} with f_max = {params.f_max:g}", sequence=seq.name,
-                             sample=n, inputs=kit.inputs(s) | {"dT": s.dt})
-                if isinstance(o, int):
-                    raise _Failure(f"{seq.name}, sample {n}: fmi2DoStep gave {status_name(o)}: "
-                                   f"{inst.last_error() or 'no message'}", dict(where, actual=status_name(o)))
-                if s.v == 0.0:
-                    skipped_v0 += 1  # no damping can act on a device at rest
-                    continue
-                # the PC force delivered, as the core defines it, when the FMU does not publish it
-                f_pc = o["f_pc"] if "f_pc" in o else o["f_out"] - core._clip(s.f_ve + s.f_hc, params.f_max)
-                if abs(o["f_out"]) >= params.f_max:
-                    skipped_clip += 1
-                    continue
-                dissipated = f_pc * s.v * s.dt
-                after = o["E_obs"] + dissipated
-                tol = opt.passivity_tol_J + 1e-9 * max(abs(o["E_obs"]), abs(dissipated))
-                judged += 1
-                if after < -tol:
-                    raise _Failure(
-                        f"{seq.name}, sample {n}: E_obs + f_pc v dT = {after!r} J < -{tol:.3g} J "
-                        f"(E_obs = {o['E_obs']!r} J, f_pc = {f_pc!r} N)",
-                        dict(where, expected=f"E_obs + f_pc v dT >= -{tol:.3g} J",
-                             actual={"E_obs": o["E_obs"], "f_pc": f_pc, "E_obs + f_pc v dT": after}))
-            inst.free()
-    notes = [f"configurations: {', '.join(c.name for c in configs)}"]
-    if skipped_clip:
-        notes.append(f"{skipped_clip} clipped samples not judged (the FMU has no f_max parameter to lift)")
-    return Result("passivity", PASS, f"{judged} samples in {len(configs)} configurations, PO after the PC's "
-                  f"dissipation >= -({opt.passivity_tol_J:g} J + 1e-9 |E|); {skipped_v0} samples with v = 0 "
-                  f"not judged", details=notes)
+    """The port judged by the oracle (:mod:`tdpa.kit.passivity`)."""
+    from .passivity import passivity as judged_at_the_port
+
+    return judged_at_the_port(kit)
 
 
 def _bad_input_probes(kit: Kit) -> list[tuple[str, dict]]:
@@ -386,7 +367,7 @@ def _bad_input_probes(kit: Kit) -> list[tuple[str, dict]]:
 
 def bad_input(kit: Kit) -> Result:
     cfg = _pick(kit, "reset", "defaults")
-    params = cfg.params()
+    params = kit.params(cfg)
     seq = cases.random_sequence(41, 80, eps=params.eps, with_hc="f_hc" in kit.has)
     samples = kit.adapt(seq.samples)
     head, tail = samples[:40], samples[40:]
@@ -484,7 +465,7 @@ def state(kit: Kit) -> Result:
     if not f.can_get_set_state:
         return Result("state", SKIP, "the FMU does not declare canGetAndSetFMUstate")
     cfg = _pick(kit, "clip_reset", "held_reset", "reset", "defaults")
-    params = cfg.params()
+    params = kit.params(cfg)
     seq = cases.random_sequence(77, 160, eps=params.eps, with_hc="f_hc" in kit.has)
     samples = kit.adapt(seq.samples)
     head, tail = samples[:80], samples[80:]
@@ -534,7 +515,7 @@ def lifecycle(kit: Kit) -> Result:
     done = []
     cfg_a = _pick(kit, "reset_eps0.5_tau5ms", "reset", "defaults")
     cfg_b = _pick(kit, "held", "clip_f_max20", "pc_off", "defaults")
-    pa, pb = cfg_a.params(), cfg_b.params()
+    pa, pb = kit.params(cfg_a), kit.params(cfg_b)
     sa = kit.adapt(cases.random_sequence(51, 120, eps=pa.eps, with_hc="f_hc" in kit.has).samples)
     sb = kit.adapt(cases.random_sequence(52, 120, eps=pb.eps, with_hc="f_hc" in kit.has).samples)
 
@@ -633,7 +614,9 @@ def lifecycle(kit: Kit) -> Result:
 
 
 def step_sizes(kit: Kit) -> Result:
-    if "reset" not in kit.groups or not {"reset_enabled", "eps", "tau"} <= kit.has:
+    built_in = kit.options.assume or {}
+    if "reset" not in kit.groups or not {"eps", "tau"} <= kit.has or not (
+            "reset_enabled" in kit.has or built_in.get("reset_enabled")):
         return Result("step_sizes", SKIP, "the FMU has no reset rule the kit can configure (reset_enabled, eps, tau)")
     judged = [n for n in ("reset_active", "reset_count") if n in kit.has]
     if not judged:
@@ -641,7 +624,8 @@ def step_sizes(kit: Kit) -> Result:
     facts = []
     for dt in (1e-3, 2e-3):
         for tau in (0.01, 0.006):
-            params = core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau).validate()
+            params = dataclasses.replace(core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau),
+                                         **built_in).validate()
             # contact (the PO moves), then a quiet stretch long enough for the reset, twice; then
             # the random blocks, whose quiet stretches are of every length
             rnd = cases.random_sequence(61, 150, eps=0.2, dt=dt, with_hc="f_hc" in kit.has).samples

@@ -36,6 +36,8 @@ def pytest_addoption(parser) -> None:
                     help="relative tolerance of the numbers check (default 0: bit-exact FMUs)")
     group.addoption("--tdpa-atol", type=float, default=0.0, metavar="A",
                     help="absolute tolerance of the numbers check (default 0)")
+    group.addoption("--tdpa-assume", default=None, metavar="PARAMETER=VALUE,...",
+                    help="parameters the FMU does not expose, with the values it has built in, e.g. reset_enabled=true")
     group.addoption("--tdpa-checks", default=None, metavar="NAME,...",
                     help="run only these checks (default: all)")
     group.addoption("--tdpa-only", action="store_true", default=False,
@@ -110,11 +112,12 @@ def pytest_collection_modifyitems(session, config, items) -> None:
     if not fmus:
         return
     from .checks import CHECK_NAMES, Options
-    from .runner import parse_configs, parse_map
+    from .runner import parse_assume, parse_configs, parse_map
 
     try:
         names = parse_map(config.getoption("tdpa_map"))
         configs = parse_configs(config.getoption("tdpa_configs"))
+        assume = parse_assume(config.getoption("tdpa_assume"))
         checks = CHECK_NAMES
         if config.getoption("tdpa_checks"):
             checks = tuple(c.strip() for c in config.getoption("tdpa_checks").split(",") if c.strip())
@@ -124,7 +127,8 @@ def pytest_collection_modifyitems(session, config, items) -> None:
                                  f"known: {', '.join(CHECK_NAMES)}")
     except ValueError as err:
         raise pytest.UsageError(str(err)) from None
-    options = Options(rtol=config.getoption("tdpa_rtol"), atol=config.getoption("tdpa_atol"), configs=configs)
+    options = Options(rtol=config.getoption("tdpa_rtol"), atol=config.getoption("tdpa_atol"), configs=configs,
+                      assume=assume)
     kit_items = []
     for fmu in fmus:
         # nodeid tdpa_kit[PATH]::check; the FMU file is the node's path, so reports show it

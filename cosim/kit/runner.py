@@ -32,7 +32,7 @@ from .checks import (
     select_configs,
 )
 
-__all__ = ["Report", "Prepared", "run_kit", "parse_map", "parse_configs"]
+__all__ = ["Report", "Prepared", "run_kit", "parse_map", "parse_configs", "parse_assume"]
 
 
 def parse_map(text: str | None) -> dict:
@@ -50,6 +50,42 @@ def parse_map(text: str | None) -> dict:
                              f"known: {', '.join(cases.INTERFACE)}")
         out[kit_name.strip()] = fmu_name.strip()
     return out
+
+
+def parse_assume(text: str | None) -> dict | None:
+    """``"reset_enabled=true,pairing=1"`` -> ``{"reset_enabled": True, "pairing": 1}``: parameters
+    an FMU does not expose, with the values it has built in (typed as the core's parameters)."""
+    import dataclasses
+
+    from tdpa.fmu_src import tdpa_passivity_core as core
+
+    defaults = core.PassivityParams()
+    out = {}
+    for item in (text or "").replace(";", ",").split(","):
+        item = item.strip()
+        if not item:
+            continue
+        name, sep, value = (part.strip() for part in item.partition("="))
+        if not sep or not name or not value:
+            raise ValueError(f"--assume item {item!r}: expected PARAMETER=VALUE, e.g. reset_enabled=true")
+        if name not in cases.PARAMETERS:
+            raise ValueError(f"--assume item {item!r}: {name!r} is not a parameter of the core; "
+                             f"known: {', '.join(cases.PARAMETERS)}")
+        kind = type(getattr(defaults, name))
+        try:
+            if kind is bool:
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(value)
+                out[name] = value.lower() in ("true", "1")
+            else:
+                out[name] = kind(value)
+        except ValueError:
+            raise ValueError(f"--assume item {item!r}: {value!r} is not a {kind.__name__}") from None
+    try:
+        dataclasses.replace(defaults, **out).validate()
+    except core.PassivityParameterError as err:
+        raise ValueError(f"--assume: {err}") from None
+    return out or None
 
 
 def parse_configs(text: str | None) -> tuple | None:
@@ -164,13 +200,13 @@ class Prepared:
             else:
                 self.md_result, found = model_description(self.fmu, names, md)
         asked = self.options.configs
-        configs, problems = select_configs(set(found), asked)
+        configs, problems = select_configs(set(found), asked, self.options.assume)
         if md is not None and problems:
             r = self.md_result
             self.md_result = Result("model_description", FAIL, problems[0],
                                     details=problems[1:] + ([r.summary] + r.details if r.status == FAIL else []))
         self.configs = [c.name for c in configs]
-        self.groups = covered_groups(set(found), asked)
+        self.groups = covered_groups(set(found), asked, self.options.assume)
         self.usable = md is not None and md.coSimulation is not None and set(cases.REQUIRED) <= set(found)
         self._tmp = None
         if self.usable:
