@@ -80,7 +80,7 @@ def parse_assume(text: str | None) -> dict | None:
             else:
                 out[name] = kind(value)
         except ValueError:
-            raise ValueError(f"--assume item {item!r}: {value!r} is not a {kind.__name__}") from None
+            raise ValueError(f"--assume item {item!r}: {value!r} is not of type {kind.__name__}") from None
     try:
         dataclasses.replace(defaults, **out).validate()
     except core.PassivityParameterError as err:
