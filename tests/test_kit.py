@@ -84,8 +84,10 @@ MUTANTS = {
 
 # every check that fails on each mutant: the named one, and others only where the fault is
 # theirs too (a reset-rule fault changes the reset timing the step_sizes check follows; a
-# flipped PC force changes the numbers)
-ALSO_FAILS = {"reset_late": {"step_sizes"}, "reset_le_eps": {"step_sizes"}, "pc_sign_flipped": {"numbers"}}
+# flipped PC force changes the numbers; a wrong PO or reset makes the reported E_obs and
+# reset_active disagree with the port's signals and the rule, which the passivity check compares)
+ALSO_FAILS = {"credit_missing": {"passivity"}, "reset_late": {"step_sizes", "passivity"},
+              "reset_le_eps": {"step_sizes", "passivity"}, "pc_sign_flipped": {"numbers"}}
 
 
 def build_mutant(tmp_path: Path, monkeypatch, edits) -> Path:

@@ -28,7 +28,7 @@ def _assert_names_sample_energy_and_bound(result):
     k = m["sample"]
     assert f"sample {k}: " in result.summary
     assert repr(m["actual"]["port energy"]) in result.summary, result.summary
-    assert repr(m["expected"]["port energy >="]) in result.summary, result.summary
+    assert repr(m["expected"]["bound on the port energy"]) in result.summary, result.summary
     assert "\n" not in result.summary
 
 
@@ -37,13 +37,16 @@ def test_passivity_check_fails_the_mutant_naming_the_sample_the_port_energy_and_
         tmp_path, monkeypatch, mutant):
     edits, fault = test_oracle.PASSIVITY_MUTANTS[mutant]
     fmu = test_kit.build_mutant(tmp_path, monkeypatch, edits)
-    r = run_kit(fmu, checks=["passivity"]).result("passivity")
+    report = run_kit(fmu, checks=["passivity"])
+    r = report.result("passivity")
     assert r.status == "fail", f"{fault}: {r.summary}"
     _assert_names_sample_energy_and_bound(r)
+    if mutant == "pc_not_applied":
+        test_kit.assert_is_readme_report(report, "tdpa check PassivityController-pc_not_applied.fmu")
     if mutant in ("pc_not_applied", "pc_delayed"):
         # active at the port: the energy itself is below the bound, whatever the FMU reports
         assert r.mismatch["failed"] == "energy", r.summary
-        assert r.mismatch["actual"]["port energy"] < r.mismatch["expected"]["port energy >="]
+        assert r.mismatch["actual"]["port energy"] < r.mismatch["expected"]["bound on the port energy"]
 
 
 # --- a variant: passive, not the core bit for bit --------------------------------------------
@@ -111,6 +114,7 @@ def test_stripped_controller_passes_with_its_built_in_reset(port_only):
                               "reset_eps0.05_tau20ms", "reset_tau0", "clip_f_max20", "clip_reset"]
     md = report.result("model_description")
     assert md.summary.startswith("7 of 23 kit variables found")
+    test_kit.assert_is_readme_report(report, "tdpa check PassivityPort.fmu --assume reset_enabled=true")
 
 
 def test_stripped_mutant_fails_the_passivity_check_from_its_port_alone(tmp_path):

@@ -153,9 +153,9 @@ def test_mutant_fails_naming_the_sample_the_port_energy_and_the_bound(mutant):
         assert failed == everywhere and not active  # the port is fine, the reported PO is not
 
 
-def test_old_self_reported_check_passes_the_pc_not_applied_mutant():
-    # what the oracle replaces: E_obs + f_pc v dT >= 0 from the FMU's own reports (no clipping,
-    # v != 0) holds for this mutant, whose port is active
+def test_a_check_of_the_reported_values_passes_the_pc_not_applied_mutant():
+    # E_obs + f_pc v dT >= 0 from the controller's own reports (no clipping, v != 0) holds for
+    # this mutant, whose port is active: only the port's signals show the fault
     p = core.PassivityParams(f_max=1e6)
     signals = run(mutant_core("pc_not_applied"), p, cases.random_sequence(13, 400, eps=0.2, v_nonzero=True).samples)
     rep = signals["reported"]

@@ -1,6 +1,7 @@
 """The passivity oracle: the energy at a PO/PC's port judged from the signals that crossed it.
 
-Pure Python (the reference core for the reset rule, no FMI). :func:`judge_port` takes what went
+Pure Python, no FMI; the reference core supplies the reset rule and the PC law the limits are
+measured against, nothing else. :func:`judge_port` takes what went
 into a controller (``v``, ``f_ve``, ``f_hc``, ``f_reset_noise``, ``dT``; ``x`` with the held
 pairing) and the force that came out (``f_out``), computes the port's energy itself and says
 whether the controller kept it passive. What the controller reports about itself (``E_obs``,

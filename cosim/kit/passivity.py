@@ -61,7 +61,7 @@ def passivity(kit: Kit) -> Result:
                     f"{cfg.name}, {seq.name}, {verdict.message}",
                     dict(config=kit.describe(cfg), sequence=seq.name, sample=k,
                          inputs=kit.inputs(samples[k]) | {"dT": samples[k].dt},
-                         expected={"port energy >=": verdict.bound_J, "PO from the signals": t.po_J[k],
+                         expected={"bound on the port energy": verdict.bound_J, "PO from the signals": t.po_J[k],
                                    "f_pc = f_out - clip(f_ve + f_hc)": t.f_pc_N[k], "reset rule fires": t.reset[k],
                                    "withheld by the limits": t.withheld_J[k]},
                          actual={"port energy": verdict.port_energy_J} | outs[k], failed=verdict.kind))
