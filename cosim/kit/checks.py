@@ -347,9 +347,12 @@ def numbers(kit: Kit) -> Result:
 
 def passivity(kit: Kit) -> Result:
     """The port judged by the oracle (:mod:`tdpa.kit.passivity`)."""
-    from .passivity import passivity as judged_at_the_port
+    from .passivity import judge_kit_runs
 
-    return judged_at_the_port(kit)
+    outcome = judge_kit_runs(kit, probe)
+    if outcome.status == FAIL:
+        raise _Failure(outcome.summary, outcome.mismatch)
+    return Result("passivity", outcome.status, outcome.summary, details=outcome.details)
 
 
 def _bad_input_probes(kit: Kit) -> list[tuple[str, dict]]:

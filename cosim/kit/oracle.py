@@ -222,7 +222,7 @@ def judge_port(*, v, f_ve, f_out, dt=1e-3, params: core.PassivityParams | None =
     for k in range(n):
         vk, h, fo = v[k], steps[k], f_out[k]
         f2 = f_ve[k] + f_hc[k]
-        f2c = core._clip(f2, p.f_max)
+        f2c = _clip(f2, p.f_max)
         f_pc = fo - f2c
         fire = fires[k]
         if fire and before:
@@ -339,6 +339,11 @@ def _reported_mismatch(rep, k, *, A, f_pc, e_pc, fire, count, tol, tol_pc, tol_f
         return ("reset_count", f"reported reset_count = {int(rep['reset_count'][k])}, but the reset rule "
                                f"applied to the inputs has fired {count} times")
     return None
+
+
+def _clip(x: float, limit: float) -> float:
+    """The actuator limit, as the core applies it."""
+    return limit if x > limit else (-limit if x < -limit else x)
 
 
 def _series(name: str, values, n: int, default) -> list[float]:

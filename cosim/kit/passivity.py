@@ -16,18 +16,32 @@ clip(f_ve + f_hc)``. See :mod:`tdpa.kit.oracle` for the exact rule.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 from . import cases
-from .checks import PASS, SKIP, Kit, Result, _Failure, probe
 from .driver import status_name
 from .oracle import REPORTED, judge_port
 
-__all__ = ["passivity"]
+__all__ = ["Outcome", "judge_kit_runs"]
 
 
-def passivity(kit: Kit) -> Result:
+@dataclass
+class Outcome:
+    """What the check found: ``status`` pass, fail or skip, one summary line, details, and for a
+    failure the first failing sample (``tdpa.kit.checks`` turns it into the check's result)."""
+
+    status: str
+    summary: str
+    details: list = field(default_factory=list)
+    mismatch: dict | None = None
+
+
+def judge_kit_runs(kit, probe) -> Outcome:
+    """Run ``kit`` (a :class:`tdpa.kit.checks.Kit`) in its configurations and judge each run's
+    port with :func:`tdpa.kit.oracle.judge_port`; ``probe(text)`` announces each run."""
     configs = list(kit.configs)
     if not configs:
-        return Result("passivity", SKIP, "no configuration to run")
+        return Outcome("skip", "no configuration to run")
     opt = kit.options
     judged = limited = excused = resets = 0
     reported = [n for n in REPORTED if n in kit.has]
@@ -43,11 +57,11 @@ def passivity(kit: Kit) -> Result:
             outs = kit.run(inst, samples)
             for n, o in enumerate(outs):
                 if isinstance(o, int):
-                    raise _Failure(f"{cfg.name}, {seq.name}, sample {n}: fmi2DoStep gave {status_name(o)}: "
+                    return Outcome("fail", f"{cfg.name}, {seq.name}, sample {n}: fmi2DoStep gave {status_name(o)}: "
                                    f"{inst.last_error() or 'no message'}",
-                                   dict(config=kit.describe(cfg), sequence=seq.name, sample=n,
-                                        inputs=kit.inputs(samples[n]) | {"dT": samples[n].dt},
-                                        actual=status_name(o)))
+                                   mismatch=dict(config=kit.describe(cfg), sequence=seq.name, sample=n,
+                                                 inputs=kit.inputs(samples[n]) | {"dT": samples[n].dt},
+                                                 actual=status_name(o)))
             inst.free()
             verdict = judge_port(
                 v=[s.v for s in samples], f_ve=[s.f_ve for s in samples], f_hc=[s.f_hc for s in samples],
@@ -57,9 +71,9 @@ def passivity(kit: Kit) -> Result:
                 tol_J=opt.passivity_tol_J, rtol=opt.passivity_rtol)
             if not verdict.passed:
                 k, t = verdict.sample, verdict.trace
-                raise _Failure(
-                    f"{cfg.name}, {seq.name}, {verdict.message}",
-                    dict(config=kit.describe(cfg), sequence=seq.name, sample=k,
+                return Outcome(
+                    "fail", f"{cfg.name}, {seq.name}, {verdict.message}",
+                    mismatch=dict(config=kit.describe(cfg), sequence=seq.name, sample=k,
                          inputs=kit.inputs(samples[k]) | {"dT": samples[k].dt},
                          expected={"bound on the port energy": verdict.bound_J, "PO from the signals": t.po_J[k],
                                    "f_pc = f_out - clip(f_ve + f_hc)": t.f_pc_N[k], "reset rule fires": t.reset[k],
@@ -70,8 +84,8 @@ def passivity(kit: Kit) -> Result:
             excused += verdict.excused
             resets += verdict.resets
     checked = f"; {', '.join(reported)} agree with it" if reported else ""
-    return Result(
-        "passivity", PASS,
+    return Outcome(
+        "pass",
         f"{judged} samples in {len(configs)} configurations judged from v, f_ve, f_hc and f_out: the port's "
         f"energy since the last reset never below -({opt.passivity_tol_J:g} J + {opt.passivity_rtol:g} of the "
         f"energy through it) less what the limits withheld{checked}",
