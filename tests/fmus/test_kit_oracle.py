@@ -147,3 +147,17 @@ def test_parse_assume_types_values_as_the_core_and_refuses_what_it_does_not_know
                           ("f_max=-1", "f_max = -1.0 is invalid")):
         with pytest.raises(ValueError, match=message):
             parse_assume(text)
+
+
+def test_pytest_plugin_takes_the_built_in_parameters(port_only, tmp_path):
+    args = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
+            "--tdpa-fmu", str(port_only), "--tdpa-checks", "passivity"]
+    done = subprocess.run(args + ["--tdpa-assume", "reset_enabled=true"], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)
+    assert done.returncode == 0 and "1 passed" in done.stdout, done.stdout[-2000:]
+    # told nothing, the kit holds the FMU to the core's default (no reset), which its reset breaks
+    done = subprocess.run(args, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 1 and f"FAILED tdpa_kit[{port_only}]::passivity" in done.stdout, done.stdout[-2000:]
+    done = subprocess.run(args + ["--tdpa-assume", "speed=1"], capture_output=True, text=True, timeout=300,
+                          cwd=tmp_path)
+    assert done.returncode == 4 and "'speed' is not a parameter of the core" in done.stderr
