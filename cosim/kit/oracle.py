@@ -133,8 +133,11 @@ def reset_schedule(params: core.PassivityParams, f_ve, f_hc=None, f_reset_noise=
     steps = _series("dt", dt, n, None)
     state, fired = core.initial_state(), []
     for k in range(n):
-        state, out = core.passivity_step(params, state, v=0.0, f_ve=f_ve[k], f_hc=f_hc[k], dt=steps[k],
-                                         f_reset_noise=noise[k])
+        try:
+            state, out = core.passivity_step(params, state, v=0.0, f_ve=f_ve[k], f_hc=f_hc[k], dt=steps[k],
+                                             f_reset_noise=noise[k])
+        except core.PassivityInputError as err:
+            raise PortSignalError(err.name, f"sample {k}: {err}") from None
         fired.append(out.reset_active)
     return fired
 
@@ -249,7 +252,10 @@ def judge_port(*, v, f_ve, f_out, dt=1e-3, params: core.PassivityParams | None =
 
         can_act = p.pc_enabled and vk != 0.0 and abs(vk) > p.v_min
         need = max(-A, 0.0)
-        allowed = _delivered_for(pc_law, need, vk, f_ve[k], f_hc[k], h) if (can_act and need > 0.0) else 0.0
+        try:
+            allowed = _delivered_for(pc_law, need, vk, f_ve[k], f_hc[k], h) if (can_act and need > 0.0) else 0.0
+        except core.PassivityInputError as err:  # beyond what a double-precision PC can evaluate
+            raise PortSignalError(err.name, f"sample {k}: the PC a debt of {need!r} J asks for: {err}") from None
         withheld = max(need - allowed, 0.0)
         at_rest = paper and vk == 0.0
         if p.pc_enabled and at_rest:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 from . import cases
 from .driver import status_name
-from .oracle import REPORTED, judge_port
+from .oracle import REPORTED, PortSignalError, judge_port
 
 __all__ = ["Outcome", "judge_kit_runs"]
 
@@ -63,12 +63,16 @@ def judge_kit_runs(kit, probe) -> Outcome:
                                                  inputs=kit.inputs(samples[n]) | {"dT": samples[n].dt},
                                                  actual=status_name(o)))
             inst.free()
-            verdict = judge_port(
-                v=[s.v for s in samples], f_ve=[s.f_ve for s in samples], f_hc=[s.f_hc for s in samples],
-                f_reset_noise=[s.f_reset_noise for s in samples], dt=[s.dt for s in samples],
-                f_out=[o["f_out"] for o in outs], params=params,
-                reported={name: [o[name] for o in outs] for name in reported},
-                tol_J=opt.passivity_tol_J, rtol=opt.passivity_rtol)
+            try:
+                verdict = judge_port(
+                    v=[s.v for s in samples], f_ve=[s.f_ve for s in samples], f_hc=[s.f_hc for s in samples],
+                    f_reset_noise=[s.f_reset_noise for s in samples], dt=[s.dt for s in samples],
+                    f_out=[o["f_out"] for o in outs], params=params,
+                    reported={name: [o[name] for o in outs] for name in reported},
+                    tol_J=opt.passivity_tol_J, rtol=opt.passivity_rtol)
+            except PortSignalError as err:  # the kit's inputs are finite: a non-finite f_out is the FMU's
+                return Outcome("fail", f"{cfg.name}, {seq.name}: {err}",
+                               mismatch=dict(config=kit.describe(cfg), sequence=seq.name))
             if not verdict.passed:
                 k, t = verdict.sample, verdict.trace
                 return Outcome(

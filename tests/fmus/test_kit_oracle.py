@@ -50,6 +50,14 @@ def test_passivity_check_fails_the_mutant_naming_the_sample_the_port_energy_and_
         assert r.mismatch["actual"]["port energy"] < r.mismatch["expected"]["bound on the port energy"]
 
 
+def test_a_non_finite_f_out_fails_the_passivity_check_naming_it(tmp_path, monkeypatch):
+    nan_at_rest = [(test_oracle.CORE, "    out = PassivityOutputs(\n        f_out=f_out,\n",
+                    "    out = PassivityOutputs(\n        f_out=f_out if v != 0.0 else math.nan,  # mutant\n")]
+    fmu = test_kit.build_mutant(tmp_path, monkeypatch, nan_at_rest)
+    r = run_kit(fmu, checks=["passivity"]).result("passivity")
+    assert r.status == "fail" and "signal f_out: sample " in r.summary and "is nan" in r.summary, r.summary
+
+
 # --- a variant: passive, not the core bit for bit --------------------------------------------
 
 OVERDAMPED = [(test_oracle.CORE, "        a = -E / den if den >= DBL_MIN else params.a_max\n",

@@ -299,6 +299,7 @@ def test_v_zero_is_judged_with_the_paper_pairing_and_excused_with_the_held():
     (dict(v=[0.1], f_ve=[1.0], f_out=[1.0], dt=0.0), "dt"),
     (dict(v=[0.1], f_ve=[1.0], f_out=[1.0], reported={"alpha": [0.0]}), "alpha"),
     (dict(v=[0.1], f_ve=[1.0], f_out=[1.0], reported={"E_obs": []}), "E_obs"),
+    (dict(v=[0.1], f_ve=[2e100], f_out=[1.0]), "f_ve"),  # beyond the core's input limit
 ])
 def test_bad_signals_are_refused_naming_the_signal(kwargs, name):
     with pytest.raises(PortSignalError) as err:
