@@ -14,6 +14,7 @@ import os
 import shutil
 import sys
 import tempfile
+import types
 import zipfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -54,7 +55,7 @@ def check_name(name: str) -> None:
 
 
 @contextmanager
-def isolated_imports(*module_names: str):
+def isolated_imports(*module_names: str) -> Iterator[None]:
     """Leave ``sys.path`` and the named ``sys.modules`` entries as they were.
 
     pythonfmu's builder inserts the script's folder into ``sys.path`` and imports the adapter by
@@ -79,7 +80,7 @@ def adapter_module_names(name: str) -> tuple[str, ...]:
     return (name, f"_{name}_core", f"_{name}_glue", f"_tdpa_build_{name}")
 
 
-def load_adapter(name: str):
+def load_adapter(name: str) -> types.ModuleType:
     """The adapter module (for its UNITS and VARIABLES tables), without leaving it imported."""
     check_name(name)
     with isolated_imports(*adapter_module_names(name)):

@@ -50,9 +50,9 @@ import zipfile
 from pathlib import Path
 
 from tdpa.build.common import HASH_ENTRY, ZIP_DATE, FmuBuildError, atomic_output, stored_hash, xml_literal
+from tdpa.build.ssp import fig6_parameters
 from tdpa.loop import CONNECTIONS, FMU_FILES, ORDER
 from tdpa.scenarios import STOP_TIME_S
-from tdpa.build.ssp import fig6_parameters
 
 __all__ = [
     "CONTAINER_NAME",

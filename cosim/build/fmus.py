@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import math
 import sys
 import tempfile
 import zipfile
@@ -27,8 +26,8 @@ from tdpa.build.common import (
     SRC_DIR,
     UNIT_DEFINITIONS,
     FmuBuildError,
-    atomic_output,
     adapter_module_names,
+    atomic_output,
     check_name,
     isolated_imports,
     load_adapter,

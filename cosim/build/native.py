@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import os
 import shutil
 import subprocess
 import tempfile
@@ -28,8 +27,6 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from tdpa import fmu_src
-from tdpa.fmu_src import tdpa_passivity_core as pc_core
-
 from tdpa.build.common import (
     HASH_ENTRY,
     UNIT_DEFINITIONS,
@@ -41,6 +38,7 @@ from tdpa.build.common import (
     load_adapter,
     stored_hash,
 )
+from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 __all__ = [
     "NATIVE_NAME",

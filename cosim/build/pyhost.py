@@ -164,7 +164,7 @@ def add_loader(fmu: Path | str, model_identifier: str, py: BuildPython | None = 
         with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as zout:
             names = zin.namelist()
             if binary not in names:
-    
+
                 raise FmuBuildError(f"{fmu.name} has no {binary} (pythonfmu's layout changed?)")
             for item in zin.infolist():
                 data = zin.read(item.filename)

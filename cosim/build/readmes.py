@@ -7,12 +7,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tdpa.fmu_src import tdpa_excalibur_core as plant_core
-from tdpa.fmu_src import tdpa_passivity_core as pc_core
-
 from tdpa.build.common import FMU_NAMES, load_adapter
 from tdpa.build.native import CFLAGS, NATIVE_NAME, PARAMETER_RANGES, controller_adapter, start_text, start_values
 from tdpa.build.reference_results import controller_reference_case, plant_reference_case
+from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 __all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes"]
 

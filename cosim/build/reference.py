@@ -13,9 +13,8 @@ from typing import Mapping
 import numpy as np
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
-from tdpa.scenarios import check_start_values, split_name
-
 from tdpa.master.system import TimeGrid
+from tdpa.scenarios import check_start_values, split_name
 
 __all__ = ["REFERENCE_COLUMNS", "split_start_values", "run_reference"]
 

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Mapping
 from xml.etree import ElementTree as ET
 
-from tdpa.build.common import HASH_ENTRY, ZIP_DATE, FmuBuildError, atomic_output, stored_hash, xml_literal
+from tdpa.build.common import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash, xml_literal
 from tdpa.loop import CONNECTIONS, FMU_FILES, ORDER
 from tdpa.scenarios import STOP_TIME_S, get_scenario, split_name
 
