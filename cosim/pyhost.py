@@ -27,6 +27,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -130,11 +131,13 @@ def _fmi_headers() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def compile_loader(model_identifier: str, out: Path, py: BuildPython | None = None) -> Path:
-    """Compile ``pyhost_shim.c`` for ``model_identifier`` into ``out``; returns ``out``."""
+def compile_loader(model_identifier: str, out: Path, py: BuildPython | None = None, *, guid: str) -> Path:
+    """Compile ``pyhost_shim.c`` for ``model_identifier`` (whose modelDescription.xml has
+    ``guid``) into ``out``; returns ``out``."""
     py = build_python() if py is None else py
     config = {
         "TDPA_FMU": f"{model_identifier}.fmu",
+        "TDPA_GUID": guid,
         "TDPA_REAL_BINARY": model_identifier + REAL_SUFFIX,
         "TDPA_PY_VERSION": py.version,
         "TDPA_LIBPYTHON": py.libpython,
@@ -166,14 +169,15 @@ def add_loader(fmu: Path | str, model_identifier: str, py: BuildPython | None = 
     fmu = Path(fmu)
     binary = f"{PLATFORM_DIR}{model_identifier}.so"
     with tempfile.TemporaryDirectory(prefix="tdpa_pyhost_") as tmp:
-        loader = compile_loader(model_identifier, Path(tmp) / "loader.so", py)
-        rewritten = Path(tmp) / "with_loader.fmu"
-        with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as zout:
-            names = zin.namelist()
-            if binary not in names:
+        with zipfile.ZipFile(fmu) as zin:
+            if binary not in zin.namelist():
                 from .build import FmuBuildError
 
                 raise FmuBuildError(f"{fmu.name} has no {binary} (pythonfmu's layout changed?)")
+            guid = ET.fromstring(zin.read("modelDescription.xml")).get("guid")
+        loader = compile_loader(model_identifier, Path(tmp) / "loader.so", py, guid=guid)
+        rewritten = Path(tmp) / "with_loader.fmu"
+        with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():
                 data = zin.read(item.filename)
                 if item.filename == binary:

@@ -20,18 +20,25 @@ Every Python method pythonfmu 0.7.0's C++ wrapper calls (``setup_experiment``,
 (``BaseException``: also ``KeyboardInterrupt``, ``MemoryError``, ``OverflowError``), logs it in
 one line and fails the call the way that call can fail safely:
 
-- ``do_step`` returns False: ``fmi2Discard``, nothing changed (the core is pure; the instance
-  only stores its result after the core returned), the instance stays usable.
-- every other instance method can fail only by raising (pythonfmu ignores return values); the
-  host gets ``fmi2Fatal`` with the message, and ``raise_to_host`` offsets the references
-  pythonfmu drops when a callback raises, so the instance stays usable and freeing or
-  resetting it is safe.
+- ``do_step`` returns False, nothing changed (the core is pure; the instance only stores its
+  result after the core returned), the instance stays usable.
+- every other instance method can fail only by raising (pythonfmu ignores return values), and
+  ``raise_to_host`` offsets the references pythonfmu drops when a callback raises, so the
+  instance stays usable and freeing or resetting it is safe.
 - an exception while the instance is writing its own state (storing a step's result, restoring
   a validated FMU state) could leave it half-written: the instance then logs one fatal message
   and refuses every later call except fmi2Reset and fmi2FreeInstance.
 - the class methods cannot fail safely at all (pythonfmu then drops references of an instance
   the class cannot name), so ``_fmu_state_from_bytes`` never raises: a blob that is not a state
   of this model decodes to a refused state, and ``fmi2SetFMUstate`` of it is refused naming why.
+
+Status codes, as the native controller returns them: a bad call sequence, value reference,
+time, parameter or FMU state gives ``fmi2Error`` (the instance unchanged, the call may be
+retried), bad inputs to a step ``fmi2Discard``, a half-written instance ``fmi2Fatal``.
+pythonfmu 0.7.0 itself can only say ``fmi2Discard`` (``do_step`` returned False) or
+``fmi2Fatal`` (a callback raised): the glue names the status through the C loader in front of
+pythonfmu's binary (``tdpaRequestStatus`` of ``tdpa/pyhost_shim.c``), which returns it. Where
+that loader is absent (an FMU built without a C compiler), pythonfmu's two codes remain.
 
 Time: the instance keeps its own time, the ``startTime`` of ``fmi2SetupExperiment``, then the
 ``currentCommunicationPoint + communicationStepSize`` of each accepted step, saved and restored
@@ -64,8 +71,10 @@ import json
 import math
 import os
 import sys
+import struct
 import threading
 import types
+import zlib
 from abc import abstractmethod
 from pathlib import Path
 from typing import NoReturn
@@ -73,12 +82,16 @@ from typing import NoReturn
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-__all__ = ["CheckedSlave", "DefaultExperiment", "FmiCallSequenceError", "STATE_VERSION", "TIME_TOLERANCE",
+__all__ = ["CheckedSlave", "DefaultExperiment", "FmiCallSequenceError", "STATE_MAGIC", "STATE_VERSION", "TIME_TOLERANCE",
            "interface_tables", "keep_first_class", "load_bundled", "raise_to_host", "time_mismatch"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 # version of the FMU state blob (kind, version, time, variables, core); another version is refused
 STATE_VERSION = 1
+# a serialised FMU state: this magic, the JSON's length and CRC-32 (little-endian u32 each), the
+# JSON; a CRC-32 detects every single-bit and burst error up to 32 bits
+STATE_MAGIC = b"TDPAPYS\0"
+_STATE_HEADER = struct.Struct("<8sII")
 # currentCommunicationPoint must be the instance's time to this relative tolerance (the native C
 # FMU uses the same rule): wide enough for hosts that compute the time from integer nanoseconds
 # (libcosim) or as t0 + k h, far below any step
@@ -177,6 +190,26 @@ def finalize_binary_at_exit(resources, model_identifier: str) -> bool:
 _FINALIZED_BINARIES: set = set()
 
 
+def status_channel(resources, model_identifier: str):
+    """The C loader's ``tdpaRequestStatus(status)`` in this FMU's library (see the module
+    docstring), or ``None`` where the FMU has no loader (pythonfmu's own status codes)."""
+    if not resources or not sys.platform.startswith("linux"):
+        return None
+    path = str(Path(resources).resolve().parent / "binaries" / "linux64" / f"{model_identifier}.so")
+    if path not in _STATUS_CHANNELS:
+        try:
+            request = ctypes.CDLL(path, mode=os.RTLD_NOW | os.RTLD_NOLOAD).tdpaRequestStatus
+        except (OSError, AttributeError):
+            request = None
+        else:
+            request.restype, request.argtypes = None, [ctypes.c_int]
+        _STATUS_CHANNELS[path] = request
+    return _STATUS_CHANNELS[path]
+
+
+_STATUS_CHANNELS: dict = {}
+
+
 def raise_to_host(instance, err: BaseException) -> NoReturn:
     """Raise ``err`` out of a pythonfmu callback so the call fails, without a later crash.
 
@@ -206,13 +239,13 @@ def _guarded(fmi_function: str, *, step: bool = False):
                 self._writing = False
                 if fatal:
                     self._fatal = fmi_function
-                    self.log(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; the instance "
-                             f"may be half-written and refuses every further call", Fmi2Status.fatal)
+                    self._log_status(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; the "
+                                     f"instance may be half-written and refuses every further call", Fmi2Status.fatal)
                 elif not isinstance(err, _Refused):
                     # a step stores nothing before its core returned; a setter may have set some values
                     what = "nothing was changed" if step else "the instance stays usable"
-                    self.log(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; {what}",
-                             Fmi2Status.error)
+                    self._log_status(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; {what}",
+                                     Fmi2Status.error)
                 if step and not fatal:
                     return False
                 raise_to_host(self, err if isinstance(err, Exception) else _Refused(repr(err)))
@@ -238,6 +271,7 @@ class CheckedSlave(Fmi2Slave):
         self._writing = False  # storing a result: an exception now leaves the instance unusable
         super().__init__(**kwargs)
         self._name = type(self).__name__
+        self._request_status = status_channel(self.resources, self._name)
         # FMI 2.0 state of this instance: instantiated -> initialization -> step -> terminated
         # (fmi2Reset re-runs __init__)
         self._fmi_state = "instantiated"
@@ -247,7 +281,7 @@ class CheckedSlave(Fmi2Slave):
             self._set_up()
         except BaseException as err:  # noqa: BLE001 - an exception here would corrupt pythonfmu's fmi2Reset
             self._fatal = "fmi2Instantiate"
-            self.log(f"{self._name}: fmi2Instantiate failed: {type(err).__name__}: {err}; the instance refuses "
+            self._log_status(f"{self._name}: fmi2Instantiate failed: {type(err).__name__}: {err}; the instance refuses "
                      f"every further call", Fmi2Status.fatal)
 
     def _set_up(self):
@@ -319,9 +353,16 @@ class CheckedSlave(Fmi2Slave):
 
     # ------------------------------------------------------------------ failing a call
 
+    def _log_status(self, message: str, status) -> None:
+        """Log ``message`` with ``status`` and make it the status of the call under way."""
+        self.log(message, status, f"logStatus{status.name.capitalize()}")
+        if self._request_status is not None:
+            self._request_status(int(status))
+
     def _refusal(self, message: str, status=Fmi2Status.error) -> _Refused:
-        """Log ``message``; returns the exception that fails the call (raise it)."""
-        self.log(message, status)
+        """Log ``message``, make ``status`` the call's status; returns the exception that fails
+        the call (raise it)."""
+        self._log_status(message, status)
         return _Refused(message)
 
     def _check_vrs(self, function: str, kind: str, vrs):
@@ -409,8 +450,8 @@ class CheckedSlave(Fmi2Slave):
         try:
             params = self._make_params({name: getattr(self, name) for name in self._parameter_names})
         except ValueError as err:
-            # raising is the only way to fail this call (pythonfmu ignores the return value): fmi2Fatal;
-            # the instance stays in initialization mode, and good parameters may be set and tried again
+            # fmi2Error: the instance stays in initialization mode, and good parameters may be set
+            # and tried again
             raise self._refusal(f"{self._name} refused its parameters: {err}") from None
         state, outputs = self._initial(params)
         self._writing = True
@@ -440,7 +481,7 @@ class CheckedSlave(Fmi2Slave):
                                              {name: getattr(self, name) for name in self._input_names}, step_size)
         except ValueError as err:
             # fmi2Discard: the state is untouched and the host may retry with good inputs
-            raise self._refusal(f"{where} refused: {err}") from None
+            raise self._refusal(f"{where} refused: {err}", Fmi2Status.discard) from None
         self._writing = True
         self._state = state
         self._publish(outputs)
@@ -462,7 +503,8 @@ class CheckedSlave(Fmi2Slave):
         else:
             return
         self._step_warned = True
-        self.log(f"{self._name}: communication step size {step_size!r} s {why} (warned once)", Fmi2Status.warning)
+        self._log_status(f"{self._name}: communication step size {step_size!r} s {why} (warned once)",
+                         Fmi2Status.warning)
 
     # ------------------------------------------------------------------ FMU state
     # a plain JSON-able dict: the model's kind, the blob version, the instance's time, all
@@ -535,17 +577,28 @@ class CheckedSlave(Fmi2Slave):
     def _fmu_state_to_bytes(cls, state) -> bytes:
         # called on the class: must not raise (see the module docstring)
         try:
-            return json.dumps(state).encode("utf-8")
+            payload = json.dumps(state).encode("utf-8")
         except BaseException as err:  # noqa: BLE001
-            return json.dumps({"refused": f"the state could not be serialised ({type(err).__name__}: {err})"}
-                              ).encode("utf-8")
+            payload = json.dumps({"refused": f"the state could not be serialised ({type(err).__name__}: {err})"}
+                                 ).encode("utf-8")
+        return _STATE_HEADER.pack(STATE_MAGIC, len(payload), zlib.crc32(payload)) + payload
 
     @classmethod
     def _fmu_state_from_bytes(cls, state) -> dict:
         # called on the class: must not raise (see the module docstring); fmi2SetFMUstate refuses
         # what is not a state of this model, naming why
         try:
-            decoded = json.loads(bytes(state).decode("utf-8"))
+            data = bytes(state)
+            if len(data) < _STATE_HEADER.size or data[:len(STATE_MAGIC)] != STATE_MAGIC:
+                return {"refused": f"the serialised state is not one of {cls.__name__} (no {STATE_MAGIC!r} header)"}
+            _, length, crc = _STATE_HEADER.unpack_from(data)
+            payload = data[_STATE_HEADER.size:]
+            if length != len(payload):
+                return {"refused": f"the serialised state is {len(payload)} bytes after its header, which says "
+                                   f"{length} (truncated or corrupt)"}
+            if zlib.crc32(payload) != crc:
+                return {"refused": "the serialised state's checksum does not match (corrupt)"}
+            decoded = json.loads(payload.decode("utf-8"))
         except BaseException as err:  # noqa: BLE001
             return {"refused": f"the serialised state is not one of {cls.__name__} "
                                f"({type(err).__name__}: {err})"}
