@@ -22,7 +22,8 @@
  *   - a C host's embedded Python runs in UTF-8 mode, so a non-ASCII path imports in any locale;
  *   - messages reach the host through a relay: errors and warnings always, fmi2OK messages
  *     only with logging on (fmi2SetDebugLogging), every one with a category, the text as is
- *     (pythonfmu passes it as a printf format);
+ *     (pythonfmu passes it as a printf format); pythonfmu's "Fatal py exception" after a
+ *     refusal the glue has logged is dropped;
  *   - the glue names the status a refused call must return (tdpaRequestStatus: fmi2Error for a
  *     bad call sequence, where pythonfmu can only say fmi2Discard or fmi2Fatal).
  * tdpa/pyhost.py compiles it with the build-time facts in pyhost_config.h. */
@@ -232,10 +233,17 @@ static const char *default_category(fmi2Status status) {
     }
 }
 
+#define PYTHONFMU_EXCEPTION "Fatal py exception encountered"
+
 static void relay(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
                   fmi2String message, ...) {
     const Wrapper *w = (const Wrapper *)env;
     if (w == NULL || w->host.logger == NULL || (status == fmi2OK && !w->debug_on)) return;
+    /* the glue has logged why and named the status: pythonfmu's "Fatal py exception" that
+     * follows the refusal would only contradict it */
+    if (status == fmi2Fatal && requested >= 0 && requested != fmi2Fatal && message != NULL &&
+        strncmp(message, PYTHONFMU_EXCEPTION, strlen(PYTHONFMU_EXCEPTION)) == 0)
+        return;
     w->host.logger(w->host.componentEnvironment, instance, status,
                    category != NULL && category[0] != '\0' ? category : default_category(status), "%s",
                    message != NULL ? message : "");

@@ -43,7 +43,8 @@ that loader is absent (an FMU built without a C compiler), pythonfmu's two codes
 Time: the instance keeps its own time, the ``startTime`` of ``fmi2SetupExperiment``, then the
 ``currentCommunicationPoint + communicationStepSize`` of each accepted step, saved and restored
 with the FMU state. ``fmi2DoStep`` at any other ``currentCommunicationPoint`` (relative tolerance
-``TIME_TOLERANCE``; the native C FMU uses the same rule) is discarded naming both times.
+``TIME_TOLERANCE``; the native C FMU uses the same rule) is refused (``fmi2Error``) naming both
+times.
 
 Other pythonfmu 0.7.0 behaviour this relies on (checked with fmpy 0.3.32):
 - ``self.log`` messages reach the host only when it instantiated with ``loggingOn``.
@@ -70,8 +71,8 @@ import importlib.util
 import json
 import math
 import os
-import sys
 import struct
+import sys
 import threading
 import types
 import zlib
@@ -82,7 +83,8 @@ from typing import NoReturn
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-__all__ = ["CheckedSlave", "DefaultExperiment", "FmiCallSequenceError", "STATE_MAGIC", "STATE_VERSION", "TIME_TOLERANCE",
+__all__ = ["CheckedSlave", "DefaultExperiment", "FmiCallSequenceError", "STATE_MAGIC", "STATE_VERSION",
+           "TIME_TOLERANCE", "pack_state", "unpack_state",
            "interface_tables", "keep_first_class", "load_bundled", "raise_to_host", "time_mismatch"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
@@ -245,7 +247,7 @@ def _guarded(fmi_function: str, *, step: bool = False):
                     # a step stores nothing before its core returned; a setter may have set some values
                     what = "nothing was changed" if step else "the instance stays usable"
                     self._log_status(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; {what}",
-                                     Fmi2Status.error)
+                                     Fmi2Status.discard if step else Fmi2Status.error)
                 if step and not fatal:
                     return False
                 raise_to_host(self, err if isinstance(err, Exception) else _Refused(repr(err)))
@@ -577,33 +579,45 @@ class CheckedSlave(Fmi2Slave):
     def _fmu_state_to_bytes(cls, state) -> bytes:
         # called on the class: must not raise (see the module docstring)
         try:
-            payload = json.dumps(state).encode("utf-8")
+            return pack_state(state)
         except BaseException as err:  # noqa: BLE001
-            payload = json.dumps({"refused": f"the state could not be serialised ({type(err).__name__}: {err})"}
-                                 ).encode("utf-8")
-        return _STATE_HEADER.pack(STATE_MAGIC, len(payload), zlib.crc32(payload)) + payload
+            return pack_state({"refused": f"the state could not be serialised ({type(err).__name__}: {err})"})
 
     @classmethod
     def _fmu_state_from_bytes(cls, state) -> dict:
         # called on the class: must not raise (see the module docstring); fmi2SetFMUstate refuses
         # what is not a state of this model, naming why
         try:
-            data = bytes(state)
-            if len(data) < _STATE_HEADER.size or data[:len(STATE_MAGIC)] != STATE_MAGIC:
-                return {"refused": f"the serialised state is not one of {cls.__name__} (no {STATE_MAGIC!r} header)"}
-            _, length, crc = _STATE_HEADER.unpack_from(data)
-            payload = data[_STATE_HEADER.size:]
-            if length != len(payload):
-                return {"refused": f"the serialised state is {len(payload)} bytes after its header, which says "
-                                   f"{length} (truncated or corrupt)"}
-            if zlib.crc32(payload) != crc:
-                return {"refused": "the serialised state's checksum does not match (corrupt)"}
-            decoded = json.loads(payload.decode("utf-8"))
+            return unpack_state(state)
         except BaseException as err:  # noqa: BLE001
-            return {"refused": f"the serialised state is not one of {cls.__name__} "
-                               f"({type(err).__name__}: {err})"}
-        return decoded if isinstance(decoded, dict) else {"refused": f"the serialised state is not one of "
-                                                                     f"{cls.__name__} (not a JSON object)"}
+            return {"refused": f"the serialised state is not one of {cls.__name__} ({err})"}
+
+
+def pack_state(state: dict) -> bytes:
+    """The serialised FMU state: the header (:data:`STATE_MAGIC`, the JSON's length and CRC-32)
+    and ``state`` as JSON."""
+    payload = json.dumps(state).encode("utf-8")
+    return _STATE_HEADER.pack(STATE_MAGIC, len(payload), zlib.crc32(payload)) + payload
+
+
+def unpack_state(blob) -> dict:
+    """The state dict :func:`pack_state` made into ``blob``; ``ValueError`` naming what is wrong."""
+    data = bytes(blob)
+    if len(data) < _STATE_HEADER.size or data[:len(STATE_MAGIC)] != STATE_MAGIC:
+        raise ValueError(f"no {STATE_MAGIC!r} header")
+    _, length, crc = _STATE_HEADER.unpack_from(data)
+    payload = data[_STATE_HEADER.size:]
+    if length != len(payload):
+        raise ValueError(f"{len(payload)} bytes follow the header, which says {length}: truncated or corrupt")
+    if zlib.crc32(payload) != crc:
+        raise ValueError("its checksum does not match: corrupt")
+    try:
+        decoded = json.loads(payload.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"not JSON ({err})") from None
+    if not isinstance(decoded, dict):
+        raise ValueError("not a JSON object")
+    return decoded
 
 
 def _drop_repeated_path(resources) -> None:

@@ -82,7 +82,8 @@ class FmuInstance:
     call = staticmethod(call)
 
     def error_messages(self) -> list[str]:
-        return [text for status, _, text in self.messages if status >= 3]
+        """What the FMU logged with fmi2Discard or worse."""
+        return [text for status, _, text in self.messages if status >= 2]
 
     def free(self) -> None:
         if not self._freed:

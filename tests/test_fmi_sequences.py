@@ -8,14 +8,14 @@ outputs read after terminate) give results identical to a plain run, with no err
 Illegal ones never crash the process and always give a non-OK status with a logged error:
 
 - ``fmi2DoStep`` before ``fmi2ExitInitializationMode`` or after ``fmi2Terminate``:
-  ``fmi2Discard`` (pythonfmu's only recoverable failure status); nothing happened, so the same
-  instance can then be initialised and runs exactly like a fresh one.
+  ``fmi2Error`` (an illegal call sequence, as the native controller answers it); nothing
+  happened, so the same instance can then be initialised and runs exactly like a fresh one.
 - ``fmi2Set<T>`` of a fixed parameter after ``fmi2ExitInitializationMode``, or of an unknown
   value reference: the adapters refuse it by raising, the only way a pythonfmu 0.7.0 setter can
-  fail; the host gets ``fmi2Fatal`` (pythonfmu maps every exception to fatal) and the adapter's
-  error message. The adapters offset pythonfmu's reference miscount, so freeing the refused
-  instance is safe. They run in a subprocess all the same, so a regression there could never
-  take the test process down.
+  fail; the loader in front of pythonfmu returns the ``fmi2Error`` the glue names (pythonfmu
+  alone would say ``fmi2Fatal``) and the adapter's error message. The adapters offset
+  pythonfmu's reference miscount, so freeing the refused instance is safe. They run in a
+  subprocess all the same, so a regression there could never take the test process down.
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
-from fmpy.fmi2 import fmi2Discard, fmi2Fatal
+from fmpy.fmi2 import fmi2Error
 from tdpa import build
 
 TESTS = Path(__file__).resolve().parent
@@ -268,9 +268,9 @@ def illegal(built_fmus):
 
 @pytest.mark.parametrize("name", list(CASES))
 @pytest.mark.parametrize("state", ["instantiated", "initialization", "terminated"])
-def test_do_step_outside_step_mode_is_discarded_with_a_message(illegal, name, state):
+def test_do_step_outside_step_mode_is_an_error_with_a_message(illegal, name, state):
     status, errors = illegal[name][f"step_{state}"]
-    assert status == fmi2Discard
+    assert status == fmi2Error
     assert len(errors) == 1
     assert f"{name}: fmi2DoStep at t = " in errors[0] and f"in {state} mode" in errors[0]
     assert "allowed only after fmi2ExitInitializationMode" in errors[0]
@@ -284,7 +284,7 @@ def test_refused_steps_leave_the_instance_usable_and_unchanged(illegal, name):
 @pytest.mark.parametrize("name, var", [(n, v) for n in CASES for v in CASES[n]["fixed"]])
 def test_fixed_parameter_after_initialisation_is_refused_with_a_message(illegal, name, var):
     kind, status, errors = illegal[name][f"set_after_init:{var}"]
-    assert status == fmi2Fatal  # pythonfmu 0.7.0: a setter can only fail by raising -> fatal
+    assert status == fmi2Error
     assert errors[0] == (f"{name}: fmi2Set{kind} refused: {var} cannot be set after "
                          "fmi2ExitInitializationMode (fixed parameter; FMI 2.0 allows only inputs and "
                          "tunable parameters then)")
@@ -301,14 +301,14 @@ def test_the_misused_parameters_cover_every_type_and_all_parameters_are_fixed(bu
 @pytest.mark.parametrize("name", list(CASES))
 def test_unknown_value_reference_is_refused_with_a_message(illegal, name):
     status, errors = illegal[name]["unknown_vr"]
-    assert status == fmi2Fatal
+    assert status == fmi2Error
     assert errors[0] == f"{name}: fmi2SetReal refused: unknown value reference 10000"
 
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_value_of_the_wrong_type_is_refused_with_a_message(illegal, name):
     var, status, errors = illegal[name]["wrong_type"]
-    assert status == fmi2Fatal
+    assert status == fmi2Error
     assert errors[0] == f"{name}: fmi2SetReal refused: {var} is not of type Real"
 
 

@@ -7,7 +7,6 @@ import csv
 import dataclasses
 import gc
 import inspect
-import json
 import math
 import re
 import shutil
@@ -26,6 +25,7 @@ from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 from tdpa import build, readmes
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+from tdpa.fmu_src import tdpa_fmi_glue as glue
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NAME = "PassivityController"
@@ -214,7 +214,7 @@ def test_get_set_and_serialised_state_round_trip(fmu, open_fmu):
     # serialised: JSON with the whole core state, restored into an instance with other parameters
     blob = inst.fmu.serializeFMUstate(state)
     inst.fmu.freeFMUstate(state)
-    assert set(json.loads(blob)["core"]) == {f.name for f in dataclasses.fields(core.PassivityState)}
+    assert set(glue.unpack_state(blob)["core"]) == {f.name for f in dataclasses.fields(core.PassivityState)}
     other = open_fmu(fmu, "other")
     assert other.initialize({"pc_enabled": False}) == fmi2OK
     restored = other.fmu.deSerializeFMUstate(blob)
@@ -292,7 +292,7 @@ def test_non_finite_input_is_refused_and_the_state_kept(fmu, open_fmu, name, bad
 def test_bad_parameter_fails_initialisation_with_a_message(fmu, open_fmu, name, value):
     inst = open_fmu(fmu)
     status = inst.initialize({name: value})
-    assert status >= fmi2Error  # pythonfmu 0.7.0 turns the refusal into fmi2Fatal
+    assert status == fmi2Error
     assert any(f"parameter {name} = {value!r} is invalid" in m for m in inst.error_messages()), inst.messages
 
 

@@ -3,7 +3,6 @@ state, reset, bad inputs and parameters, the reference result; and both FMUs in 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 from pathlib import Path
@@ -16,6 +15,7 @@ from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 from tdpa import build
 from tdpa.fmu_src import tdpa_excalibur_core as core
+from tdpa.fmu_src import tdpa_fmi_glue as glue
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 NAME = "ExcaliburWall"
@@ -180,7 +180,7 @@ def test_get_set_and_serialised_state_round_trip(fmu, open_fmu):
 
     blob = inst.fmu.serializeFMUstate(state)
     inst.fmu.freeFMUstate(state)
-    saved_core = json.loads(blob)["core"]
+    saved_core = glue.unpack_state(blob)["core"]
     assert set(saved_core) == {f.name for f in dataclasses.fields(core.PlantState)}
     assert len(saved_core["f_pending"]) == 1  # the delay line is part of the state
     other = open_fmu(fmu, "other")
@@ -273,7 +273,7 @@ def test_non_finite_f_cmd_is_refused_and_the_state_kept(fmu, open_fmu, bad):
 ])
 def test_bad_parameter_fails_initialisation_with_a_message(fmu, open_fmu, name, value):
     inst = open_fmu(fmu)
-    assert inst.initialize({name: value}) >= fmi2Error  # fmi2Fatal from pythonfmu 0.7.0
+    assert inst.initialize({name: value}) == fmi2Error
     assert any(f"parameter {name} = {value!r} is invalid" in m for m in inst.error_messages()), inst.messages
 
 

@@ -26,7 +26,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from fmpy.fmi2 import fmi2Discard, fmi2Fatal, fmi2OK, fmi2Warning
+from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2Fatal, fmi2OK, fmi2Warning
+from tdpa.fmu_src import tdpa_fmi_glue as glue
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -131,10 +132,10 @@ def probe_set_state_fails_twice_and_foreign_state(paths):
             errors += _last_error(inst)
             inst.fmu.freeFMUstate(state)
         # a blob of this model with one bad field: refused, nothing written
-        good = json.loads(inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()))
+        good = glue.unpack_state(inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()))
         bad = dict(good, variables=dict(good["variables"], **{OUTPUT_NAMES[model][0]: 123.0}),
                    core=dict(good["core"], n="many"))
-        state = inst.fmu.deSerializeFMUstate(json.dumps(bad).encode())
+        state = inst.fmu.deSerializeFMUstate(glue.pack_state(bad))
         statuses.append(inst.call(inst.fmu.setFMUstate, state))
         errors += _last_error(inst)
         inst.fmu.freeFMUstate(state)
@@ -404,7 +405,7 @@ def test_corrupt_blob_deserialised_twice_is_refused_when_set_and_never_crashes(p
     r = probe("corrupt_blob_twice")[model]
     # the deserialiser runs on the class, where pythonfmu cannot fail a call safely: the blob is
     # refused by fmi2SetFMUstate, naming why, and the instance runs on as if nothing happened
-    assert r["statuses"] == [fmi2Fatal] * 4
+    assert r["statuses"] == [fmi2Error] * 4
     assert len(r["errors"]) == 4
     assert all(f"{model}: fmi2SetFMUstate refused: the serialised state is not one of {model}" in e
                and "nothing was changed" in e for e in r["errors"]), r["errors"]
@@ -415,7 +416,7 @@ def test_corrupt_blob_deserialised_twice_is_refused_when_set_and_never_crashes(p
 def test_a_foreign_or_bad_state_is_refused_whole_and_twice_safely(probe, model):
     r = probe("set_state_fails_twice_and_foreign_state")[model]
     other = PLANT if model == CONTROLLER else CONTROLLER
-    assert r["statuses"] == [fmi2Fatal] * 3
+    assert r["statuses"] == [fmi2Error] * 3
     assert r["errors"][:2] == [f"{model}: fmi2SetFMUstate refused: the state is of kind {other!r}, not "
                                f"{model!r}; nothing was changed"] * 2
     assert "core state field n = 'many'" in r["errors"][2]
@@ -439,7 +440,7 @@ def test_an_exception_while_storing_is_fatal_once_then_everything_is_refused(pro
     assert r["first"] == fmi2Fatal
     assert len(r["fatal"]) == 1 and "RuntimeError: output" in r["fatal"][0]
     assert "refuses every further call" in r["fatal"][0]
-    assert r["later"] == [fmi2Discard, fmi2Fatal, fmi2Fatal, fmi2Fatal, fmi2Fatal]
+    assert r["later"] == [fmi2Error] * 5
     assert len(r["refusals"]) == 5
     assert all("the instance is unusable after the fatal error in fmi2DoStep" in e for e in r["refusals"])
     assert r["after_reset"] is True
@@ -448,7 +449,7 @@ def test_an_exception_while_storing_is_fatal_once_then_everything_is_refused(pro
 @pytest.mark.parametrize("model", [CONTROLLER, PLANT])
 def test_an_exception_while_instantiating_is_fatal_once_and_reset_is_safe(probe, model):
     r = probe("exception_while_instantiating")[model]
-    assert r["statuses"] == [fmi2Fatal, fmi2Fatal]
+    assert r["statuses"] == [fmi2Error, fmi2Error]
     assert r["fatal"][0] == (f"{model}: fmi2Instantiate failed: MemoryError: no memory for the initial state; "
                              "the instance refuses every further call")
     assert all("unusable after the fatal error in fmi2Instantiate" in e for e in r["refusals"][1:])
@@ -473,7 +474,7 @@ def test_huge_controller_inputs_are_discarded_by_name_with_the_state_kept(probe,
 def test_integer_parameters_beyond_their_range_are_refused_at_once(probe, case, limit):
     r = probe("huge_integer_parameters")[case]
     name, value = case.split("=")
-    assert r["refused"] == fmi2Fatal  # pythonfmu 0.7.0: exitInitializationMode fails only by raising
+    assert r["refused"] == fmi2Error  # recoverable: the good value is accepted next
     assert r["errors"] == [f"ExcaliburWall refused its parameters: parameter {name} = {value} is invalid: {limit}"]
     assert r["accepted"] == fmi2OK and r["ran"] is True
 
@@ -490,13 +491,13 @@ def test_a_100_s_plant_step_is_discarded_by_name_with_the_state_kept(probe):
 def test_the_communication_time_is_checked(probe, model):
     r = probe("communication_time")[model]
     for t, status, errors in r["results"]:
-        assert status == fmi2Discard, t
+        assert status == fmi2Error, t
         assert len(errors) == 1 and "is not the instance's time 0.01" in errors[0], errors
         assert f"currentCommunicationPoint = {t!r} s" in errors[0] if t != "nan" else "= nan s" in errors[0]
     assert r["nudged"] == fmi2OK
-    assert r["after_restore_late"] == fmi2Discard
+    assert r["after_restore_late"] == fmi2Error
     assert r["same"] is True
-    assert (r["from_zero"], r["from_start"]) == (fmi2Discard, fmi2OK)
+    assert (r["from_zero"], r["from_start"]) == (fmi2Error, fmi2OK)
 
 
 @pytest.mark.parametrize("model, h, warned", [

@@ -499,19 +499,21 @@ def test_native_and_pythonfmu_controllers_in_one_process(native, built_fmus, ope
     assert c.outputs() == b.outputs()
 
 
-def test_logging_only_when_on_and_by_category(native, open_fmu):
+def test_refusals_are_logged_with_logging_off(native, open_fmu):
     drv = open_native(open_fmu, native, {}, logging_on=False)
     drv.set_inputs(float("nan"), 0.0, 0.0, 0.0)
     assert drv.step(0.0, DT) == fmi2Discard
     assert drv.step(1.0, DT) == fmi2Error
-    assert drv.inst.messages == []
+    # errors, discards and warnings reach the host whatever fmi2SetDebugLogging says
+    assert [(s, c, m.split(":")[0]) for s, c, m in drv.inst.messages] == [
+        (fmi2Discard, "logStatusDiscard", f"{NATIVE} step at t = 0.0 s refused"),
+        (fmi2Error, "logStatusError", f"{NATIVE}")]
+    assert "input v = nan is not a finite number" in drv.inst.messages[0][2]
+    assert "currentCommunicationPoint = 1.0 s" in drv.last_message()
     cats = (ctypes.c_char_p * 1)(b"logStatusDiscard")
-    assert drv.raw("fmi2SetDebugLogging", 1, 1, cats) == fmi2OK
+    assert drv.raw("fmi2SetDebugLogging", 0, 1, cats) == fmi2OK
     assert drv.step(0.0, DT) == fmi2Discard
-    assert drv.step(1.0, DT) == fmi2Error  # logStatusError still off
-    assert [(c, m.split(":")[0]) for _, c, m in drv.inst.messages] == [
-        ("logStatusDiscard", f"{NATIVE} step at t = 0.0 s refused")]
-    assert "input v = nan is not a finite number" in drv.last_message()
+    assert len(drv.inst.messages) == 3
     bad = (ctypes.c_char_p * 1)(b"logNoSuchThing")
     assert drv.raw("fmi2SetDebugLogging", 1, 0, None) == fmi2OK
     assert drv.raw("fmi2SetDebugLogging", 1, 1, bad) == fmi2Error

@@ -6,7 +6,8 @@
  *   live in one process; memory only through the host's callbacks, and none in fmi2DoStep;
  * - a refused call changes nothing: a bad call sequence, value reference, time or FMU state
  *   blob gives fmi2Error, bad inputs fmi2Discard, with the instance exactly as before;
- * - messages go to the host's logger, by category, only when logging is on;
+ * - messages go to the host's logger by category: errors and warnings always, the rest only
+ *   when logging is on;
  * - the instance keeps its own time: set by fmi2SetupExperiment, advanced to
  *   currentCommunicationPoint + h by each accepted step, restored with the FMU state; a step
  *   whose currentCommunicationPoint differs from it is refused.
@@ -136,7 +137,9 @@ static void log_message(const Instance *c, fmi2Status status, int category, cons
     char text[1024], escaped[2048];
     size_t i, j = 0;
     va_list ap;
-    if (c == NULL || c->logger == NULL || !c->log_on[category]) return;
+    /* errors and warnings always reach the host, as the Reference-FMUs do; the rest follows
+     * fmi2SetDebugLogging */
+    if (c == NULL || c->logger == NULL || (status == fmi2OK && !c->log_on[category])) return;
     va_start(ap, fmt);
     vsnprintf(text, sizeof text, fmt, ap);
     va_end(ap);
