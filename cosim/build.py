@@ -33,6 +33,7 @@ from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 from . import pyhost
 from .files import HASH_ENTRY, atomic_output, stored_hash
+from .model_structure import PROJECT_VERSION, SMALLEST_POSITIVE, declare_structure, initial_dependencies
 from .results import write_table
 from .system import TimeGrid
 
@@ -108,7 +109,7 @@ def source_hash(name: str) -> str:
     import pythonfmu
 
     h = hashlib.sha256()
-    h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    h.update(f"pythonfmu {pythonfmu.__version__}\nversion {PROJECT_VERSION}\n".encode())
     for path in _source_files(name):
         h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     h.update(repr(sorted(_BUILD_OPTIONS.items())).encode() + repr(UNIT_DEFINITIONS).encode() + b"\0")
@@ -164,7 +165,7 @@ def _load_adapter(name: str):
 def parameter_ranges(name: str) -> dict[str, tuple]:
     """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the bounds its
     core's ``validate()`` checks. FMI bounds are inclusive, so a Real that must be > 0 gets the
-    smallest positive double as its min. The controller's table is the native FMU's too."""
+    smallest positive normal double as its min (:data:`tdpa.model_structure.SMALLEST_POSITIVE`). The controller's table is the native FMU's too."""
     _check_name(name)
     if name == "PassivityController":
         from .native_build import PARAMETER_RANGES
@@ -176,7 +177,7 @@ def parameter_ranges(name: str) -> dict[str, tuple]:
             continue
         lo = spec.minimum
         if lo is not None and spec.strict_min:
-            lo = 5e-324 if spec.kind == "Real" else lo + 1
+            lo = SMALLEST_POSITIVE if spec.kind == "Real" else lo + 1
         ranges[spec.name] = (lo, spec.maximum)
     return ranges
 
@@ -229,13 +230,23 @@ def _add_units(xml_bytes: bytes, units: dict[str, str], ranges: dict[str, tuple]
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + text.encode("utf-8") + b"\n"
 
 
+def _declare(xml_bytes: bytes, calculated: dict[str, tuple[str, ...]]) -> bytes:
+    """modelDescription.xml with the project's version and the model structure of
+    :func:`tdpa.model_structure.declare_structure` (``calculated``: ``{output: parameters}``)."""
+    root = ET.fromstring(xml_bytes)
+    root.set("version", PROJECT_VERSION)
+    declare_structure(root, calculated)
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode("utf-8") + b"\n"
+
+
 def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str,
-                 ranges: dict[str, tuple] | None = None) -> None:
+                 ranges: dict[str, tuple] | None = None, calculated: dict | None = None) -> None:
     with zipfile.ZipFile(raw_fmu) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = _add_units(data, units, ranges)
+                data = _declare(_add_units(data, units, ranges), calculated or {})
             zout.writestr(item, data)
         zout.writestr(HASH_ENTRY, digest + "\n")
 
@@ -244,7 +255,8 @@ def _build_one(name: str, dest: Path) -> None:
     from fmpy.validation import validate_fmu
     from pythonfmu.builder import FmuBuilder
 
-    units = _load_adapter(name).UNITS
+    adapter = _load_adapter(name)
+    units = adapter.UNITS
     digest = source_hash(name)
     script, *project_files = _source_files(name)
     dest.parent.mkdir(parents=True, exist_ok=True)
@@ -255,14 +267,16 @@ def _build_one(name: str, dest: Path) -> None:
         pyhost.add_loader(raw, name)  # so C hosts load it (tdpa.pyhost)
         # write next to the destination and rename, so a reader never sees a half-written FMU
         with atomic_output(dest) as partial:
-            _postprocess(Path(raw), Path(partial), units, digest, parameter_ranges(name))
+            _postprocess(Path(raw), Path(partial), units, digest, parameter_ranges(name),
+                         initial_dependencies(adapter))
             problems = validate_fmu(str(partial))
             if problems:
                 raise FmuBuildError(f"{name}.fmu failed validation:\n  " + "\n  ".join(problems))
 
 
 # the code that writes an FMU: its source is part of the FMU build hash (add a new build step here)
-_FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _postprocess, _build_one)
+_FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _declare, _postprocess, _build_one, initial_dependencies,
+                declare_structure)
 
 
 def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:

@@ -31,6 +31,7 @@ from tdpa import fmu_src
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash
+from .model_structure import SMALLEST_POSITIVE
 
 __all__ = [
     "NATIVE_NAME",
@@ -58,11 +59,12 @@ CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror",
           "-fvisibility=hidden", "-Wl,-z,defs")
 
 # (min, max) of each parameter, from PassivityParams.validate(); None: no bound. FMI bounds are
-# inclusive, so f_max > 0 becomes min = the smallest positive double.
+# inclusive, so f_max > 0 becomes min = the smallest positive normal double (a subnormal literal
+# overflows C++'s std::stod; tdpa.model_structure.SMALLEST_POSITIVE).
 PARAMETER_RANGES: dict[str, tuple[float | int | None, float | int | None]] = {
     "eps": (0.0, None),
     "tau": (0.0, None),
-    "f_max": (5e-324, None),
+    "f_max": (SMALLEST_POSITIVE, None),
     "v_min": (0.0, None),
     "a_max": (0.0, None),
     "pairing": (pc_core.PAIRING_PAPER, pc_core.PAIRING_HELD),
@@ -214,7 +216,7 @@ def model_description_xml() -> bytes:
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
     for index in outputs:
-        ET.SubElement(outs, "Unknown", index=str(index))
+        ET.SubElement(outs, "Unknown", index=str(index), dependencies="")  # computed in fmi2DoStep only
     return _xml(root)
 
 

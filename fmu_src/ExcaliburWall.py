@@ -54,24 +54,38 @@ VARIABLES = tuple((n, k, "input", u, d) for n, k, u, d in INPUTS) \
 UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIABLES)
 
 
+
+
+def default_parameters() -> dict:
+    """``{name: start value}`` of every parameter (the core's ``PARAMETER_SPECS``)."""
+    return {s.name: s.default for s in _core.PARAMETER_SPECS}
+
+
+def make_params(values: dict):
+    """The core's validated parameters for ``{name: value}`` (``ValueError`` naming a bad one)."""
+    return _core.ExcaliburParams(**values).validate()
+
+
+def initial(params) -> tuple:
+    """``(state, outputs)`` right after initialisation: computed from the parameters (the initial
+    position, the measured velocity over ``DEFAULT_STEP``, the forces and energies there)."""
+    state = _core.initial_state(params, DEFAULT_STEP)
+    return state, _core.outputs_of(params, state)
+
+
 class ExcaliburWall(Fmi2Slave):
 
     author = "tdpa-fmu"
     description = ("One axis of the Excalibur haptic device (Adams, Moreyra & Hannaford 1999) with a hand model, "
                    "haptic controller and a sampled virtual wall (Kim & Hannaford 2001, Sec. IV)")
-    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=DEFAULT_STEP)
+    # 0.5 s at 1 ms: fmpy and fmuCheck then communicate at the device's 1 kHz by default
+    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=0.5, step_size=DEFAULT_STEP)
     VARIABLES = VARIABLES
     STEP_WARNING = ("above", 0.01)
 
-    def _default_parameters(self):
-        return {s.name: s.default for s in _core.PARAMETER_SPECS}
-
-    def _make_params(self, values):
-        return _core.ExcaliburParams(**values).validate()
-
-    def _initial(self, params):
-        state = _core.initial_state(params, DEFAULT_STEP)
-        return state, _core.outputs_of(params, state)
+    _default_parameters = staticmethod(default_parameters)
+    _make_params = staticmethod(make_params)
+    _initial = staticmethod(initial)
 
     def _core_step(self, params, state, inputs, step_size):
         return _core.plant_step(params, state, h=step_size, **inputs)

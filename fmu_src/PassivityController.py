@@ -59,25 +59,39 @@ VARIABLES = (
 UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIABLES)
 
 
+
+
+def default_parameters() -> dict:
+    """``{name: start value}`` of every parameter (the core's defaults)."""
+    defaults = _core.PassivityParams()
+    return {name: getattr(defaults, name) for name in PARAMETER_NAMES}
+
+
+def make_params(values: dict):
+    """The core's validated parameters for ``{name: value}`` (``ValueError`` naming a bad one)."""
+    return _core.PassivityParams(**values).validate()
+
+
+def initial(params) -> tuple:
+    """``(state, outputs)`` right after initialisation: the PO/PC at rest, whatever the parameters."""
+    state = _core.initial_state()
+    return state, _core.initial_outputs(state)
+
+
 class PassivityController(Fmi2Slave):
 
     author = "tdpa-fmu"
     description = ("Time domain passivity observer/controller (series PC, impedance causality; Hannaford & Ryu "
                    "2002) with the Kim & Hannaford (2001) reset heuristic")
-    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=0.001)
+    # 0.5 s at 1 ms: 500 communication points, so fmpy (which doubles the step until at most 1000
+    # remain) and fmuCheck (500 output points) run it at the 1 ms it samples at
+    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=0.5, step_size=0.001)
     VARIABLES = VARIABLES
     STEP_WARNING = ("differs", 0.001)
 
-    def _default_parameters(self):
-        defaults = _core.PassivityParams()
-        return {name: getattr(defaults, name) for name in PARAMETER_NAMES}
-
-    def _make_params(self, values):
-        return _core.PassivityParams(**values).validate()
-
-    def _initial(self, params):
-        state = _core.initial_state()
-        return state, _core.initial_outputs(state)
+    _default_parameters = staticmethod(default_parameters)
+    _make_params = staticmethod(make_params)
+    _initial = staticmethod(initial)
 
     def _core_step(self, params, state, inputs, step_size):
         return _core.passivity_step(params, state, dt=step_size, **inputs)

@@ -329,8 +329,9 @@ class CheckedSlave(Fmi2Slave):
     def _register_variables(self, variables):
         """Register the ``(name, type, causality, unit, description)`` rows of ``variables``.
 
-        Outputs are ``initial="exact"`` (pythonfmu writes no InitialUnknowns: exact outputs keep
-        fmpy validate clean) and, unless Real, discrete; parameters are fixed.
+        Outputs are registered ``initial="exact"`` and, unless Real, discrete; parameters are
+        fixed. ``tdpa build`` then declares the outputs computed from parameters
+        ``initial="calculated"`` with their InitialUnknowns (pythonfmu writes none).
         """
         for name, kind, causality, _, description in variables:
             kw = {"causality": getattr(Fmi2Causality, causality), "description": description}
@@ -352,6 +353,18 @@ class CheckedSlave(Fmi2Slave):
     def _publish(self, outputs):
         for name in self._output_names:
             setattr(self, name, getattr(outputs, name))
+
+    def _follow_parameters(self, function: str) -> None:
+        """Before fmi2ExitInitializationMode the outputs are those of the parameters as set: the
+        outputs computed from parameters are ``initial="calculated"`` (tdpa.model_structure)."""
+        if self._fmi_state not in ("instantiated", "initialization"):
+            return
+        try:
+            params = self._make_params({name: getattr(self, name) for name in self._parameter_names})
+        except ValueError as err:
+            raise self._refusal(f"{self._name}: {function} refused: the outputs follow the parameters before "
+                                f"fmi2ExitInitializationMode, and {err}") from None
+        self._publish(self._initial(params)[1])
 
     # ------------------------------------------------------------------ failing a call
 
@@ -410,16 +423,19 @@ class CheckedSlave(Fmi2Slave):
     @_guarded("fmi2GetReal")
     def get_real(self, vrs) -> list[float]:
         self._check_vrs("fmi2GetReal", "Real", vrs)
+        self._follow_parameters("fmi2GetReal")
         return super().get_real(vrs)
 
     @_guarded("fmi2GetInteger")
     def get_integer(self, vrs) -> list[int]:
         self._check_vrs("fmi2GetInteger", "Integer", vrs)
+        self._follow_parameters("fmi2GetInteger")
         return super().get_integer(vrs)
 
     @_guarded("fmi2GetBoolean")
     def get_boolean(self, vrs) -> list[bool]:
         self._check_vrs("fmi2GetBoolean", "Boolean", vrs)
+        self._follow_parameters("fmi2GetBoolean")
         return super().get_boolean(vrs)
 
     @_guarded("fmi2GetString")

@@ -147,7 +147,7 @@ def test_interface_matches_the_issue(fmu):
     assert {n for n, (c, _, _) in got.items() if c == "output"} == set(OUTPUTS)
     assert float({v.name: v for v in md.modelVariables}["f_hc"].start) == 0.0
     de = md.defaultExperiment
-    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 3.0, 0.001)
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 0.5, 0.001)
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
     assert md.coSimulation.canHandleVariableCommunicationStepSize
 

@@ -128,7 +128,7 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
         start = {"Real": float, "Integer": int, "Boolean": lambda x: x == "true"}[v.type](v.start)
         assert start == s.default, name
     de = md.defaultExperiment
-    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 3.0, H0)
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 0.5, H0)
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
 
 
