@@ -165,7 +165,8 @@ def _load_adapter(name: str):
 def parameter_ranges(name: str) -> dict[str, tuple]:
     """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the bounds its
     core's ``validate()`` checks. FMI bounds are inclusive, so a Real that must be > 0 gets the
-    smallest positive normal double as its min (:data:`tdpa.model_structure.SMALLEST_POSITIVE`). The controller's table is the native FMU's too."""
+    smallest positive normal double as its min (:data:`tdpa.model_structure.SMALLEST_POSITIVE`).
+    The controller's table is the native FMU's too."""
     _check_name(name)
     if name == "PassivityController":
         from .native_build import PARAMETER_RANGES

@@ -61,7 +61,7 @@ def default_parameters() -> dict:
     return {s.name: s.default for s in _core.PARAMETER_SPECS}
 
 
-def make_params(values: dict):
+def make_params(values: dict) -> "_core.ExcaliburParams":
     """The core's validated parameters for ``{name: value}`` (``ValueError`` naming a bad one)."""
     return _core.ExcaliburParams(**values).validate()
 

@@ -67,7 +67,7 @@ def default_parameters() -> dict:
     return {name: getattr(defaults, name) for name in PARAMETER_NAMES}
 
 
-def make_params(values: dict):
+def make_params(values: dict) -> "_core.PassivityParams":
     """The core's validated parameters for ``{name: value}`` (``ValueError`` naming a bad one)."""
     return _core.PassivityParams(**values).validate()
 

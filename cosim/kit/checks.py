@@ -679,6 +679,14 @@ CHECKS = {"numbers": numbers, "passivity": passivity, "bad_input": bad_input, "b
           "state": state, "lifecycle": lifecycle, "step_sizes": step_sizes}
 
 
+# the strict-importer checks live in their own module (tdpa.kit.strict)
+from . import strict as _strict  # noqa: E402 - it uses the names above
+
+DESCRIPTIONS.update(_strict.DESCRIPTIONS)
+CHECKS.update(_strict.CHECKS)
+CHECK_NAMES = tuple(DESCRIPTIONS)
+
+
 def run_check(name: str, kit: Kit) -> Result:
     """Run one FMU-loading check; a :class:`_Failure` becomes a failed result."""
     try:

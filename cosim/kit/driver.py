@@ -84,10 +84,15 @@ class Instance:
     def __init__(self, facts: FmuFacts, instance_name: str = "kit"):
         self.facts = facts
         self.messages: list[tuple[int, str]] = []
+        self.categories: list[str | None] = []  # the category of each message (None: NULL)
+
+        def on_log(status, category, text):
+            self.messages.append((status, text))
+            self.categories.append(category)
+
         self.fmu, self._callbacks = instantiate_logged(
             guid=facts.guid, unzip_dir=facts.unzip_dir, model_identifier=facts.model_identifier,
-            instance_name=instance_name, logging_on=True,
-            on_log=lambda status, category, text: self.messages.append((status, text)))
+            instance_name=instance_name, logging_on=True, on_log=on_log)
         self._freed = False
         self.time = 0.0
         vr, ty = facts.value_references, facts.types
