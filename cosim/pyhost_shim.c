@@ -310,20 +310,20 @@ static int resources_folder(const fmi2CallbackFunctions *f, fmi2String instance,
                "(file:///...)", TDPA_FMU, uri != NULL ? uri : "(null)");
         return 0;
     }
+    if (!valid_utf8(out)) { /* checked first: the message must not carry invalid UTF-8 itself */
+        report(f, instance, "%s: fmi2Instantiate refused: fmuResourceLocation %s decodes to a path that is not valid "
+               "UTF-8, which pythonfmu needs; extract the FMU to another folder", TDPA_FMU, uri);
+        return 0;
+    }
     if (!holds_fmu_files(out)) {
         char raw[4096];
-        if (uri_path(uri, 0, raw, sizeof raw) && holds_fmu_files(raw)) { /* a host that sent it unencoded */
+        if (uri_path(uri, 0, raw, sizeof raw) && valid_utf8(raw) && holds_fmu_files(raw)) { /* sent unencoded */
             strcpy(out, raw);
         } else {
             report(f, instance, "%s: fmi2Instantiate refused: fmuResourceLocation %s names the folder %s, which "
                    "does not hold the FMU's resources (slavemodule.txt)", TDPA_FMU, uri, out);
             return 0;
         }
-    }
-    if (!valid_utf8(out)) {
-        report(f, instance, "%s: fmi2Instantiate refused: the resources folder %s is not valid UTF-8, which "
-               "pythonfmu needs; extract the FMU to another folder", TDPA_FMU, out);
-        return 0;
     }
     return 1;
 }
