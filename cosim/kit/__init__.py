@@ -3,7 +3,9 @@
 ``tdpa check PATH`` and ``pytest --tdpa-fmu PATH`` (the ``tdpa`` pytest plugin,
 :mod:`tdpa.kit.pytest_plugin`) both run :func:`run_kit`: the model description, the numbers
 against the reference core ``tdpa.fmu_src.tdpa_passivity_core`` (the module the project's own
-FMUs are built from), passivity, bad inputs, bad parameters, FMU state, lifecycle and step sizes.
+FMUs are built from), passivity, bad inputs, bad parameters, FMU state, lifecycle and step sizes,
+and what a strict importer relies on (:mod:`tdpa.kit.strict`: model structure, status codes,
+errors with logging off, numbers a C parser reads).
 Each check that loads the FMU runs in its own process. Nothing is imported here until it is used,
 so loading the pytest plugin costs nothing.
 """
