@@ -3,9 +3,11 @@
 ``build_fmus`` packs each adapter in ``fmu_src/`` with its core and the FMI glue the adapters share
 (``tdpa_fmi_glue.py``, a copy in each FMU) using pythonfmu, then completes the
 ``modelDescription.xml`` pythonfmu cannot write (``UnitDefinitions`` and ``unit=`` on every Real
-variable; the unit table is the adapter's ``UNITS``), stores a hash of the sources in
+variable, the unit table being the adapter's ``UNITS``; the parameters' ranges; the project's
+``version``; the model structure of :mod:`tdpa.model_structure`), adds the model's readme as
+``documentation/index.html`` (:mod:`tdpa.fmu_docs`), stores a hash of the sources in
 ``resources/build_hash.txt`` so an up-to-date FMU is not rebuilt (:func:`source_hash`: what goes
-into the FMU, not this module's other code or the readmes' prose), and refuses an FMU that
+into the FMU, not this module's other code), and refuses an FMU that
 ``fmpy.validation.validate_fmu`` finds fault with.
 
 ``write_reference_results`` runs each core alone on a fixed input sequence and writes
@@ -33,6 +35,7 @@ from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 from . import pyhost
 from .files import HASH_ENTRY, atomic_output, stored_hash
+from .fmu_docs import DOC_ENTRY, documentation_html
 from .model_structure import PROJECT_VERSION, SMALLEST_POSITIVE, declare_structure, initial_dependencies
 from .results import write_table
 from .system import TimeGrid
@@ -103,8 +106,8 @@ def _source_files(name: str) -> list[Path]:
 
 def source_hash(name: str) -> str:
     """SHA-256 over what goes into the FMU: its adapter, core and glue, the pythonfmu version,
-    the build options, the unit table and the code that writes the FMU (:data:`_FMU_SHAPING`);
-    not the readmes or the reference results."""
+    the build options, the unit table, the code that writes the FMU (:data:`_FMU_SHAPING`) and
+    its documentation (the readme); not the reference results."""
     _check_name(name)
     import pythonfmu
 
@@ -116,6 +119,7 @@ def source_hash(name: str) -> str:
     for function in _FMU_SHAPING:
         h.update(inspect.getsource(function).encode() + b"\0")
     h.update(pyhost.hash_text().encode())  # the C-host loader and the libpython it records
+    h.update(documentation_html(name))  # documentation/index.html: the readme goes into the FMU
     return h.hexdigest()
 
 
@@ -242,9 +246,14 @@ def _declare(xml_bytes: bytes, calculated: dict[str, tuple[str, ...]]) -> bytes:
 
 
 def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str,
-                 ranges: dict[str, tuple] | None = None, calculated: dict | None = None) -> None:
+                 ranges: dict[str, tuple] | None = None, calculated: dict | None = None,
+                 documentation: bytes | None = None) -> None:
     with zipfile.ZipFile(raw_fmu) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        if documentation is not None:
+            zout.writestr(DOC_ENTRY, documentation)
         for item in zin.infolist():
+            if item.filename == DOC_ENTRY:
+                continue
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
                 data = _declare(_add_units(data, units, ranges), calculated or {})
@@ -269,7 +278,7 @@ def _build_one(name: str, dest: Path) -> None:
         # write next to the destination and rename, so a reader never sees a half-written FMU
         with atomic_output(dest) as partial:
             _postprocess(Path(raw), Path(partial), units, digest, parameter_ranges(name),
-                         initial_dependencies(adapter))
+                         initial_dependencies(adapter), documentation_html(name))
             problems = validate_fmu(str(partial))
             if problems:
                 raise FmuBuildError(f"{name}.fmu failed validation:\n  " + "\n  ".join(problems))

@@ -49,8 +49,11 @@ import uuid
 import zipfile
 from pathlib import Path
 
+from . import fmu_docs
 from .experiments import FMU_FILES
 from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash, xml_literal
+from .fmu_docs import DOC_ENTRY, container_documentation
+from .model_structure import PROJECT_VERSION
 from .scenarios import CONNECTIONS, ORDER, STOP_TIME_S
 from .ssp import fig6_parameters
 
@@ -122,6 +125,7 @@ def container_hash(models_dir: Path | str = "models") -> str:
 
     h = hashlib.sha256(f"fmpy {fmpy.__version__}\n".encode())
     h.update(Path(__file__).read_bytes() + b"\0")
+    h.update(Path(fmu_docs.__file__).read_bytes() + b"\0")  # documentation/index.html
     h.update(repr(sorted(fig6_parameters().items())).encode() + b"\0")
     for name, p in _fmu_paths(Path(models_dir)).items():
         h.update(name.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
@@ -197,6 +201,7 @@ def _configuration(models_dir: Path):
     md = ModelDescription(
         fmiVersion="3.0",
         modelName="HapticLoop",
+        version=PROJECT_VERSION,
         instantiationToken=token,
         description="Haptic wall contact with time domain passivity control (Kim & Hannaford 2001): "
                     "ExcaliburWall + PassivityController in an fmpy container (Jacobi coupling, "
@@ -254,6 +259,9 @@ def build_container(path: Path | str = Path("models") / CONTAINER_NAME, *,
                     zout.writestr(info, zin.read(item.filename), compress_type=zipfile.ZIP_DEFLATED)
                 zout.writestr(zipfile.ZipInfo(HASH_ENTRY, ZIP_DATE), digest + "\n",
                               compress_type=zipfile.ZIP_DEFLATED)
+                docs = container_documentation(config.modelDescription, step_size_s=STEP_SIZE_S,
+                                               connections=CONNECTIONS)
+                zout.writestr(zipfile.ZipInfo(DOC_ENTRY, ZIP_DATE), docs, compress_type=zipfile.ZIP_DEFLATED)
             problems = validate_fmu(partial)
             if problems:
                 raise FmuBuildError(f"{path.name} failed validation:\n  " + "\n  ".join(problems))

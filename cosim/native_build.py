@@ -13,7 +13,7 @@ below; the FMI 2.0 headers come from fmpy's ``c-code`` folder at build time. Wit
 :func:`build_native` prints one line and returns None, so the rest of ``tdpa build`` goes on.
 
 The FMU's bytes depend only on :func:`hash_inputs` (fixed zip time stamps), whose hash it
-stores; its readme's prose lives in :mod:`tdpa.readmes`, outside the hash.
+stores, its readme (``documentation/index.html``) included.
 """
 from __future__ import annotations
 
@@ -31,7 +31,8 @@ from tdpa import fmu_src
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash
-from .model_structure import SMALLEST_POSITIVE
+from .fmu_docs import DOC_ENTRY, documentation_html
+from .model_structure import PROJECT_VERSION, SMALLEST_POSITIVE
 
 __all__ = [
     "NATIVE_NAME",
@@ -165,7 +166,7 @@ def model_description_xml() -> bytes:
     exp = cls.default_experiment
     starts = _start_values()
     root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": NATIVE_NAME, "guid": model_guid(),
+        "fmiVersion": "2.0", "modelName": NATIVE_NAME, "guid": model_guid(), "version": PROJECT_VERSION,
         "description": cls.description + " (native C99 implementation)", "author": cls.author,
         "generationTool": "tdpa-fmu (tdpa.native_build)", "variableNamingConvention": "structured",
         "numberOfEventIndicators": "0"})
@@ -248,8 +249,8 @@ def hash_inputs(cc: str | None = None) -> list[tuple[str, bytes]]:
     """``(name, bytes)`` of everything that determines the FMU, in hash order: compiler and
     flags, the C sources and headers, the generated XML (so the adapter's table, the core's
     defaults and the ranges), the FMI headers, the zip layout and the code that writes the FMU
-    (:data:`_FMU_SHAPING`). Not the readme (:func:`tdpa.readmes.native_readme_text`): editing
-    its prose rebuilds nothing."""
+    (:data:`_FMU_SHAPING`) and the readme, which the FMU carries as ``documentation/index.html``
+    (:func:`tdpa.readmes.native_readme_text`)."""
     cc = cc or find_compiler() or "none"
     parts = [("compiler", f"{_compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
              ("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
@@ -257,6 +258,7 @@ def hash_inputs(cc: str | None = None) -> list[tuple[str, bytes]]:
     parts += [("modelDescription.xml", model_description_xml()),
               ("buildDescription.xml", build_description_xml())]
     parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi2*.h"))]
+    parts += [(DOC_ENTRY, documentation_html(NATIVE_NAME))]
     parts += [(f.__name__, inspect.getsource(f).encode()) for f in _FMU_SHAPING]
     return parts
 
@@ -306,6 +308,7 @@ def _write_fmu(cc: str, dest: Path, digest: str) -> None:
                 for p in native_sources():
                     zf.writestr(_entry(f"sources/{p.name}"), p.read_bytes())
                 zf.writestr(_entry("sources/buildDescription.xml"), build_description_xml())
+                zf.writestr(_entry(DOC_ENTRY), documentation_html(NATIVE_NAME))
                 zf.writestr(_entry(HASH_ENTRY), digest + "\n")
             problems = validate_fmu(partial)
             if problems:

@@ -4,8 +4,10 @@
 loop of :mod:`tdpa.scenarios` (instances ``plant`` and ``controller``, the four
 ``CONNECTIONS``), one connector per input and output of each FMU (type and unit read from the
 FMU's own model description, so the package never disagrees with the FMUs), the units, a
-default experiment (0 to 3 s) and the fig6 parameters as an inline ``ParameterBinding`` on each
-component. The SSD is validated against the SSP 1.0 schemas that fmpy bundles
+default experiment (0 to 3 s), the fixed master step of 1 ms as OMSimulator's annotation of the
+system (``oms:FixedStepMaster``) and OSP's of the default experiment (``osp:FixedStepAlgorithm``,
+which libcosim reads, so it needs no step of its own) and the fig6 parameters as an inline
+``ParameterBinding`` on each component. The SSD is validated against the SSP 1.0 schemas that fmpy bundles
 (``fmpy/ssp/schema``), the inline parameter sets against ``SystemStructureParameterValues.xsd``
 (the SSD schema accepts any content there, ``processContents="lax"``), before the file is written.
 
@@ -21,7 +23,7 @@ Running it elsewhere (see ``docs/using-in-other-tools.md``)::
                           parameter_set=fmpy_parameter_set())   # fmpy ignores inline bindings
 
     from libcosimpy.CosimExecution import CosimExecution
-    execution = CosimExecution.from_ssp_file("models/HapticLoop.ssp", step_size=1_000_000)
+    execution = CosimExecution.from_ssp_file("models/HapticLoop.ssp")  # the step: 1 ms, from the SSD
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ from xml.etree import ElementTree as ET
 
 from .experiments import FMU_FILES
 from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash, xml_literal
-from .scenarios import CONNECTIONS, ORDER, STOP_TIME_S, get_scenario, split_name
+from .scenarios import CONNECTIONS, ORDER, SAMPLE_TIME_S, STOP_TIME_S, get_scenario, split_name
 
 if TYPE_CHECKING:
     from fmpy.ssp.ssd import ParameterSet
@@ -51,6 +53,7 @@ __all__ = [
     "PARAMETER_SET",
     "read_inline_parameters",
     "fmpy_parameter_set",
+    "master_step",
 ]
 
 SSP_NAME = "HapticLoop.ssp"
@@ -65,6 +68,9 @@ NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    # the tools' own annotations of the master step (libcosim matches the prefixes literally)
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
 }
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
@@ -176,9 +182,42 @@ def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object]
         base = unit_defs[unit_name].baseUnit
         exps = {k: str(getattr(base, k)) for k in _BASE_UNITS if getattr(base, k, 0)}
         ET.SubElement(u, _q("ssc", "BaseUnit"), exps)
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": xml_literal(STOP_TIME_S)})
+    _annotate_system_step(system)
+    experiment = ET.SubElement(root, _q("ssd", "DefaultExperiment"),
+                               {"startTime": "0.0", "stopTime": xml_literal(STOP_TIME_S)})
+    _annotate_experiment_step(experiment)
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _annotation(parent: ET.Element, annotation_type: str) -> ET.Element:
+    annotations = ET.SubElement(parent, _q("ssd", "Annotations"))
+    return ET.SubElement(annotations, _q("ssc", "Annotation"), {"type": annotation_type})
+
+
+def _annotate_system_step(system: ET.Element) -> None:
+    """OMSimulator's fixed-step master with the loop's 1 ms (the System's last child)."""
+    info = ET.SubElement(ET.SubElement(_annotation(system, "org.openmodelica"), _q("oms", "Annotations")),
+                         _q("oms", "SimulationInformation"))
+    ET.SubElement(info, _q("oms", "FixedStepMaster"), {"description": "oms-ma", "stepSize": xml_literal(SAMPLE_TIME_S)})
+
+
+def _annotate_experiment_step(experiment: ET.Element) -> None:
+    """OSP's (libcosim's) fixed-step algorithm with the loop's 1 ms base step."""
+    algorithm = ET.SubElement(_annotation(experiment, "com.opensimulationplatform"), _q("osp", "Algorithm"))
+    ET.SubElement(algorithm, _q("osp", "FixedStepAlgorithm"), {"baseStepSize": xml_literal(SAMPLE_TIME_S)})
+
+
+def master_step(text: str | bytes) -> dict[str, float]:
+    """The master step each tool's annotation of an SSD gives, ``{"org.openmodelica": s,
+    "com.opensimulationplatform": s}`` (a tool absent: no entry)."""
+    root = ET.fromstring(text)
+    found = {}
+    for elem in root.iter(_q("oms", "FixedStepMaster")):
+        found["org.openmodelica"] = float(elem.get("stepSize"))
+    for elem in root.iter(_q("osp", "FixedStepAlgorithm")):
+        found["com.opensimulationplatform"] = float(elem.get("baseStepSize"))
+    return found
 
 
 def validate_ssd(text: str | bytes) -> list[str]:

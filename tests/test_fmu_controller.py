@@ -479,8 +479,8 @@ def test_readmes_are_generated_from_the_sources():
 
 
 def test_the_build_hash_covers_the_build_options_and_units(monkeypatch):
-    """What shapes the FMU besides its sources is hashed; the readmes' prose (tdpa.readmes) is
-    not (editing it must not rebuild the FMUs)."""
+    """What shapes the FMU besides its sources is hashed: the build options, the units and the
+    readme it carries as documentation/index.html."""
     before = build.source_hash(NAME)
     monkeypatch.setattr(build, "UNIT_DEFINITIONS", {**build.UNIT_DEFINITIONS, "W": {"kg": 1}})
     assert build.source_hash(NAME) != before
@@ -488,8 +488,11 @@ def test_the_build_hash_covers_the_build_options_and_units(monkeypatch):
     monkeypatch.setattr(build, "_BUILD_OPTIONS", {**build._BUILD_OPTIONS, "canGetAndSetFMUstate": False})
     assert build.source_hash(NAME) != before
     monkeypatch.undo()
+    monkeypatch.setattr(readmes, "controller_readme_text", lambda: "# PassivityController\n\nedited\n")
+    assert build.source_hash(NAME) != before
+    monkeypatch.undo()
     assert build.source_hash(NAME) == before
-    assert all(f.__module__ == "tdpa.build" for f in build._FMU_SHAPING)
+    assert all(f.__module__ in ("tdpa.build", "tdpa.model_structure") for f in build._FMU_SHAPING)
 
 
 def test_parameter_ranges_are_declared_like_the_native_controllers(built_fmus):

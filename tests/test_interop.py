@@ -101,7 +101,7 @@ from libcosimpy.CosimObserver import CosimObserver
 log_output_level(CosimLogLevel.WARNING)
 path, out, n, form = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 if form == "ssp":
-    execution = CosimExecution.from_ssp_file(path, step_size=1_000_000)
+    execution = CosimExecution.from_ssp_file(path)  # no step given: the 1 ms of the package's OSP annotation
 else:
     # the same loop without the SSP file: slaves, connections and parameters by hand
     from pathlib import Path

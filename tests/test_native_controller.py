@@ -1067,27 +1067,22 @@ def test_the_readme_states_the_subnormal_damping_rule():
         assert rule in text, rule
 
 
-def test_readme_prose_is_not_in_the_build_hash(native, tmp_path, monkeypatch):
-    """Editing the readme's prose rewrites the readme and leaves the FMU alone: no prose line is
-    among the hash inputs (no whole Python file is), and a changed readme text keeps the hash."""
-    from tdpa import readmes
+def test_readme_is_the_documentation_the_fmu_carries(native, monkeypatch):
+    """documentation/index.html is the readme (equations, variables with units, sampling, the
+    compiler flags), so the readme is among the hash inputs and an edit to it rebuilds the FMU;
+    no whole Python file is hashed."""
+    from tdpa import fmu_docs, readmes
 
+    with zipfile.ZipFile(native) as z:
+        page = z.read(fmu_docs.DOC_ENTRY).decode()
+    assert page == fmu_docs.documentation_html(NATIVE).decode()
+    for fact in ("<h2>Equations", "<h2>Sampling", "-ffp-contract=off", "<td>m/s</td>", "<td>N.s/m</td>"):
+        assert fact in page, fact
     parts = native_build.hash_inputs()
-    blob = b"\n".join(data for _, data in parts)
-    prose = [line.strip() for line in readmes.native_readme_text().splitlines()
-             if len(line.strip()) > 30 and not line.startswith("|")]  # the table rows come from the XML's data
-    assert len(prose) > 40
-    assert [line for line in prose if line.encode() in blob] == []
     assert not [name for name, _ in parts if name.endswith(".py")]
-    assert b"def native_readme_text" not in blob
     base = native_build.native_source_hash()
     monkeypatch.setattr(readmes, "native_readme_text", lambda: "# PassivityControllerNative\n\nedited prose\n")
-    assert native_build.native_source_hash() == base
-    shutil.copy(native, tmp_path / native.name)
-    stamp = (tmp_path / native.name).stat().st_mtime_ns
-    assert native_build.build_native(tmp_path) == tmp_path / native.name
-    assert (tmp_path / native.name).stat().st_mtime_ns == stamp  # not rebuilt
-    assert (tmp_path / NATIVE / "readme.md").read_text() == "# PassivityControllerNative\n\nedited prose\n"
+    assert native_build.native_source_hash() != base
     # what shapes the FMU does change the hash: the code that writes it
     monkeypatch.setattr(native_build, "_FMU_SHAPING", native_build._FMU_SHAPING[:-1])
     assert native_build.native_source_hash() != base

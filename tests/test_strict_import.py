@@ -346,3 +346,73 @@ def test_number_checker_finds_what_a_c_parser_rejects():
                      "start='1e-400': underflows to 0", "nominal='abc': not a number",
                      "stepSize='1e999': overflows"):
         assert any(fragment in p for p in problems), (fragment, problems)
+
+
+# --- the SSP package carries its step -------------------------------------------------------
+
+LIBCOSIM_STEP = r"""
+import sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+log_output_level(CosimLogLevel.ERROR)
+execution = CosimExecution.from_ssp_file(sys.argv[1])  # no step given
+times = []
+for _ in range(3):
+    execution.step()
+    times.append(execution.status().current_time)
+print(times)
+"""
+
+
+def test_ssp_carries_the_master_step_for_omsimulator_and_libcosim(fmus):
+    from tdpa.ssp import SSD_ENTRY, master_step, validate_ssd
+
+    ssp = fmus[CONTROLLER].with_name("HapticLoop.ssp")
+    with zipfile.ZipFile(ssp) as z:
+        ssd = z.read(SSD_ENTRY)
+    assert master_step(ssd) == {"org.openmodelica": 0.001, "com.opensimulationplatform": 0.001}
+    assert validate_ssd(ssd) == []
+    # libcosim, given no step, takes it from the package (without it: no algorithm, a crash)
+    done = subprocess.run([sys.executable, "-c", LIBCOSIM_STEP, str(ssp)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "[1000000, 2000000, 3000000]"  # ns: steps of 1 ms
+
+
+# --- what every FMU carries ------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", [CONTROLLER, PLANT, NATIVE, LOOP])
+def test_every_fmu_has_a_version_and_its_documentation(fmus, name):
+    from tdpa import fmu_docs
+    from tdpa.model_structure import PROJECT_VERSION
+
+    if name not in fmus:
+        pytest.skip(f"{name}.fmu was not built")
+    assert read_model_description(str(fmus[name])).version == PROJECT_VERSION
+    with zipfile.ZipFile(fmus[name]) as z:
+        page = z.read(fmu_docs.DOC_ENTRY).decode()
+    if name != LOOP:
+        assert page == fmu_docs.documentation_html(name).decode()  # the model's readme
+    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+    for fact in ("<h2>Equations", "<h2>Sampling", "1 ms"):
+        assert fact in page, fact
+    # the variables with their units
+    for variable in read_model_description(str(fmus[name])).modelVariables:
+        if variable.causality in ("input", "output", "parameter"):
+            assert f"<code>{variable.name}</code>" in page, variable.name
+            if variable.unit:
+                assert f"<td>{variable.unit}</td>" in page, variable.name
+    if name == NATIVE:
+        assert "-ffp-contract=off" in page  # the compiler flags bit-exactness depends on
+
+
+def test_markdown_page_renders_the_readme_parts():
+    from tdpa.fmu_docs import markdown_html
+
+    page = markdown_html("# T\n\nA `x < y` & [doc](a.html)\n\n- one\n  more\n- two\n\n| a | b \\| c |\n|---|---|\n"
+                         "| `1` | 2 |\n\n```\nE(n) = E(n-1) + v f dT <x>\n```\n", "T")
+    assert "<h1>T</h1>" in page
+    assert '<p>A <code>x &lt; y</code> &amp; <a href="a.html">doc</a></p>' in page
+    assert "<ul><li>one more</li><li>two</li></ul>" in page
+    assert "<table><tr><th>a</th><th>b | c</th></tr><tr><td><code>1</code></td><td>2</td></tr></table>" in page
+    assert "<pre>E(n) = E(n-1) + v f dT &lt;x&gt;</pre>" in page
