@@ -38,6 +38,7 @@ __all__ = [
     "NATIVE_NAME",
     "CFLAGS",
     "PARAMETER_RANGES",
+    "BUILD_DESCRIPTION_OPTIONS",
     "NativeBuildError",
     "native_sources",
     "find_compiler",
@@ -226,12 +227,19 @@ def _xml(root: ET.Element) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode() + b"\n"
 
 
+# what the outputs' bit-exactness depends on, stated in the build description (a tool adds its own
+# -fPIC / -shared): ISO C99, and no contraction of a * b + c into a fused multiply-add
+BUILD_DESCRIPTION_OPTIONS = ("-std=c99", "-O2", "-ffp-contract=off")
+
+
 def build_description_xml() -> bytes:
     """sources/buildDescription.xml (the FMI 3.0 format, which tools also read for FMI 2.0 source
-    FMUs): the C files, C99."""
+    FMUs): the C files, C99, the compiler options of :data:`BUILD_DESCRIPTION_OPTIONS`."""
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
-    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=NATIVE_NAME)
-    sfs = ET.SubElement(bc, "SourceFileSet", language="C99")
+    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=NATIVE_NAME,
+                       description="Bit-exact with the Python core only as stated: C99, no FMA contraction")
+    sfs = ET.SubElement(bc, "SourceFileSet", language="C99", compiler="gcc",
+                        compilerOptions=" ".join(BUILD_DESCRIPTION_OPTIONS))
     for name in SOURCE_FILES:
         ET.SubElement(sfs, "SourceFile", name=name)
     return _xml(root)

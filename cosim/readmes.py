@@ -205,7 +205,8 @@ def native_readme_text() -> str:
     """models/PassivityControllerNative/readme.md: what the C FMU is, its equations, the variable
     table (from the adapter, the core's defaults and :data:`tdpa.native_build.PARAMETER_RANGES`),
     exactness, behaviour and how it is built."""
-    from .native_build import CFLAGS, NATIVE_NAME, PARAMETER_RANGES, _adapter, _start, _start_values
+    from .native_build import (BUILD_DESCRIPTION_OPTIONS, CFLAGS, NATIVE_NAME, PARAMETER_RANGES, _adapter, _start,
+                               _start_values)
 
     adapter = _adapter()
     starts = _start_values()
@@ -305,6 +306,11 @@ def native_readme_text() -> str:
         "```",
         "",
         "Without a C compiler `tdpa build` says so in one line and builds the other FMUs.",
+        "",
+        "`sources/buildDescription.xml` states the options the outputs' bit-exactness depends on,",
+        f"`compilerOptions=\"{' '.join(BUILD_DESCRIPTION_OPTIONS)}\"` (a tool adds its own `-fPIC -shared`",
+        "and may add CPU options such as `-march=haswell`: with these the doubles stay the same;",
+        "without `-ffp-contract=off` such a build contracts into fused multiply-adds and they do not).",
         "",
         "## On another platform",
         "",

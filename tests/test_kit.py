@@ -85,7 +85,10 @@ MUTANTS = {
 # every check that fails on each mutant: the named one, and others only where the fault is
 # theirs too (a reset-rule fault changes the reset timing the step_sizes check follows; a
 # flipped PC force changes the numbers)
-ALSO_FAILS = {"reset_late": {"step_sizes"}, "reset_le_eps": {"step_sizes"}, "pc_sign_flipped": {"numbers"}}
+ALSO_FAILS = {"reset_late": {"step_sizes"}, "reset_le_eps": {"step_sizes"}, "pc_sign_flipped": {"numbers"},
+              # the strict-importer checks refuse an invalid parameter and step out of sequence too
+              "parameter_error_not_refused": {"status_codes", "logging_off"},
+              "no_call_sequence_checks": {"status_codes"}}
 
 
 def build_mutant(tmp_path: Path, monkeypatch, edits) -> Path:

@@ -416,3 +416,93 @@ def test_markdown_page_renders_the_readme_parts():
     assert "<ul><li>one more</li><li>two</li></ul>" in page
     assert "<table><tr><th>a</th><th>b | c</th></tr><tr><td><code>1</code></td><td>2</td></tr></table>" in page
     assert "<pre>E(n) = E(n-1) + v f dT &lt;x&gt;</pre>" in page
+
+
+# --- the native source FMU builds as its build description says ------------------------------
+
+def _cpu_has_fma() -> bool:
+    try:
+        return " fma " in Path("/proc/cpuinfo").read_text().replace("\n", " ")
+    except OSError:
+        return False
+
+
+def _compile_from_sources(native: Path, tmp: Path, options: list[str]) -> Path:
+    """A copy of the native FMU whose binary is compiled from its sources/ alone with ``options``."""
+    from tdpa.native_build import find_compiler, fmi_include_dir
+
+    folder = tmp / "unzipped"
+    shutil.rmtree(folder, ignore_errors=True)
+    with zipfile.ZipFile(native) as z:
+        z.extractall(folder)
+    binary = folder / "binaries" / "linux64" / f"{NATIVE}.so"
+    binary.unlink()
+    sources = [folder / "sources" / e.get("name") for e in ET_parse_bytes(
+        (folder / "sources" / "buildDescription.xml").read_bytes()).iter("SourceFile")]
+    cmd = [find_compiler() or "cc", *options, "-fPIC", "-shared", "-I", str(fmi_include_dir()), "-I",
+           str(folder / "sources"), "-o", str(binary), *map(str, sources), "-lm"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    rebuilt = tmp / f"{NATIVE}-{len(list(tmp.glob('*.fmu')))}.fmu"
+    with zipfile.ZipFile(rebuilt, "w") as z:
+        for path in sorted(folder.rglob("*")):
+            if path.is_file():
+                z.write(path, path.relative_to(folder).as_posix())
+    return rebuilt
+
+
+def ET_parse_bytes(data: bytes):
+    from xml.etree import ElementTree as ET
+
+    return ET.fromstring(data)
+
+
+def _outputs_over_random_inputs(open_fmu, fmu: Path, name: str) -> list:
+    from tdpa.kit import cases
+
+    inst = open_fmu(fmu, name)
+    assert inst.initialize({"reset_enabled": True, "f_max": 40.0}) == fmi2OK
+    outputs = [v.name for v in inst.md.modelVariables if v.causality == "output"]
+    reals = [inst.vr(n) for n in outputs if inst.variables[n].type == "Real"]
+    inputs = {n: inst.vr(n) for n in cases.INPUTS}
+    rows = []
+    for seed in (1, 2):
+        for k, s in enumerate(cases.random_sequence(seed, 300, eps=0.2).samples):
+            given = s.inputs()
+            inst.fmu.setReal(list(inputs.values()), [float(given[n]) for n in inputs])
+            assert inst.step(len(rows) * 1e-3, 1e-3) == fmi2OK, k
+            rows.append(tuple(inst.fmu.getReal(reals)))
+    return rows
+
+
+def test_native_sources_build_as_the_build_description_says_bit_for_bit(fmus, tmp_path, open_fmu):
+    from tdpa.native_build import BUILD_DESCRIPTION_OPTIONS, CFLAGS, find_compiler
+
+    if NATIVE not in fmus or find_compiler() is None:
+        pytest.skip("no native FMU or no C compiler on this machine")
+    with zipfile.ZipFile(fmus[NATIVE]) as z:
+        description = ET_parse_bytes(z.read("sources/buildDescription.xml"))
+    file_set = description.find("BuildConfiguration/SourceFileSet")
+    options = file_set.get("compilerOptions").split()
+    assert options == list(BUILD_DESCRIPTION_OPTIONS) and set(options) <= set(CFLAGS)
+    assert "-ffp-contract=off" in options and file_set.get("language") == "C99"
+    # as the build description allows: its options, plus what a tool may add for the target CPU
+    extra = ["-march=haswell"] if _cpu_has_fma() else []
+    shipped = _outputs_over_random_inputs(open_fmu, fmus[NATIVE], "shipped")
+    rebuilt = _outputs_over_random_inputs(open_fmu, _compile_from_sources(fmus[NATIVE], tmp_path, options + extra),
+                                          "rebuilt")
+    assert [[struct_bits(x) for x in row] for row in rebuilt] == [[struct_bits(x) for x in row] for row in shipped]
+    if not extra:
+        return
+    # the same sources built without the stated options, contracting into FMAs: not the same doubles
+    loose = _outputs_over_random_inputs(open_fmu, _compile_from_sources(fmus[NATIVE], tmp_path,
+                                                                        ["-O2", "-std=gnu99"] + extra), "loose")
+    differing = sum(struct_bits(a) != struct_bits(b) for r, s in zip(loose, shipped, strict=True)
+                    for a, b in zip(r, s, strict=True))
+    assert differing > 0, "no FMA contraction changed a double: the negative control proves nothing here"
+
+
+def struct_bits(x):
+    import struct
+
+    return struct.pack("<d", x) if isinstance(x, float) else x
