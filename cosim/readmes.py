@@ -205,8 +205,15 @@ def native_readme_text() -> str:
     """models/PassivityControllerNative/readme.md: what the C FMU is, its equations, the variable
     table (from the adapter, the core's defaults and :data:`tdpa.native_build.PARAMETER_RANGES`),
     exactness, behaviour and how it is built."""
-    from .native_build import (BUILD_DESCRIPTION_OPTIONS, CFLAGS, NATIVE_NAME, PARAMETER_RANGES, _adapter, _start,
-                               _start_values)
+    from .native_build import (
+        BUILD_DESCRIPTION_OPTIONS,
+        CFLAGS,
+        NATIVE_NAME,
+        PARAMETER_RANGES,
+        _adapter,
+        _start,
+        _start_values,
+    )
 
     adapter = _adapter()
     starts = _start_values()
