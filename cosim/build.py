@@ -245,6 +245,17 @@ def _declare(xml_bytes: bytes, calculated: dict[str, tuple[str, ...]]) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode("utf-8") + b"\n"
 
 
+# the platforms whose binary the pythonfmu FMUs keep: pythonfmu's win64 DLL needs Python on
+# Windows (python3X.dll of the building version and its standard library), has no loader there
+# and is never loaded by a test, so it is left out (README: platforms)
+SHIPPED_PLATFORMS = ("linux64",)
+
+
+def _not_shipped(entry: str) -> bool:
+    parts = entry.split("/")
+    return parts[0] == "binaries" and len(parts) > 2 and parts[1] not in SHIPPED_PLATFORMS
+
+
 def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str,
                  ranges: dict[str, tuple] | None = None, calculated: dict | None = None,
                  documentation: bytes | None = None) -> None:
@@ -252,7 +263,7 @@ def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str,
         if documentation is not None:
             zout.writestr(DOC_ENTRY, documentation)
         for item in zin.infolist():
-            if item.filename == DOC_ENTRY:
+            if item.filename == DOC_ENTRY or _not_shipped(item.filename):
                 continue
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
@@ -285,8 +296,8 @@ def _build_one(name: str, dest: Path) -> None:
 
 
 # the code that writes an FMU: its source is part of the FMU build hash (add a new build step here)
-_FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _declare, _postprocess, _build_one, initial_dependencies,
-                declare_structure)
+_FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _declare, _not_shipped, _postprocess, _build_one,
+                initial_dependencies, declare_structure)
 
 
 def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:

@@ -34,8 +34,9 @@ fmpy 0.3.32 needs these workarounds, applied here:
   ``InitialUnknown`` here, so ``fmpy validate`` finds no problem.
 
 The container declares only the platforms every embedded FMU has a binary for
-(:func:`container_platforms`: x86_64-linux and x86_64-windows; fmpy also ships darwin binaries
-of the container, which could not load the children). Its parameters and outputs carry the units
+(:func:`container_platforms`: x86_64-linux, the one platform the pythonfmu FMUs keep a binary
+for; fmpy also ships Windows and darwin binaries of the container, which could not load the
+children). Its parameters and outputs carry the units
 of the variables they map to.
 
 The FMU carries ``resources/build_hash.txt`` (a hash of this module and of both FMU files), so
@@ -114,7 +115,7 @@ def child_platforms(fmu: Path | str) -> set[str]:
 
 def container_platforms(models_dir: Path | str = "models") -> set[str]:
     """The FMI 3 platforms the container can run on: those every embedded FMU has a binary for
-    (fmpy ships its container binary for four; pythonfmu 0.7.0 children have linux64, win64)."""
+    (fmpy ships its container binary for four; the pythonfmu children keep linux64 only)."""
     common = set.intersection(*(child_platforms(p) for p in _fmu_paths(Path(models_dir)).values()))
     return {_FMI3_PLATFORM[p] for p in common if p in _FMI3_PLATFORM}
 

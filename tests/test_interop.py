@@ -498,22 +498,22 @@ def test_container_fmu_validates_and_exposes_the_loop(loop_dir):
 def test_container_declares_only_the_platforms_its_children_run_on(loop_dir, tmp_path):
     fmu = loop_dir / container.CONTAINER_NAME
     children = {name: container.child_platforms(loop_dir / FMU_FILES[name]) for name in ORDER}
-    assert children == {name: {"linux64", "win64"} for name in ORDER}  # pythonfmu 0.7.0 ships these
+    assert children == {name: {"linux64"} for name in ORDER}  # tdpa build leaves pythonfmu's win64 DLL out
     with zipfile.ZipFile(fmu) as zf:
         declared = {n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/") and n.count("/") == 2}
         embedded = {n for n in zf.namelist() if n.startswith("resources/") and "/binaries/" in n}
-    assert declared == container.container_platforms(loop_dir) == {"x86_64-linux", "x86_64-windows"}
+    assert declared == container.container_platforms(loop_dir) == {"x86_64-linux"}
     # each child keeps its binaries (the loader and pythonfmu's binary on linux64)
     for model in (Path(FMU_FILES[name]).stem for name in ORDER):
         assert f"resources/{model}/binaries/linux64/{model}.so" in embedded
         assert f"resources/{model}/binaries/linux64/{model}.pythonfmu.so" in embedded
-    # the check sees a child without binaries for a platform
-    stripped = tmp_path / "linux_only.fmu"
-    with zipfile.ZipFile(loop_dir / "PassivityController.fmu") as zin, zipfile.ZipFile(stripped, "w") as zout:
+    # the check sees a child with binaries for another platform
+    extended = tmp_path / "with_win64.fmu"
+    with zipfile.ZipFile(loop_dir / "PassivityController.fmu") as zin, zipfile.ZipFile(extended, "w") as zout:
         for item in zin.infolist():
-            if not item.filename.startswith("binaries/win64/"):
-                zout.writestr(item, zin.read(item.filename))
-    assert container.child_platforms(stripped) == {"linux64"}
+            zout.writestr(item, zin.read(item.filename))
+        zout.writestr("binaries/win64/PassivityController.dll", b"MZ")
+    assert container.child_platforms(extended) == {"linux64", "win64"}
 
 
 def test_container_variables_keep_the_units_of_their_sources(loop_dir):

@@ -506,3 +506,26 @@ def struct_bits(x):
     import struct
 
     return struct.pack("<d", x) if isinstance(x, float) else x
+
+
+# --- platforms: only what works --------------------------------------------------------------
+
+def test_the_fmus_ship_only_the_binaries_readme_claims_and_tests(fmus):
+    from tdpa import container
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    table = readme[readme.index("## Platforms of the pythonfmu FMUs and the container"):]
+    table = table[:table.index("\n## ")]
+    for name in (CONTROLLER, PLANT):
+        with zipfile.ZipFile(fmus[name]) as z:
+            platforms = {n.split("/")[1] for n in z.namelist() if n.startswith("binaries/") and n.count("/") == 2}
+        assert platforms == {"linux64"}, name  # pythonfmu's win64 DLL is left out
+        assert container.child_platforms(fmus[name]) == {"linux64"}
+    with zipfile.ZipFile(fmus[LOOP]) as z:
+        declared = {n.split("/")[1] for n in z.namelist() if n.startswith("binaries/") and n.count("/") == 2}
+    assert declared == {"x86_64-linux"}
+    rows = [line for line in table.splitlines() if line.startswith("| `")]
+    assert len(rows) == 8 and all(line.rstrip(" |").split("|")[-1].strip().startswith(("tested:", "untested:"))
+                                  for line in rows)
+    shipped = [line for line in rows if "x86_64 Linux" in line]
+    assert shipped and all(line.split("|")[-2].strip().startswith("tested:") for line in shipped)
