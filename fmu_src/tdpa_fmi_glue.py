@@ -37,7 +37,7 @@ time, parameter or FMU state gives ``fmi2Error`` (the instance unchanged, the ca
 retried), bad inputs to a step ``fmi2Discard``, a half-written instance ``fmi2Fatal``.
 pythonfmu 0.7.0 itself can only say ``fmi2Discard`` (``do_step`` returned False) or
 ``fmi2Fatal`` (a callback raised): the glue names the status through the C loader in front of
-pythonfmu's binary (``tdpaRequestStatus`` of ``tdpa/pyhost_shim.c``), which returns it. Where
+pythonfmu's binary (``tdpaRequestStatus`` of ``tdpa/build/pyhost_shim.c``), which returns it. Where
 that loader is absent (an FMU built without a C compiler), pythonfmu's two codes remain.
 
 Time: the instance keeps its own time, the ``startTime`` of ``fmi2SetupExperiment``, then the
@@ -356,7 +356,7 @@ class CheckedSlave(Fmi2Slave):
 
     def _follow_parameters(self, function: str) -> None:
         """Before fmi2ExitInitializationMode the outputs are those of the parameters as set: the
-        outputs computed from parameters are ``initial="calculated"`` (tdpa.model_structure)."""
+        outputs computed from parameters are ``initial="calculated"`` (tdpa.build.model_structure)."""
         if self._fmi_state not in ("instantiated", "initialization"):
             return
         try:

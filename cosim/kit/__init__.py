@@ -18,9 +18,12 @@ def __getattr__(name):
     if name in ("run_kit", "parse_map", "parse_configs", "Report"):
         from . import runner
         return getattr(runner, name)
-    if name in ("Options", "CHECK_NAMES", "DESCRIPTIONS", "Result"):
+    if name in ("Options", "Result"):
         from . import checks
         return getattr(checks, name)
+    if name in ("CHECK_NAMES", "DESCRIPTIONS"):
+        from . import registry
+        return getattr(registry, name)
     if name in ("format_report", "report_json"):
         from . import report
         return getattr(report, name)

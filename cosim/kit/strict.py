@@ -12,7 +12,7 @@ on, each a function ``check(kit) -> Result`` as in :mod:`tdpa.kit.checks`:
   FMU's GUID is refused at ``fmi2Instantiate``; no message has a NULL category;
 - ``logging_off``: with ``loggingOn = fmi2False`` the reason of a refusal still reaches the host;
 - ``numbers_parse``: every numeric attribute of the model description reads back in C as it is
-  written (no subnormal, no overflow; :func:`tdpa.model_structure.unparsable_numbers`).
+  written (no subnormal, no overflow; :func:`tdpa.build.model_structure.unparsable_numbers`).
 """
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ from fmpy.fmi2 import fmi2Error, fmi2OK
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 from . import cases
-from .checks import PASS, SKIP, Kit, Result, _Failure, probe
+from .checks import PASS, SKIP, Kit, Result, probe
+from .checks import CheckFailure as Failure
 from .driver import call, instantiate_logged, status_name
 
 __all__ = ["DESCRIPTIONS", "CHECKS"]
@@ -106,7 +107,7 @@ def structure(kit: Kit) -> Result:
     outputs = list(kit.facts.outputs)
     missing = [fmu[n] for n in outputs if deps.get(fmu[n], None) is None]
     if missing:
-        raise _Failure(f"output {missing[0]} declares no dependencies: an importer must assume it depends on every "
+        raise Failure(f"output {missing[0]} declares no dependencies: an importer must assume it depends on every "
                        f"input (a false algebraic loop)", {"without_dependencies": missing})
     facts = []
     # after initialisation and some steps: set each input without a step
@@ -116,18 +117,18 @@ def structure(kit: Kit) -> Result:
     inst = kit.start(cfg, "structure")
     outs = kit.run(inst, samples)
     if any(isinstance(o, int) for o in outs):
-        raise _Failure(f"fmi2DoStep refused a valid sample: {inst.last_error() or 'no message'}")
+        raise Failure(f"fmi2DoStep refused a valid sample: {inst.last_error() or 'no message'}")
     before = inst.outputs()
     inputs = [n for n in cases.INPUTS if n in kit.has]
     for name in inputs:
         current = kit.inputs(samples[-1])[name]
         status = inst.set({name: current * 3.0 + 7.5})
         if status != fmi2OK:
-            raise _Failure(f"fmi2Set of input {name} gave {status_name(status)}: {inst.last_error() or 'no message'}")
+            raise Failure(f"fmi2Set of input {name} gave {status_name(status)}: {inst.last_error() or 'no message'}")
         after = inst.outputs()
         for out in outputs:
             if not kit.equal(before[out], after[out]) and fmu[name] not in deps[fmu[out]]:
-                raise _Failure(f"setting input {name} without a step changed output {out} from {before[out]!r} to "
+                raise Failure(f"setting input {name} without a step changed output {out} from {before[out]!r} to "
                                f"{after[out]!r}, but {out} does not declare a dependency on {name}",
                                {"input": name, "output": out, "before": before[out], "after": after[out]})
         inst.set({name: current})
@@ -138,7 +139,7 @@ def structure(kit: Kit) -> Result:
     inst = kit.open("structure")
     for status in (inst.call(inst.fmu.setupExperiment, startTime=0.0), inst.call(inst.fmu.enterInitializationMode)):
         if status != fmi2OK:
-            raise _Failure(f"entering initialization mode gave {status_name(status)}: "
+            raise Failure(f"entering initialization mode gave {status_name(status)}: "
                            f"{inst.last_error() or 'no message'}")
     base = inst.outputs()
     moves = _valid_moves(kit)
@@ -152,7 +153,7 @@ def structure(kit: Kit) -> Result:
                 continue
             listed = initial_deps.get(fmu[out])
             if initial[fmu[out]] == "exact" or listed is None or fmu[name] not in listed:
-                raise _Failure(f"in initialization mode, {name} = {value!r} changed output {out} from {base[out]!r} "
+                raise Failure(f"in initialization mode, {name} = {value!r} changed output {out} from {base[out]!r} "
                                f"to {moved[out]!r}, but {out} is initial=\"{initial[fmu[out]]}\"" +
                                ("" if listed is None else f" with InitialUnknowns dependencies {sorted(listed)}"),
                                {"parameter": name, "output": out, "before": base[out], "after": moved[out]})
@@ -163,7 +164,7 @@ def structure(kit: Kit) -> Result:
 
 def _expect_error(label: str, status: int, inst) -> str:
     if status != fmi2Error:
-        raise _Failure(f"{label}: {status_name(status)}, FMI 2.0 means fmi2Error"
+        raise Failure(f"{label}: {status_name(status)}, FMI 2.0 means fmi2Error"
                        f"{' (' + inst.last_error() + ')' if inst.last_error() else ''}",
                        {"call": label, "status": status_name(status)})
     return f"{label}: fmi2Error"
@@ -221,7 +222,7 @@ def status_codes(kit: Kit) -> Result:
         i.set({name: getattr(core.PassivityParams(), name)})
         status = i.call(i.fmu.exitInitializationMode)
         if status != fmi2OK:
-            raise _Failure(f"after the refused {name} = {value!r}, a valid {name} and fmi2ExitInitializationMode gave "
+            raise Failure(f"after the refused {name} = {value!r}, a valid {name} and fmi2ExitInitializationMode gave "
                            f"{status_name(status)}: the refusal is not recoverable, so it should have been fmi2Fatal")
         done.append("then a valid value: fmi2OK")
         i.free()
@@ -238,7 +239,7 @@ def status_codes(kit: Kit) -> Result:
         done.append("another GUID refused by fmi2Instantiate")
     else:
         fmu.freeInstance()
-        raise _Failure(f"fmi2Instantiate accepted the GUID {other}, not the FMU's {kit.facts.guid}")
+        raise Failure(f"fmi2Instantiate accepted the GUID {other}, not the FMU's {kit.facts.guid}")
 
     if kit.facts.can_serialize_state:
         done.append(_bit_flips(kit, cfg))
@@ -248,7 +249,7 @@ def status_codes(kit: Kit) -> Result:
     null = [t for s, c, t in messages if c is None] + [
         t for inst in kit._instances for c, (s, t) in zip(inst.categories, inst.messages, strict=True) if c is None]
     if null:
-        raise _Failure(f"a log message with a NULL category (FMI 2.0 requires one): {null[0]!r}")
+        raise Failure(f"a log message with a NULL category (FMI 2.0 requires one): {null[0]!r}")
     return Result("status_codes", PASS, f"{len(done)} refusals with the status FMI 2.0 means; every message has "
                   f"a category", details=done)
 
@@ -259,7 +260,7 @@ def _bit_flips(kit: Kit, cfg) -> str:
     inst = kit.start(cfg, "flips")
     head = kit.run(inst, samples[:20])
     if any(isinstance(o, int) for o in head):
-        raise _Failure(f"fmi2DoStep refused a valid sample: {inst.last_error() or 'no message'}")
+        raise Failure(f"fmi2DoStep refused a valid sample: {inst.last_error() or 'no message'}")
     state = inst.fmu.getFMUstate()
     blob = bytes(inst.fmu.serializeFMUstate(state))
     inst.fmu.freeFMUstate(state)
@@ -279,11 +280,11 @@ def _bit_flips(kit: Kit, cfg) -> str:
             accepted.append(bit)
             break
     if accepted:
-        raise _Failure(f"a serialised state with bit {accepted[0]} (byte {accepted[0] // 8}) flipped was accepted by "
+        raise Failure(f"a serialised state with bit {accepted[0]} (byte {accepted[0] // 8}) flipped was accepted by "
                        f"fmi2SetFMUstate: a corrupt state changes the instance silently (give the blob a checksum)",
                        {"bit": accepted[0], "blob_bytes": len(blob)})
     if inst.outputs() != before:
-        raise _Failure("the refused corrupt states changed the instance's outputs")
+        raise Failure("the refused corrupt states changed the instance's outputs")
     tail = kit.run(inst, samples[20:])
     plain = kit.start(cfg, "flips_plain")
     expected = kit.run(plain, samples)[20:]
@@ -310,32 +311,32 @@ def logging_off(kit: Kit) -> Result:
     status = call(fmu.exitInitializationMode)
     fmu.freeInstance()
     if status == fmi2OK:
-        raise _Failure(f"{name} = {value!r} accepted by fmi2ExitInitializationMode (see bad_parameters)")
+        raise Failure(f"{name} = {value!r} accepted by fmi2ExitInitializationMode (see bad_parameters)")
     errors = [t for s, c, t in messages if s >= fmi2Error]
     if not errors:
-        raise _Failure(f"fmi2ExitInitializationMode refused {name} = {value!r} ({status_name(status)}) with logging "
+        raise Failure(f"fmi2ExitInitializationMode refused {name} = {value!r} ({status_name(status)}) with logging "
                        f"off and sent no message: the user never learns why",
                        {"messages": [(s, c, t) for s, c, t in messages]})
     if name not in errors[0]:
-        raise _Failure(f"the message for the refused {name} = {value!r} does not name it: {errors[0]!r}")
+        raise Failure(f"the message for the refused {name} = {value!r} does not name it: {errors[0]!r}")
     return Result("logging_off", PASS, f"with logging off the refusal of {name} = {value!r} is delivered: "
                   f"{errors[0][:120]}")
 
 
 def numbers_parse(kit: Kit) -> Result:
-    from tdpa.model_structure import unparsable_numbers
+    from tdpa.build.model_structure import unparsable_numbers
 
     text = (Path(kit.facts.unzip_dir) / "modelDescription.xml").read_bytes()
     problems = unparsable_numbers(text)
     if problems:
-        raise _Failure(f"{problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""),
+        raise Failure(f"{problems[0]}" + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""),
                        {"problems": problems})
     count = sum(1 for e in ET.fromstring(text).iter() for a in e.attrib if a in _numeric())
     return Result("numbers_parse", PASS, f"{count} numeric attributes read back as written")
 
 
 def _numeric():
-    from tdpa.model_structure import NUMERIC_ATTRIBUTES
+    from tdpa.build.model_structure import NUMERIC_ATTRIBUTES
 
     return NUMERIC_ATTRIBUTES
 
