@@ -25,6 +25,7 @@ from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 from tdpa.build import common, project, readmes, reference_results
 from tdpa.build import fmus as build
+from tdpa.build.model_structure import SMALLEST_POSITIVE
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_fmi_glue as glue
 from tdpa.fmu_src import tdpa_passivity_core as core
@@ -518,7 +519,7 @@ def test_parameter_ranges_are_declared_like_the_native_controllers(built_fmus):
         assert declared(native) == python_side
     plant = declared(built_fmus["ExcaliburWall"])
     assert plant["delay_samples"] == ("0", "1000") and plant["n_substeps"] == ("1", "1000")
-    assert plant["k_wall"] == ("0.0", None) and plant["m_device"] == ("5e-324", None)  # m_device > 0
+    assert plant["k_wall"] == ("0.0", None) and plant["m_device"] == (repr(SMALLEST_POSITIVE), None)  # m_device > 0
     # each declared lower bound is the core's own: the bound is accepted, just below it refused
     for name, (lo, _hi) in build.parameter_ranges("ExcaliburWall").items():
         spec = plant_core.SPEC_BY_NAME[name]

@@ -50,6 +50,8 @@ PARAMETER_SETS = [
     {"encoder_resolution": 0.0, "b_wall": 50.0, "k_wall": 30e3, "n_substeps": 3},
     {"f_gravity_comp": 0.5, "gap": 0.001, "f_max": 50.0, "fc_deadband": 0.0},
 ]
+# the outputs whose value after initialisation some parameter moves (tdpa.build.model_structure)
+CALCULATED = {"x", "v", "f_ve", "f_hc", "x_true", "v_true", "E_kinetic", "f_reset_noise"}
 
 
 @pytest.fixture(scope="module")
@@ -118,8 +120,8 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
         assert v.description, name
         if v.type == "Real":
             assert v.unit in defined, name
-        if v.causality == "output":
-            assert v.initial == "exact", name
+        if v.causality == "output":  # calculated: computed from parameters at initialisation
+            assert v.initial == ("calculated" if name in CALCULATED else "exact"), name
     for name, v in params.items():
         s = SPECS[name]
         assert v.type == s.kind and v.variability == "fixed", name

@@ -24,6 +24,7 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK, fmi2Warning
 from fmpy.validation import validate_fmu
 from tdpa.build import common as files
 from tdpa.build import native as native_build
+from tdpa.build.model_structure import SMALLEST_POSITIVE
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NATIVE = "PassivityControllerNative"
@@ -197,8 +198,9 @@ def test_start_values_are_what_the_instance_reports(native, open_fmu):
     assert {v.name: v for v in md.modelVariables}["a_max"].start == repr(core.A_MAX_NO_CAP)
 
 
-BOUNDS = [  # (parameter, lowest valid value, a value just below it)
-    ("eps", 0.0, -5e-324), ("tau", 0.0, -5e-324), ("f_max", 5e-324, 0.0), ("v_min", 0.0, -5e-324),
+BOUNDS = [  # (parameter, lowest valid value, a value just below it); f_max > 0 declares the smallest
+    # positive normal double (a subnormal min breaks C++ parsers), the core refuses 0
+    ("eps", 0.0, -5e-324), ("tau", 0.0, -5e-324), ("f_max", SMALLEST_POSITIVE, 0.0), ("v_min", 0.0, -5e-324),
     ("a_max", 0.0, -5e-324), ("pairing", 0, -1), ("reset_mode", 0, -1), ("reset_signal", 0, -1),
     ("reset_order", 0, -1),
 ]
