@@ -47,7 +47,8 @@ with the FMU state. ``fmi2DoStep`` at any other ``currentCommunicationPoint`` (r
 times.
 
 Other pythonfmu 0.7.0 behaviour this relies on (checked with fmpy 0.3.32):
-- ``self.log`` messages reach the host only when it instantiated with ``loggingOn``.
+- ``self.log`` messages reach the host only when pythonfmu's instance has ``loggingOn``: the C
+  loader always instantiates it so and filters itself (errors and warnings always reach the host).
 - ``fmi2Reset`` re-runs ``__init__``: the instance is as after ``fmi2Instantiate``, parameters
   back to their start values; the host reapplies its parameters (fmpy's ``simulate_fmu`` does).
 - At every ``fmi2Instantiate`` the wrapper re-executes the adapter's source in the module's

@@ -349,7 +349,8 @@ def test_tdpa_check_command_text_json_and_exit_status(built_fmus, tmp_path, monk
     assert done.returncode == 0, done.stdout + done.stderr
     lines = done.stdout.splitlines()
     assert [ln.split()[:2] for ln in lines[1:-1]] == [["PASS", c] for c in CHECK_NAMES]
-    assert lines[-1].startswith("passed: 8 passed, 0 failed, 0 skipped (8 checks)")
+    n = len(CHECK_NAMES)
+    assert lines[-1].startswith(f"passed: {n} passed, 0 failed, 0 skipped ({n} checks)")
 
     bad = build_mutant(tmp_path, monkeypatch, MUTANTS["parameter_error_not_refused"][0])
     done = _run([sys.executable, "-m", "tdpa.cli", "check", str(bad), "--json"], tmp_path)
@@ -377,7 +378,7 @@ def test_pytest_plugin_runs_the_kit_one_test_per_check(built_fmus, tmp_path, mon
     assert done.returncode == 0, done.stdout[-3000:]
     for check in CHECK_NAMES:
         assert f"tdpa_kit[{fmu}]::{check} PASSED" in done.stdout
-    assert "8 passed" in done.stdout
+    assert f"{len(CHECK_NAMES)} passed" in done.stdout
 
     (tmp_path / "m").mkdir()
     bad = build_mutant(tmp_path / "m", monkeypatch, MUTANTS["state_not_restored"][0])
