@@ -27,6 +27,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -124,11 +125,13 @@ def _c_string(text: str) -> str:
     return '"' + "".join(out) + '"'
 
 
-def compile_loader(model_identifier: str, out: Path, py: BuildPython | None = None) -> Path:
-    """Compile ``pyhost_shim.c`` for ``model_identifier`` into ``out``; returns ``out``."""
+def compile_loader(model_identifier: str, out: Path, py: BuildPython | None = None, *, guid: str) -> Path:
+    """Compile ``pyhost_shim.c`` for ``model_identifier`` (whose modelDescription.xml has
+    ``guid``) into ``out``; returns ``out``."""
     py = build_python() if py is None else py
     config = {
         "TDPA_FMU": f"{model_identifier}.fmu",
+        "TDPA_GUID": guid,
         "TDPA_REAL_BINARY": model_identifier + REAL_SUFFIX,
         "TDPA_PY_VERSION": py.version,
         "TDPA_LIBPYTHON": py.libpython,
@@ -142,7 +145,6 @@ def compile_loader(model_identifier: str, out: Path, py: BuildPython | None = No
                str(SHIM_SOURCE), "-ldl"]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
-
             raise FmuBuildError(f"compiling {SHIM_SOURCE.name} failed:\n{done.stderr.strip()}")
     return out
 
@@ -159,13 +161,13 @@ def add_loader(fmu: Path | str, model_identifier: str, py: BuildPython | None = 
     fmu = Path(fmu)
     binary = f"{PLATFORM_DIR}{model_identifier}.so"
     with tempfile.TemporaryDirectory(prefix="tdpa_pyhost_") as tmp:
-        loader = compile_loader(model_identifier, Path(tmp) / "loader.so", py)
+        with zipfile.ZipFile(fmu) as zin:
+            if binary not in zin.namelist():
+                raise FmuBuildError(f"{fmu.name} has no {binary} (pythonfmu's layout changed?)")
+            guid = ET.fromstring(zin.read("modelDescription.xml")).get("guid")
+        loader = compile_loader(model_identifier, Path(tmp) / "loader.so", py, guid=guid)
         rewritten = Path(tmp) / "with_loader.fmu"
         with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(rewritten, "w", zipfile.ZIP_DEFLATED) as zout:
-            names = zin.namelist()
-            if binary not in names:
-
-                raise FmuBuildError(f"{fmu.name} has no {binary} (pythonfmu's layout changed?)")
             for item in zin.infolist():
                 data = zin.read(item.filename)
                 if item.filename == binary:

@@ -20,7 +20,6 @@ from pathlib import Path
 
 from . import cases
 from .checks import (
-    CHECK_NAMES,
     FAIL,
     PASS,
     SKIP,
@@ -31,6 +30,7 @@ from .checks import (
     model_description,
     select_configs,
 )
+from .registry import CHECK_NAMES
 
 __all__ = ["Report", "Prepared", "run_kit", "parse_map", "parse_configs", "parse_assume"]
 
@@ -270,7 +270,7 @@ def run_kit(fmu_path, *, names: dict | None = None, options: Options | None = No
 
 
 def _worker(job_file: str, result_file: str) -> None:
-    from . import checks
+    from . import registry
     from .driver import FmuFacts
 
     job = json.loads(Path(job_file).read_text())
@@ -281,7 +281,7 @@ def _worker(job_file: str, result_file: str) -> None:
     by_name = {c.name: c for c in cases.CONFIGS}
     kit = Kit(facts, options, [by_name[n] for n in job["configs"]], set(job["groups"]))
     t0 = time.perf_counter()
-    result = checks.run_check(job["check"], kit)
+    result = registry.run_check(job["check"], kit)
     result.duration_s = time.perf_counter() - t0
     tmp = result_file + ".part"
     with open(tmp, "w") as f:
