@@ -3,17 +3,18 @@
 :func:`build_pythonfmu` packs each adapter with its core and the FMI glue the adapters share
 (``tdpa_fmi_glue.py``, a copy in each FMU) using pythonfmu, then completes the
 ``modelDescription.xml`` pythonfmu cannot write (``UnitDefinitions`` and ``unit=`` on every Real
-variable; the unit table is the adapter's ``UNITS``), stores a hash of the sources in
-``resources/build_hash.txt`` so an up-to-date FMU is not rebuilt (:func:`source_hash`: what goes
-into the FMU, not this module's other code or the readmes' prose), and refuses an FMU that
-``fmpy.validation.validate_fmu`` finds fault with. :func:`tdpa.build.build_fmus` builds these and
-everything else.
+variable, the unit table being the adapter's ``UNITS``; the parameters' ranges; the project's
+``version``; the model structure of :mod:`tdpa.build.model_structure`), adds the model's readme
+as ``documentation/index.html`` (:mod:`tdpa.build.fmu_docs`), keeps only the binaries of
+:data:`SHIPPED_PLATFORMS`, stores a hash of the sources in ``resources/build_hash.txt`` so an
+up-to-date FMU is not rebuilt (:func:`source_hash`: what goes into the FMU, not this module's
+other code), and refuses an FMU that ``fmpy.validation.validate_fmu`` finds fault with.
+:func:`tdpa.build.build_fmus` builds these and everything else.
 """
 from __future__ import annotations
 
 import hashlib
 import inspect
-import math
 import sys
 import tempfile
 import zipfile
@@ -27,16 +28,19 @@ from tdpa.build.common import (
     SRC_DIR,
     UNIT_DEFINITIONS,
     FmuBuildError,
-    atomic_output,
     adapter_module_names,
+    atomic_output,
     check_name,
     isolated_imports,
     load_adapter,
     stored_hash,
 )
+from tdpa.build.fmu_docs import DOC_ENTRY
+from tdpa.build.model_structure import PROJECT_VERSION, SMALLEST_POSITIVE, declare_structure, initial_dependencies
+from tdpa.build.readmes import documentation_html
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 
-__all__ = ["fmu_paths", "source_hash", "is_stale", "parameter_ranges", "build_pythonfmu"]
+__all__ = ["fmu_paths", "source_hash", "is_stale", "parameter_ranges", "build_pythonfmu", "SHIPPED_PLATFORMS"]
 
 _CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
 _GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
@@ -62,19 +66,20 @@ def _source_files(name: str) -> list[Path]:
 
 def source_hash(name: str) -> str:
     """SHA-256 over what goes into the FMU: its adapter, core and glue, the pythonfmu version,
-    the build options, the unit table and the code that writes the FMU (:data:`_FMU_SHAPING`);
-    not the readmes or the reference results."""
+    the build options, the unit table, the code that writes the FMU (:data:`_FMU_SHAPING`) and
+    its documentation (the readme); not the reference results."""
     check_name(name)
     import pythonfmu
 
     h = hashlib.sha256()
-    h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
+    h.update(f"pythonfmu {pythonfmu.__version__}\nversion {PROJECT_VERSION}\n".encode())
     for path in _source_files(name):
         h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     h.update(repr(sorted(_BUILD_OPTIONS.items())).encode() + repr(UNIT_DEFINITIONS).encode() + b"\0")
     for function in _FMU_SHAPING:
         h.update(inspect.getsource(function).encode() + b"\0")
     h.update(pyhost.hash_text().encode())  # the C-host loader and the libpython it records
+    h.update(documentation_html(name))  # documentation/index.html: the readme goes into the FMU
     return h.hexdigest()
 
 
@@ -87,7 +92,8 @@ def is_stale(out_dir: Path | str, name: str) -> bool:
 def parameter_ranges(name: str) -> dict[str, tuple]:
     """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the bounds its
     core's ``validate()`` checks. FMI bounds are inclusive, so a Real that must be > 0 gets the
-    smallest positive double as its min. The controller's table is the native FMU's too."""
+    smallest positive normal double as its min (:data:`tdpa.build.model_structure.SMALLEST_POSITIVE`).
+    The controller's table is the native FMU's too."""
     check_name(name)
     if name == "PassivityController":
         from tdpa.build.native import PARAMETER_RANGES
@@ -99,7 +105,7 @@ def parameter_ranges(name: str) -> dict[str, tuple]:
             continue
         lo = spec.minimum
         if lo is not None and spec.strict_min:
-            lo = 5e-324 if spec.kind == "Real" else lo + 1
+            lo = SMALLEST_POSITIVE if spec.kind == "Real" else lo + 1
         ranges[spec.name] = (lo, spec.maximum)
     return ranges
 
@@ -152,13 +158,39 @@ def _add_units(xml_bytes: bytes, units: dict[str, str], ranges: dict[str, tuple]
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + text.encode("utf-8") + b"\n"
 
 
+def _declare(xml_bytes: bytes, calculated: dict[str, tuple[str, ...]]) -> bytes:
+    """modelDescription.xml with the project's version and the model structure of
+    :func:`tdpa.build.model_structure.declare_structure` (``calculated``: ``{output: parameters}``)."""
+    root = ET.fromstring(xml_bytes)
+    root.set("version", PROJECT_VERSION)
+    declare_structure(root, calculated)
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode("utf-8") + b"\n"
+
+
+# the platforms whose binary the pythonfmu FMUs keep: pythonfmu's win64 DLL needs Python on
+# Windows (python3X.dll of the building version and its standard library), has no loader there
+# and is never loaded by a test, so it is left out (README: platforms)
+SHIPPED_PLATFORMS = ("linux64",)
+
+
+def _not_shipped(entry: str) -> bool:
+    parts = entry.split("/")
+    return parts[0] == "binaries" and len(parts) > 2 and parts[1] not in SHIPPED_PLATFORMS
+
+
 def _postprocess(raw_fmu: Path, dest: Path, units: dict[str, str], digest: str,
-                 ranges: dict[str, tuple] | None = None) -> None:
+                 ranges: dict[str, tuple] | None = None, calculated: dict | None = None,
+                 documentation: bytes | None = None) -> None:
     with zipfile.ZipFile(raw_fmu) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        if documentation is not None:
+            zout.writestr(DOC_ENTRY, documentation)
         for item in zin.infolist():
+            if item.filename == DOC_ENTRY or _not_shipped(item.filename):
+                continue
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = _add_units(data, units, ranges)
+                data = _declare(_add_units(data, units, ranges), calculated or {})
             zout.writestr(item, data)
         zout.writestr(HASH_ENTRY, digest + "\n")
 
@@ -167,7 +199,8 @@ def _build_one(name: str, dest: Path) -> None:
     from fmpy.validation import validate_fmu
     from pythonfmu.builder import FmuBuilder
 
-    units = load_adapter(name).UNITS
+    adapter = load_adapter(name)
+    units = adapter.UNITS
     digest = source_hash(name)
     script, *project_files = _source_files(name)
     dest.parent.mkdir(parents=True, exist_ok=True)
@@ -178,14 +211,16 @@ def _build_one(name: str, dest: Path) -> None:
         pyhost.add_loader(raw, name)  # so C hosts load it (tdpa.build.pyhost)
         # write next to the destination and rename, so a reader never sees a half-written FMU
         with atomic_output(dest) as partial:
-            _postprocess(Path(raw), Path(partial), units, digest, parameter_ranges(name))
+            _postprocess(Path(raw), Path(partial), units, digest, parameter_ranges(name),
+                         initial_dependencies(adapter), documentation_html(name))
             problems = validate_fmu(str(partial))
             if problems:
                 raise FmuBuildError(f"{name}.fmu failed validation:\n  " + "\n  ".join(problems))
 
 
 # the code that writes an FMU: its source is part of the FMU build hash (add a new build step here)
-_FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _postprocess, _build_one)
+_FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _declare, _not_shipped, _postprocess, _build_one,
+                initial_dependencies, declare_structure)
 
 
 def build_pythonfmu(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:

@@ -1,6 +1,7 @@
 """The passivity oracle: the energy at a PO/PC's port judged from the signals that crossed it.
 
-Pure Python (the reference core for the reset rule, no FMI). :func:`judge_port` takes what went
+Pure Python, no FMI; the reference core supplies the reset rule and the PC law the limits are
+measured against, nothing else. :func:`judge_port` takes what went
 into a controller (``v``, ``f_ve``, ``f_hc``, ``f_reset_noise``, ``dT``; ``x`` with the held
 pairing) and the force that came out (``f_out``), computes the port's energy itself and says
 whether the controller kept it passive. What the controller reports about itself (``E_obs``,
@@ -132,8 +133,11 @@ def reset_schedule(params: core.PassivityParams, f_ve, f_hc=None, f_reset_noise=
     steps = _series("dt", dt, n, None)
     state, fired = core.initial_state(), []
     for k in range(n):
-        state, out = core.passivity_step(params, state, v=0.0, f_ve=f_ve[k], f_hc=f_hc[k], dt=steps[k],
-                                         f_reset_noise=noise[k])
+        try:
+            state, out = core.passivity_step(params, state, v=0.0, f_ve=f_ve[k], f_hc=f_hc[k], dt=steps[k],
+                                             f_reset_noise=noise[k])
+        except core.PassivityInputError as err:
+            raise PortSignalError(err.name, f"sample {k}: {err}") from None
         fired.append(out.reset_active)
     return fired
 
@@ -221,7 +225,7 @@ def judge_port(*, v, f_ve, f_out, dt=1e-3, params: core.PassivityParams | None =
     for k in range(n):
         vk, h, fo = v[k], steps[k], f_out[k]
         f2 = f_ve[k] + f_hc[k]
-        f2c = core._clip(f2, p.f_max)
+        f2c = _clip(f2, p.f_max)
         f_pc = fo - f2c
         fire = fires[k]
         if fire and before:
@@ -248,7 +252,10 @@ def judge_port(*, v, f_ve, f_out, dt=1e-3, params: core.PassivityParams | None =
 
         can_act = p.pc_enabled and vk != 0.0 and abs(vk) > p.v_min
         need = max(-A, 0.0)
-        allowed = _delivered_for(pc_law, need, vk, f_ve[k], f_hc[k], h) if (can_act and need > 0.0) else 0.0
+        try:
+            allowed = _delivered_for(pc_law, need, vk, f_ve[k], f_hc[k], h) if (can_act and need > 0.0) else 0.0
+        except core.PassivityInputError as err:  # beyond what a double-precision PC can evaluate
+            raise PortSignalError(err.name, f"sample {k}: the PC a debt of {need!r} J asks for: {err}") from None
         withheld = max(need - allowed, 0.0)
         at_rest = paper and vk == 0.0
         if p.pc_enabled and at_rest:
@@ -338,6 +345,11 @@ def _reported_mismatch(rep, k, *, A, f_pc, e_pc, fire, count, tol, tol_pc, tol_f
         return ("reset_count", f"reported reset_count = {int(rep['reset_count'][k])}, but the reset rule "
                                f"applied to the inputs has fired {count} times")
     return None
+
+
+def _clip(x: float, limit: float) -> float:
+    """The actuator limit, as the core applies it."""
+    return limit if x > limit else (-limit if x < -limit else x)
 
 
 def _series(name: str, values, n: int, default) -> list[float]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import math
 
-from .checks import DESCRIPTIONS
+from .registry import DESCRIPTIONS
 
 __all__ = ["format_result", "format_report", "report_json"]
 

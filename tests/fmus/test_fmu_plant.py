@@ -3,7 +3,6 @@ state, reset, bad inputs and parameters, the reference result; and both FMUs in 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 from pathlib import Path
@@ -16,6 +15,7 @@ from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 from tdpa.build import reference_results
 from tdpa.fmu_src import tdpa_excalibur_core as core
+from tdpa.fmu_src import tdpa_fmi_glue as glue
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 NAME = "ExcaliburWall"
@@ -50,6 +50,8 @@ PARAMETER_SETS = [
     {"encoder_resolution": 0.0, "b_wall": 50.0, "k_wall": 30e3, "n_substeps": 3},
     {"f_gravity_comp": 0.5, "gap": 0.001, "f_max": 50.0, "fc_deadband": 0.0},
 ]
+# the outputs whose value after initialisation some parameter moves (tdpa.build.model_structure)
+CALCULATED = {"x", "v", "f_ve", "f_hc", "x_true", "v_true", "E_kinetic", "f_reset_noise"}
 
 
 @pytest.fixture(scope="module")
@@ -118,8 +120,8 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
         assert v.description, name
         if v.type == "Real":
             assert v.unit in defined, name
-        if v.causality == "output":
-            assert v.initial == "exact", name
+        if v.causality == "output":  # calculated: computed from parameters at initialisation
+            assert v.initial == ("calculated" if name in CALCULATED else "exact"), name
     for name, v in params.items():
         s = SPECS[name]
         assert v.type == s.kind and v.variability == "fixed", name
@@ -128,7 +130,7 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
         start = {"Real": float, "Integer": int, "Boolean": lambda x: x == "true"}[v.type](v.start)
         assert start == s.default, name
     de = md.defaultExperiment
-    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 3.0, H0)
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 0.5, H0)
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
 
 
@@ -180,7 +182,7 @@ def test_get_set_and_serialised_state_round_trip(fmu, open_fmu):
 
     blob = inst.fmu.serializeFMUstate(state)
     inst.fmu.freeFMUstate(state)
-    saved_core = json.loads(blob)["core"]
+    saved_core = glue.unpack_state(blob)["core"]
     assert set(saved_core) == {f.name for f in dataclasses.fields(core.PlantState)}
     assert len(saved_core["f_pending"]) == 1  # the delay line is part of the state
     other = open_fmu(fmu, "other")
@@ -273,7 +275,7 @@ def test_non_finite_f_cmd_is_refused_and_the_state_kept(fmu, open_fmu, bad):
 ])
 def test_bad_parameter_fails_initialisation_with_a_message(fmu, open_fmu, name, value):
     inst = open_fmu(fmu)
-    assert inst.initialize({name: value}) >= fmi2Error  # fmi2Fatal from pythonfmu 0.7.0
+    assert inst.initialize({name: value}) == fmi2Error
     assert any(f"parameter {name} = {value!r} is invalid" in m for m in inst.error_messages()), inst.messages
 
 

@@ -153,9 +153,9 @@ def test_mutant_fails_naming_the_sample_the_port_energy_and_the_bound(mutant):
         assert failed == everywhere and not active  # the port is fine, the reported PO is not
 
 
-def test_old_self_reported_check_passes_the_pc_not_applied_mutant():
-    # what the oracle replaces: E_obs + f_pc v dT >= 0 from the FMU's own reports (no clipping,
-    # v != 0) holds for this mutant, whose port is active
+def test_a_check_of_the_reported_values_passes_the_pc_not_applied_mutant():
+    # E_obs + f_pc v dT >= 0 from the controller's own reports (no clipping, v != 0) holds for
+    # this mutant, whose port is active: only the port's signals show the fault
     p = core.PassivityParams(f_max=1e6)
     signals = run(mutant_core("pc_not_applied"), p, cases.random_sequence(13, 400, eps=0.2, v_nonzero=True).samples)
     rep = signals["reported"]
@@ -299,6 +299,7 @@ def test_v_zero_is_judged_with_the_paper_pairing_and_excused_with_the_held():
     (dict(v=[0.1], f_ve=[1.0], f_out=[1.0], dt=0.0), "dt"),
     (dict(v=[0.1], f_ve=[1.0], f_out=[1.0], reported={"alpha": [0.0]}), "alpha"),
     (dict(v=[0.1], f_ve=[1.0], f_out=[1.0], reported={"E_obs": []}), "E_obs"),
+    (dict(v=[0.1], f_ve=[2e100], f_out=[1.0]), "f_ve"),  # beyond the core's input limit
 ])
 def test_bad_signals_are_refused_naming_the_signal(kwargs, name):
     with pytest.raises(PortSignalError) as err:
