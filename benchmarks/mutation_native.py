@@ -38,6 +38,8 @@ EQUIVALENT = (
     ("if (a <= DBL_MIN) a = DBL_MIN", "at a == DBL_MIN the floor sets the same DBL_MIN"),
     ("if (a >= p->a_max) a = p->a_max", "at a == a_max the cap sets the same a_max"),
     ("tau_or_dt = dt >= p->tau", "at dt == tau both branches give the same value"),
+    ("next->n = state->n;", "the sample count is only saved and restored with the FMU state (which "
+     "refuses a negative one); no output and no later result depends on it"),
     ("return 0.0 <= E ? 0.0 : E", "differs only for E = -0.0, giving +0.0: the same PO value, and every "
      "later result is the same number (-0.0 + x == 0.0 + x)"),
 )

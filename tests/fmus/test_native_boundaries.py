@@ -29,6 +29,7 @@ CONFIGS = {
     "pc_off_reset": {"pc_enabled": False, "reset_enabled": True, "v_min": 1.0},
     # the quiet time lands on the threshold itself at the second sample (see test_controller_boundaries)
     "reset_tau_at_2": {"reset_enabled": True, "tau": 0.0025000000000025002},
+    "reset_tau_above_2": {"reset_enabled": True, "tau": math.nextafter(0.0025000000000025002, 1.0)},
 }
 EXTREMES = [  # (v, f_ve, f_hc, f_reset_noise, dt): refused by the core (and so discarded), or huge but fine
     (float("nan"), 0.0, 0.0, 0.0, DT), (0.1, float("inf"), 0.0, 0.0, DT), (0.1, 0.0, 0.0, float("nan"), DT),
@@ -130,3 +131,16 @@ def test_native_equals_the_core_at_the_denominator_floor(native, open_fmu, v):
         alphas.append(o.alpha)
     # at the floor and above it -E / den, below it (den subnormal) the cap
     assert alphas[0] == (params.a_max if v < V_DEN_MIN else 2.0 * v / (1.0 * v * v))
+
+
+def test_the_saved_state_after_some_samples_restores(native, open_fmu):
+    """The FMU state carries the sample count; after three samples it serialises and restores."""
+    inst = open_fmu(native, "state")
+    assert inst.initialize({}) == fmi2OK
+    for k in range(3):
+        inst.set({"v": 0.1, "f_ve": 1.0, "f_hc": 0.0, "f_reset_noise": 0.0})
+        assert inst.step(k * DT, DT) == fmi2OK
+    blob = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
+    state = inst.fmu.deSerializeFMUstate(blob)
+    inst.fmu.setFMUstate(state)
+    assert inst.step(3 * DT, DT) == fmi2OK
