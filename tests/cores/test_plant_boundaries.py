@@ -317,3 +317,17 @@ def test_a_step_whose_result_would_be_infinite_is_refused_by_the_results_name():
         ec.plant_step(p, s, f_cmd=0.0, h=H)
     assert (ei.value.name, ei.value.value) == ("f_ve", INF)
     assert str(ei.value) == "result f_ve = inf would result from this step; the plant state was left unchanged"
+
+
+def test_regression_the_reset_noise_sequence_is_fixed_by_seed_and_sample():
+    """Regression: the noise values a run sees (runs repeat exactly, on any machine)."""
+    p = replace(DEFAULT, reset_noise=0.5, noise_seed=7)
+    assert [ec.reset_noise_force(p, n) for n in range(4)] == [
+        0.3251894241893655, 0.024745332601195047, -0.028139399168184975, 0.469234051863746]
+    p = replace(DEFAULT, reset_noise=2.0, noise_seed=2**31 - 1)
+    assert [ec.reset_noise_force(p, n) for n in (0, 10**6)] == [-1.2799540850914246, 1.6275004447857673]
+
+
+def test_the_kinetic_energy_output_is_half_m_v_squared():
+    s = ec.PlantState(x=0.0, v=-0.3, x_meas=0.0, v_meas=0.0)
+    assert ec.outputs_of(DEFAULT, s).E_kinetic == 0.5 * (DEFAULT.m_device + DEFAULT.m_hand) * 0.09
