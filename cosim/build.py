@@ -33,6 +33,7 @@ from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 from . import pyhost
 from .files import HASH_ENTRY, atomic_output, stored_hash
+from .native_model import fmi_ranges
 from .results import write_table
 from .system import TimeGrid
 
@@ -162,23 +163,10 @@ def _load_adapter(name: str):
 
 
 def parameter_ranges(name: str) -> dict[str, tuple]:
-    """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the bounds its
-    core's ``validate()`` checks. FMI bounds are inclusive, so a Real that must be > 0 gets the
-    smallest positive double as its min. The controller's table is the native FMU's too."""
-    _check_name(name)
-    if name == "PassivityController":
-        from .native_build import PARAMETER_RANGES
-
-        return dict(PARAMETER_RANGES)
-    ranges = {}
-    for spec in plant_core.PARAMETER_SPECS:
-        if spec.kind == "Boolean":
-            continue
-        lo = spec.minimum
-        if lo is not None and spec.strict_min:
-            lo = 5e-324 if spec.kind == "Real" else lo + 1
-        ranges[spec.name] = (lo, spec.maximum)
-    return ranges
+    """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the ranges of
+    its core's ``PARAMETER_SPECS`` (the core the adapter bundles; :func:`tdpa.native_model.fmi_ranges`;
+    the controller's are the native FMU's too)."""
+    return fmi_ranges(_load_adapter(name)._core.PARAMETER_SPECS)
 
 
 def _bound_text(kind: str, value) -> str:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
 from .system import VariableNameError
@@ -276,10 +276,7 @@ def _cores():
 def parameter_kinds(instance: str) -> dict[str, str]:
     """``{parameter: "Real" | "Integer" | "Boolean"}`` of an instance's FMU (from its core)."""
     pc_core, plant_core = _cores()
-    if instance == "plant":
-        return {s.name: s.kind for s in plant_core.PARAMETER_SPECS}
-    kinds = {"float": "Real", "int": "Integer", "bool": "Boolean"}
-    return {f.name: kinds[str(f.type)] for f in fields(pc_core.PassivityParams)}
+    return {s.name: s.kind for s in (plant_core if instance == "plant" else pc_core).PARAMETER_SPECS}
 
 
 def check_value(name: str, value) -> float | int | bool:

@@ -24,8 +24,10 @@ if "_glue" not in globals():
     # pythonfmu's builder and wrapper look for a subclass of a class named Fmi2Slave
     Fmi2Slave = _glue.CheckedSlave
 
-# (name, type, causality, unit, description): the FMU's public interface, in registration order.
-# build.py reads the units from here; "1" means dimensionless.
+# (name, type, causality, unit, description): the FMU's public interface, in registration order:
+# the inputs and outputs, then the parameters of the core's PARAMETER_SPECS (their defaults are the
+# start values, their ranges the FMU's min/max). build.py reads the units from here; "1" means
+# dimensionless.
 VARIABLES = (
     ("v", "Real", "input", "m/s", "Device velocity v(n)"),
     ("f_ve", "Real", "input", "N", "Virtual environment force f_ve(n) (positive pushes out of the wall)"),
@@ -41,21 +43,7 @@ VARIABLES = (
      "Sum of per-sample PC dissipation shortfalls caused by the actuator limit (each stays in the PO)"),
     ("reset_count", "Integer", "output", "1", "Number of reset episodes (rising edges of reset_active)"),
     ("reset_active", "Boolean", "output", "1", "The reset rule fired in this sample"),
-    ("pc_enabled", "Boolean", "parameter", "1", "Enable the passivity controller (off: observe only)"),
-    ("reset_enabled", "Boolean", "parameter", "1", "Enable the Kim & Hannaford reset rule"),
-    ("eps", "Real", "parameter", "N", "Reset rule force threshold: reset when |f_ve| < eps for tau"),
-    ("tau", "Real", "parameter", "s", "Reset rule duration (N = round(tau/dT) samples)"),
-    ("pairing", "Integer", "parameter", "1",
-     "PO force/velocity pairing: 0 paper (f(n) v(n)), 1 held (f_out(n-1) v(n))"),
-    ("reset_mode", "Integer", "parameter", "1", "Reset mode: 0 zero (E = 0, the paper), 1 credit_only (E = min(E, 0))"),
-    ("f_max", "Real", "parameter", "N", "Actuator force limit the output is clipped to"),
-    ("v_min", "Real", "parameter", "m/s", "The PC is off for |v| <= v_min"),
-    ("a_max", "Real", "parameter", "N.s/m", "Cap on the PC damping (default: no cap)"),
-    ("reset_signal", "Integer", "parameter", "1",
-     "Force the reset rule tests: 0 f_ve (the paper), 1 f_ve + f_hc (Table 1 reading I1)"),
-    ("reset_order", "Integer", "parameter", "1",
-     "When the reset applies: 0 after the PO update (the paper), 1 before it (Table 1 reading I2)"),
-)
+) + tuple((s.name, s.kind, "parameter", s.unit, s.description) for s in _core.PARAMETER_SPECS)
 UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIABLES)
 
 
@@ -69,8 +57,7 @@ class PassivityController(Fmi2Slave):
     STEP_WARNING = ("differs", 0.001)
 
     def _default_parameters(self):
-        defaults = _core.PassivityParams()
-        return {name: getattr(defaults, name) for name in PARAMETER_NAMES}
+        return {s.name: s.default for s in _core.PARAMETER_SPECS}
 
     def _make_params(self, values):
         return _core.PassivityParams(**values).validate()

@@ -39,7 +39,7 @@ the caller keeps the state from before the sample (an FMU returns ``fmi2Discard`
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, make_dataclass
 
 __all__ = [
     "PAIRING_PAPER",
@@ -54,6 +54,9 @@ __all__ = [
     "INPUT_LIMIT",
     "DBL_MIN",
     "PassivityParameterError",
+    "ParamSpec",
+    "PARAMETER_SPECS",
+    "SPEC_BY_NAME",
     "PassivityInputError",
     "PassivityParams",
     "PassivityState",
@@ -80,11 +83,6 @@ INPUT_LIMIT = 1.0e100
 # lost digits (or is 0), and the PC would not pay the PO's debt to its precision: see step 4
 DBL_MIN = 2.2250738585072014e-308
 
-_PAIRING_NAMES = {PAIRING_PAPER: "paper", PAIRING_HELD: "held"}
-_RESET_NAMES = {RESET_ZERO: "zero", RESET_CREDIT_ONLY: "credit_only"}
-_RESET_SIGNAL_NAMES = {RESET_SIGNAL_F_VE: "f_ve", RESET_SIGNAL_F_VE_PLUS_F_HC: "f_ve + f_hc"}
-_RESET_ORDER_NAMES = {RESET_AFTER_UPDATE: "after the PO update", RESET_BEFORE_UPDATE: "before the PO update"}
-
 
 class PassivityParameterError(ValueError):
     """A passivity-controller parameter is out of its valid range."""
@@ -106,48 +104,133 @@ class PassivityInputError(ValueError):
 
 
 @dataclass(frozen=True)
-class PassivityParams:
-    """Parameters of the PO/PC and the reset rule (units in the names' comments)."""
+class ParamSpec:
+    """One controller parameter: its name (the FMU variable and the ``PassivityParams`` field),
+    unit, default, meaning, source and valid range; ``choices`` names the values of an
+    enumeration (an Integer from ``minimum`` to ``maximum``)."""
 
-    pc_enabled: bool = True
-    reset_enabled: bool = False
-    eps: float = 0.2  # N, force threshold of the reset rule (1e-3 x 200 N)
-    tau: float = 0.01  # s, duration of the reset rule (10 samples at 1 kHz)
-    pairing: int = PAIRING_PAPER
-    reset_mode: int = RESET_ZERO
-    f_max: float = 200.0  # N, actuator limit the output is clipped to
-    v_min: float = 0.0  # m/s, the PC is off for |v| <= v_min
-    a_max: float = A_MAX_NO_CAP  # N.s/m, cap on the PC damping
-    reset_signal: int = RESET_SIGNAL_F_VE  # which force the reset rule tests
-    reset_order: int = RESET_AFTER_UPDATE  # reset after (paper) or before the PO update
+    name: str
+    unit: str
+    default: float
+    kind: str  # "Real", "Integer" or "Boolean"
+    description: str
+    source: str
+    minimum: float | None = None  # inclusive lower bound, None: any finite value
+    strict_min: bool = False  # lower bound is exclusive
+    maximum: float | None = None  # inclusive upper bound, None: any finite value
+    choices: tuple[str, ...] = ()  # names of the values minimum, minimum + 1, ... of an enumeration
+
+    def range_text(self) -> str:
+        """The valid range in words, e.g. ``>= 0``, ``> 0`` or ``0 ... 1`` (empty: any value)."""
+        if self.minimum is not None and self.maximum is not None and not self.strict_min:
+            return f"{_num(self.minimum)} ... {_num(self.maximum)}"
+        parts = [] if self.minimum is None else [f"{'>' if self.strict_min else '>='} {_num(self.minimum)}"]
+        return ", ".join(parts + ([] if self.maximum is None else [f"<= {_num(self.maximum)}"]))
+
+    def finite_requirement(self) -> str:
+        return "must be a finite number"
+
+    def min_requirement(self) -> str:
+        """What a value below the minimum is told (also the C message)."""
+        if self.choices:
+            return self.choices_requirement()
+        unit = "" if self.unit == "1" else f" {self.unit}"
+        return f"must be {'>' if self.strict_min else '>='} {_num(self.minimum)}{unit}"
+
+    def max_requirement(self) -> str:
+        if self.choices:
+            return self.choices_requirement()
+        unit = "" if self.unit == "1" else f" {self.unit}"
+        return f"must be <= {_num(self.maximum)}{unit}"
+
+    def choices_requirement(self) -> str:
+        return "must be " + " or ".join(f"{self.minimum + i} ({name})" for i, name in enumerate(self.choices))
+
+    def check(self, value) -> None:
+        """Raise :class:`PassivityParameterError` unless ``value`` is valid for this parameter."""
+        if self.kind == "Boolean":
+            if isinstance(value, (bool, int, float)) and value in (0, 1):
+                return
+            raise PassivityParameterError(self.name, value, "must be a Boolean (true or false)")
+        if self.choices:
+            if value not in range(int(self.minimum), int(self.maximum) + 1):
+                raise PassivityParameterError(self.name, value, self.choices_requirement())
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise PassivityParameterError(self.name, value, self.finite_requirement())
+        if self.minimum is not None and not (value > self.minimum if self.strict_min else value >= self.minimum):
+            raise PassivityParameterError(self.name, value, self.min_requirement())
+        if self.maximum is not None and not value <= self.maximum:
+            raise PassivityParameterError(self.name, value, self.max_requirement())
+
+
+def _num(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+_KH = "Kim & Hannaford 2001"
+# The one place where the parameters are defined (names, units, defaults, ranges, meaning): the
+# PassivityParams fields and validate(), the FMUs' parameter variables with their start, min and
+# max, the readmes' tables and the native model's C header (tdpa build) come from this table.
+PARAMETER_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("pc_enabled", "1", True, "Boolean", "Enable the passivity controller (off: observe only)",
+              "Hannaford & Ryu 2002: the series PC"),
+    ParamSpec("reset_enabled", "1", False, "Boolean", "Enable the Kim & Hannaford reset rule",
+              f"{_KH}, Sec. III: off reproduces the plain PO/PC"),
+    ParamSpec("eps", "N", 0.2, "Real", "Reset rule force threshold: reset when |f_ve| < eps for tau",
+              f"{_KH}, Sec. III: 1e-3 of the 200 N actuator limit", 0.0),
+    ParamSpec("tau", "s", 0.01, "Real", "Reset rule duration (N = round(tau/dT) samples)",
+              f"{_KH}, Sec. III: 10 samples at 1 kHz", 0.0),
+    ParamSpec("pairing", "1", PAIRING_PAPER, "Integer",
+              "PO force/velocity pairing: 0 paper (f(n) v(n)), 1 held (f_out(n-1) v(n))",
+              f"{_KH}, step 3 (paper); held: exact for a zero-order-hold force",
+              PAIRING_PAPER, False, PAIRING_HELD, ("paper", "held")),
+    ParamSpec("reset_mode", "1", RESET_ZERO, "Integer",
+              "Reset mode: 0 zero (E = 0, the paper), 1 credit_only (E = min(E, 0))",
+              f"{_KH}, Sec. III (zero); credit_only never forgets a debt",
+              RESET_ZERO, False, RESET_CREDIT_ONLY, ("zero", "credit_only")),
+    ParamSpec("f_max", "N", 200.0, "Real", "Actuator force limit the output is clipped to",
+              f"{_KH}, Sec. IV: 200 N", 0.0, True),
+    ParamSpec("v_min", "m/s", 0.0, "Real", "The PC is off for |v| <= v_min",
+              "0: the PC acts at any speed, as in the paper", 0.0),
+    ParamSpec("a_max", "N.s/m", A_MAX_NO_CAP, "Real", "Cap on the PC damping (default: no cap)",
+              "no cap, as in the paper (finite so it fits an FMI Real)", 0.0),
+    ParamSpec("reset_signal", "1", RESET_SIGNAL_F_VE, "Integer",
+              "Force the reset rule tests: 0 f_ve (the paper), 1 f_ve + f_hc (Table 1 reading I1)",
+              f"{_KH}: |f_ve| (the paper's words)",
+              RESET_SIGNAL_F_VE, False, RESET_SIGNAL_F_VE_PLUS_F_HC, ("f_ve", "f_ve + f_hc")),
+    ParamSpec("reset_order", "1", RESET_AFTER_UPDATE, "Integer",
+              "When the reset applies: 0 after the PO update (the paper), 1 before it (Table 1 reading I2)",
+              f"{_KH}: after the PO update",
+              RESET_AFTER_UPDATE, False, RESET_BEFORE_UPDATE, ("after the PO update", "before it")),
+)
+SPEC_BY_NAME = {s.name: s for s in PARAMETER_SPECS}
+_PY_TYPES = {"Real": float, "Integer": int, "Boolean": bool}
+
+
+class _ParamsMethods:
+    """Methods of :class:`PassivityParams` (its fields come from :data:`PARAMETER_SPECS`)."""
+
+    __slots__ = ()
 
     def validate(self) -> "PassivityParams":
-        """Return self, or raise :class:`PassivityParameterError` naming the first bad parameter."""
-        for name in ("eps", "tau", "f_max", "v_min", "a_max"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise PassivityParameterError(name, value, "must be a finite number")
-        if self.eps < 0:
-            raise PassivityParameterError("eps", self.eps, "must be >= 0 N")
-        if self.tau < 0:
-            raise PassivityParameterError("tau", self.tau, "must be >= 0 s")
-        if self.f_max <= 0:
-            raise PassivityParameterError("f_max", self.f_max, "must be > 0 N")
-        if self.v_min < 0:
-            raise PassivityParameterError("v_min", self.v_min, "must be >= 0 m/s")
-        if self.a_max < 0:
-            raise PassivityParameterError("a_max", self.a_max, "must be >= 0 N.s/m")
-        if self.pairing not in _PAIRING_NAMES:
-            raise PassivityParameterError("pairing", self.pairing, "must be 0 (paper) or 1 (held)")
-        if self.reset_mode not in _RESET_NAMES:
-            raise PassivityParameterError("reset_mode", self.reset_mode, "must be 0 (zero) or 1 (credit_only)")
-        if self.reset_signal not in _RESET_SIGNAL_NAMES:
-            raise PassivityParameterError("reset_signal", self.reset_signal,
-                                          "must be 0 (f_ve) or 1 (f_ve + f_hc)")
-        if self.reset_order not in _RESET_ORDER_NAMES:
-            raise PassivityParameterError("reset_order", self.reset_order,
-                                          "must be 0 (after the PO update) or 1 (before it)")
+        """Return self, or raise :class:`PassivityParameterError` naming the first bad parameter
+        (table order)."""
+        for s in PARAMETER_SPECS:
+            s.check(getattr(self, s.name))
         return self
+
+
+# Parameters of the PO/PC and the reset rule; fields (name, type, default) generated from
+# PARAMETER_SPECS, so the table is the only place a parameter is named and given its default.
+PassivityParams = make_dataclass(
+    "PassivityParams",
+    [(s.name, _PY_TYPES[s.kind], field(default=s.default)) for s in PARAMETER_SPECS],
+    bases=(_ParamsMethods,),
+    frozen=True,
+    namespace={"__doc__": "Parameters of the PO/PC and the reset rule; see :data:`PARAMETER_SPECS` for the "
+                          "unit, meaning, source and range of each.", "__module__": __name__},
+)
 
 
 @dataclass(frozen=True)

@@ -57,11 +57,9 @@ MUTANTS = {
           "        if False:  # mutant\n            raise PassivityInputError(name, value, \"would")],
         "bad_input", "NaN (and inf) inputs accepted"),
     "parameter_error_not_refused": (
-        [(CORE, "        for name in (\"eps\", \"tau\", \"f_max\", \"v_min\", \"a_max\"):\n"
-                "            value = getattr(self, name)",
+        [(CORE, "        for s in PARAMETER_SPECS:\n            s.check(getattr(self, s.name))",
           "        return self  # mutant: nothing is refused\n"
-          "        for name in (\"eps\", \"tau\", \"f_max\", \"v_min\", \"a_max\"):\n"
-          "            value = getattr(self, name)")],
+          "        for s in PARAMETER_SPECS:\n            s.check(getattr(self, s.name))")],
         "bad_parameters", "invalid parameters not refused"),
     # beyond the issue's list: faults only one check can see
     "reset_counts_samples": (

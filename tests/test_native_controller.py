@@ -1,4 +1,4 @@
-"""The native C PassivityController FMU (issue 9): same interface as the pythonfmu controller,
+"""The native C PassivityController FMU: same interface as the pythonfmu controller,
 the same doubles as the Python core, the FMI 2.0 behaviour a C host relies on, and that it
 loads and runs without Python (fmuCheck, fmusim, a recompiled source FMU, the closed loop)."""
 from __future__ import annotations
@@ -696,10 +696,10 @@ def our_objects(sources: Path, tmp: Path) -> set[str]:
         pytest.skip("no C compiler")
     flags = [f for f in native_build.CFLAGS if f not in ("-shared", "-Wl,-z,defs")]
     names = set()
-    for name in native_build.SOURCE_FILES:
-        obj = tmp / (name + ".o")
+    for source in sorted(sources.glob("*.c")):
+        obj = tmp / (source.name + ".o")
         subprocess.run([cc, *flags, "-c", "-I", str(native_build.fmi_include_dir()), "-I", str(sources),
-                        "-o", str(obj), str(sources / name)], check=True, capture_output=True)
+                        "-o", str(obj), str(source)], check=True, capture_output=True)
         for line in _tool_output("nm", "--defined-only", obj).splitlines():
             _, kind, symbol = line.split()
             if kind in "bBdDrRgGsSvVC":
@@ -732,35 +732,37 @@ def writable_state(library: Path, ours: set[str]) -> tuple[dict[str, str], dict[
 
 
 def test_no_global_or_static_mutable_state(binary, native, tmp_path):
-    """Issue 9: no global or static mutable state. Of our sources' objects, ``nm`` finds in the
-    library only the const tables VARIABLES and CATEGORIES as data (type ``d``: arrays of
-    pointers, so in .data.rel.ro), and those lie in GNU_RELRO, read-only after relocation; no
-    ``b``/``B`` (bss) and no other ``d``/``D``. A deliberately broken copy of the sources with a
-    global counter and a static flag is caught."""
+    """No global or static mutable state. Of our sources' objects, ``nm`` finds in the library
+    only the const tables (the generated variable, parameter and field tables and the log
+    categories) as data (type ``d``: arrays of pointers, so in .data.rel.ro), and those lie in
+    GNU_RELRO, read-only after relocation; no ``b``/``B`` (bss) and no other ``d``/``D``. A
+    deliberately broken copy of the sources with a global counter and a static flag is caught."""
     sources = tmp_path / "sources"
     with zipfile.ZipFile(native) as zf:
         for name in zf.namelist():
             if name.startswith("sources/") and name.endswith((".c", ".h")):
                 zf.extract(name, tmp_path)
     ours = our_objects(sources, tmp_path)
-    assert {"VARIABLES", "CATEGORIES", "BLOB_MAGIC"} <= ours  # nm sees our static tables
+    tables = {"MODEL_VARIABLES", "MODEL_PARAMETERS", "MODEL_INPUT_FIELDS", "MODEL_STATE_FIELDS",
+              "MODEL_OUTPUT_FIELDS", "CATEGORIES"}
+    assert tables <= ours  # nm sees our static tables
     mutable, relro = writable_state(binary, ours)
     assert mutable == {}, f"writable global/static objects: {mutable}"
-    assert relro == {"VARIABLES": ".data.rel.ro", "CATEGORIES": ".data.rel.ro"}, relro
+    assert relro == {name: ".data.rel.ro" for name in tables}, relro
     # the check finds mutable state where there is some
     broken = tmp_path / "broken"
     shutil.copytree(sources, broken)
-    glue = broken / "fmi2_controller.c"
+    glue = broken / "fmi2_glue.c"
     glue.write_text(glue.read_text() + "\nint tdpa_calls;\nint tdpa_seen = 1;\n")
     library = tmp_path / "broken.so"
-    native_build.compile_binary(native_build.find_compiler(), library, broken)
+    native_build.compile_library(sorted(broken.glob("*.c")), [broken], library)
     mutable, _ = writable_state(library, our_objects(broken, tmp_path))
     assert sorted(mutable) == ["tdpa_calls", "tdpa_seen"], mutable
     assert mutable["tdpa_calls"] == ".bss" and mutable["tdpa_seen"] == ".data"
 
 
 def test_do_step_allocates_nothing(native, tmp_path):
-    """Issue 9: no allocation in fmi2DoStep. The instance gets counting allocateMemory and
+    """No allocation in fmi2DoStep. The instance gets counting allocateMemory and
     freeMemory callbacks; over 1000 fmi2DoStep calls (accepted ones, refused ones with NaN or
     overflowing inputs, a wrong-time error, a step of another size with its warning, all with
     logging on) neither count changes. The counter does count: fmi2Instantiate allocates, an FMU
@@ -1006,28 +1008,24 @@ def test_build_says_one_line_without_a_compiler(tmp_path, monkeypatch):
     assert (tmp_path / NATIVE / "readme.md").exists()
 
 
-def test_build_refuses_a_c_table_that_differs_from_the_adapters():
-    adapter = native_build._adapter()
-    native_build._check_c_table(adapter.VARIABLES)  # the real table passes
-    swapped = list(adapter.VARIABLES)
-    swapped[0], swapped[1] = swapped[1], swapped[0]
-    with pytest.raises(native_build.NativeBuildError, match="VARIABLES table"):
-        native_build._check_c_table(swapped)
-    renamed = [("velocity", *adapter.VARIABLES[0][1:]), *adapter.VARIABLES[1:]]
-    with pytest.raises(native_build.NativeBuildError):
-        native_build._check_c_table(renamed)
-
-
 def test_build_hash_covers_the_sources_and_the_interface(tmp_path, monkeypatch):
+    from tdpa import build
+
     base = native_build.native_source_hash()
-    monkeypatch.setitem(native_build.PARAMETER_RANGES, "eps", (0.1, None))
-    assert native_build.native_source_hash() != base
-    monkeypatch.setitem(native_build.PARAMETER_RANGES, "eps", (0.0, None))
+    copy = tmp_path / "fmu_src"
+    shutil.copytree(build.SRC_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(build, "SRC_DIR", copy)
+    monkeypatch.setattr(native_build, "NATIVE_DIR", copy / "native")
+    assert native_build.native_source_hash() == base  # the copy is the same
+    core_file = copy / "tdpa_passivity_core.py"
+    text = core_file.read_text()
+    assert text.count('actuator limit", 0.0)') == 1
+    core_file.write_text(text.replace('actuator limit", 0.0)', 'actuator limit", 0.1)'))
+    assert native_build.native_source_hash() != base  # a range in the core's table
+    core_file.write_text(text)
     assert native_build.native_source_hash() == base
-    copy = tmp_path / "native"
-    shutil.copytree(native_build.NATIVE_DIR, copy)
-    (copy / "passivity_model.c").write_text((copy / "passivity_model.c").read_text() + "\n/* changed */\n")
-    monkeypatch.setattr(native_build, "NATIVE_DIR", copy)
+    model_c = copy / "native" / "controller" / "model.c"
+    model_c.write_text(model_c.read_text() + "\n/* changed */\n")
     assert native_build.native_source_hash() != base
 
 
@@ -1041,12 +1039,14 @@ def test_the_fmu_carries_its_sources_and_build_description(native):
     with zipfile.ZipFile(native) as zf:
         names = set(zf.namelist())
         bd = zf.read("sources/buildDescription.xml").decode()
-    assert {"sources/passivity_model.c", "sources/passivity_model.h", "sources/fmi2_controller.c",
-            f"binaries/linux64/{NATIVE}.so", "modelDescription.xml"} <= names
+    c_files = ["glue_core.c", "fmu_state.c", "fmi2_glue.c", "model.c"]
+    headers = ["native_model.h", "fmu_state.h", "model.h", "model_table.h"]
+    assert {*(f"sources/{n}" for n in c_files + headers), f"binaries/linux64/{NATIVE}.so",
+            "modelDescription.xml"} <= names
     assert not any(n.endswith(("fmi2Functions.h", "fmi2TypesPlatform.h", "fmi2FunctionTypes.h")) for n in names)
-    assert 'language="C99"' in bd and "fmi2_controller.c" in bd
+    assert 'language="C99"' in bd and "fmi2_glue.c" in bd
     md = read_model_description(str(native))
-    assert md.buildConfigurations[0].sourceFileSets[0].sourceFiles == ["passivity_model.c", "fmi2_controller.c"]
+    assert md.buildConfigurations[0].sourceFileSets[0].sourceFiles == c_files
 
 
 def test_the_readme_is_the_generated_one():
