@@ -278,9 +278,11 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     write_readmes(out_dir, names=names)
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
-    if "PassivityController" in names:  # and the native C controller (no C compiler: says so, skips it)
-        from .native_build import build_native
-        build_native(out_dir, force=force)
+    if "PassivityController" in names:  # and the native C controller, FMI 2.0 and 3.0 (no C compiler:
+        from .native_build import build_native  # says so, skips them)
+        from .native_fmi3 import build_native3
+        if build_native(out_dir, force=force) is not None:
+            build_native3(out_dir, force=force)
     return {name: paths[name] for name in names}
 
 

@@ -18,6 +18,7 @@ EPILOG = """examples:
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
   tdpa run fig4 --coupling jacobi --stop-time 5
   tdpa run fig6 --controller native     the same run with the native C controller FMU
+  tdpa run fig6 --controller fmi3       ... with the native C controller as an FMI 3.0 FMU
   tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
 """
 
@@ -52,9 +53,9 @@ def _ensure_built(models_dir: Path, force: bool = False) -> None:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    native = models_dir / "PassivityControllerNative.fmu"  # built alongside when there is a C compiler
-    if native.exists():
-        print(f"  {native.stem}: {native}")
+    for native in ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu"):  # with a C compiler
+        if (models_dir / native).exists():
+            print(f"  {native[:-4]}: {models_dir / native}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
@@ -72,8 +73,9 @@ def _controller(args) -> str:
 
 
 def _add_controller_option(p) -> None:
-    p.add_argument("--controller", choices=("python", "native"), default="python",
-                   help="controller FMU: python (pythonfmu, default) or native (C, same numbers)")
+    p.add_argument("--controller", choices=("python", "native", "fmi3"), default="python",
+                   help="controller FMU: python (pythonfmu, default), native (C, FMI 2.0) or fmi3 (C, FMI 3.0); "
+                        "same numbers")
 
 
 def cmd_build(args) -> int:

@@ -18,13 +18,16 @@ __all__ = ["FMU_FILES", "CONTROLLER_FILES", "fmu_files", "loop_fmu_files", "loop
 FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}
 
 
-# --controller: the pythonfmu controller (default) or the native C one (same variables, same numbers)
+# --controller: the pythonfmu controller (default), the native C one as FMI 2.0 or as FMI 3.0
+# (same variables, same numbers)
 CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu",
-                                    "native": "PassivityControllerNative.fmu"}
+                                    "native": "PassivityControllerNative.fmu",
+                                    "fmi3": "PassivityControllerFMI3.fmu"}
 
 
 def fmu_files(controller: str = "python") -> dict[str, str]:
-    """:data:`FMU_FILES` with the controller FMU chosen by ``controller`` ("python" or "native")."""
+    """:data:`FMU_FILES` with the controller FMU chosen by ``controller`` ("python", "native" or
+    "fmi3")."""
     if controller not in CONTROLLER_FILES:
         raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLER_FILES)}")
     return {**FMU_FILES, "controller": CONTROLLER_FILES[controller]}
@@ -91,7 +94,8 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         stop_time: run length [s]; default: the scenario's.
         record: columns to record (default: every output of both FMUs).
         output_file: also write the result as an fmpy-style CSV here.
-        controller: "python" (the pythonfmu controller) or "native" (the C one).
+        controller: "python" (the pythonfmu controller), "native" (the C one, FMI 2.0) or "fmi3"
+            (the C one, FMI 3.0).
     """
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}

@@ -156,7 +156,7 @@ def compile_library(sources, include_dirs, out: Path, *, target: str = HOST_TARG
     Raises:
         NativeBuildError: no compiler for the target, or the compiler failed.
     """
-    if target not in (HOST_TARGET, "x86_64-linux"):
+    if target not in (HOST_TARGET, "x86_64-linux"):  # the FMI 2 and FMI 3 names of the host platform
         raise NativeBuildError(f"no compiler for target {target!r} here (the host's is {HOST_TARGET})")
     cc = cc or find_compiler()
     if cc is None:

@@ -612,7 +612,7 @@ def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "model
 
     Runs on local Dask worker processes when dask is installed (``workers``: their number,
     default one per core, at most 4; 0: serial), else serially. ``quick``: 3 x 3 and 2 x 1 grids.
-    ``controller``: the controller FMU, "python" (pythonfmu) or "native" (C).
+    ``controller``: the controller FMU, "python" (pythonfmu), "native" (C, FMI 2.0) or "fmi3" (C, FMI 3.0).
 
     Returns:
         ``{"eps_tau": {...}, "approach": {...}, "paths": [...], "markdown": str, "executor": str}``
@@ -666,7 +666,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         map_workers: Dask worker processes for the readings and maps (None: one per core; 0: serial).
         readings: also run Table 1's readings I1..I3.
         quick: small maps (3 x 3 and 2 x 1) and no SVG figures; every table is the full job's.
-        controller: the controller FMU, "python" (pythonfmu) or "native" (C).
+        controller: the controller FMU, "python" (pythonfmu), "native" (C, FMI 2.0) or "fmi3" (C, FMI 3.0).
 
     Returns:
         ``{"runs": {name: ScenarioRun}, "rows": [ComparisonRow], "markdown": str,

@@ -12,6 +12,7 @@ import collections
 import logging
 import os
 import shutil
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence, Union
 
@@ -26,6 +27,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
+from .fmi3_slave import Fmi3Slave
 from .loops import StepFailure, bind, call_all, fmi_function, record_runs, steps_gauss_seidel, steps_jacobi
 from .results import CsvWriter
 from .system import DEFAULT_CHUNK_ROWS, Definition, Instance, RunPlan, System, SystemDefinitionError
@@ -234,7 +236,10 @@ class Master:
                 current = inst
                 if inst.path not in self._unzipdirs:
                     self._unzipdirs[inst.path] = _extracted_fmu(inst.path)
-                inst.fmu = FMU2Slave(
+                slave = FMU2Slave
+                if inst.md.fmiVersion == "3.0":  # behind the FMI 2-shaped calls (tdpa.fmi3_slave)
+                    slave = partial(Fmi3Slave, on_log=lambda *a: self._on_fmu_log(None, *a))
+                inst.fmu = slave(
                     guid=inst.md.guid,
                     unzipDirectory=self._unzipdirs[inst.path],
                     modelIdentifier=inst.md.coSimulation.modelIdentifier,

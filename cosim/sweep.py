@@ -212,7 +212,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
         label: the progress bar's label.
         fmu_files: ``{instance: FMU file}`` of the loop (default:
             :func:`tdpa.experiments.loop_fmu_files` of ``models_dir`` and ``controller``).
-        controller: the controller FMU when ``fmu_files`` is not given, "python" or "native".
+        controller: the controller FMU when ``fmu_files`` is not given, "python", "native" or "fmi3".
 
     Raises:
         SweepDefinitionError: before any run, for a bad parameter, point or table. The exception

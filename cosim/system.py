@@ -336,10 +336,13 @@ class Definition:
         except Exception as e:  # fmpy raises plain Exception/ValidationError
             problems.append(f"instance '{name}': cannot read the model description of {path}: {e}")
             return None
-        if md.fmiVersion != "2.0":
+        if md.fmiVersion not in ("2.0", "3.0"):
             problems.append(f"instance '{name}': {path} is an FMI {md.fmiVersion} FMU; only FMI "
-                            "2.0 is supported")
+                            "2.0 and 3.0 are supported")
             return None
+        if md.fmiVersion == "3.0":  # the master's type names (tdpa.fmi3_slave)
+            from .fmi3_slave import as_fmi2_types
+            as_fmi2_types(md)
         if md.coSimulation is None:
             problems.append(f"instance '{name}': {path} does not support co-simulation")
             return None

@@ -195,17 +195,25 @@ def scenario_sequences(stop_time_s: float = 0.8) -> tuple[Sequence, ...]:
     return tuple(seqs)
 
 
-def core_run(params: core.PassivityParams, samples, state=None) -> list:
+def core_run(params: core.PassivityParams, samples, state=None, fixed_step: float | None = None) -> list:
     """The reference core over ``samples``: a list of output dicts, or, at a sample the core
-    refuses, the :class:`core.PassivityInputError` in its place (and the state kept)."""
+    refuses, the :class:`core.PassivityInputError` in its place (and the state kept).
+
+    ``fixed_step``: the FMU's FMI 3 ``fixedInternalStepSize``. A sample of ``dt`` = n fixed
+    steps is then n core samples of the fixed step with the inputs held (all refused if one is),
+    the outputs those after the last: what such an FMU computes for a communication step."""
     state = core.initial_state() if state is None else state
     outs = []
     for s in samples:
+        n, dt = (1, s.dt) if fixed_step is None else (max(1, round(s.dt / fixed_step)), fixed_step)
         try:
-            state, o = core.passivity_step(params, state, v=s.v, f_ve=s.f_ve, f_hc=s.f_hc, dt=s.dt,
-                                           f_reset_noise=s.f_reset_noise)
+            new = state
+            for _ in range(n):
+                new, o = core.passivity_step(params, new, v=s.v, f_ve=s.f_ve, f_hc=s.f_hc, dt=dt,
+                                             f_reset_noise=s.f_reset_noise)
         except core.PassivityInputError as err:
             outs.append(err)
             continue
+        state = new
         outs.append(dataclasses.asdict(o))
     return outs

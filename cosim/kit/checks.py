@@ -34,7 +34,8 @@ DESCRIPTIONS = {
     "bad_parameters": "invalid parameters are refused at initialisation; the valid limits are accepted",
     "state": "get/set and serialise/deserialise FMU state reproduce the continuation bit for bit",
     "lifecycle": "fmi2Reset gives a fresh run, two instances do not interact, illegal calls give non-OK",
-    "step_sizes": "at dT = 1 ms and 2 ms the reset waits round(tau/dT) samples, and outputs equal the core",
+    "step_sizes": "at dT = 1 ms and 2 ms the reset waits round(tau/dT) samples, and outputs equal the core "
+                  "(FMI 3 with a fixedInternalStepSize: whole fixed steps with the inputs held)",
 }
 CHECK_NAMES = tuple(DESCRIPTIONS)
 
@@ -92,9 +93,12 @@ def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict
     if unknown:
         problems.append(f"--map names no variable the kit knows: {', '.join(unknown)} "
                         f"(known: {', '.join(INTERFACE)})")
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        problems.append(f"not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion!r}, "
+    if md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None:
+        problems.append(f"not an FMI 2.0 or 3.0 co-simulation FMU (fmiVersion {md.fmiVersion!r}, "
                         f"co-simulation {'yes' if md.coSimulation else 'no'})")
+    if md.fmiVersion == "3.0":  # Float64 / Int32 as the kit's Real / Integer
+        from tdpa.fmi3_slave import as_fmi2_types
+        as_fmi2_types(md)
     by_name = {v.name: v for v in md.modelVariables}
     found, absent = {}, []
     for kit_name, (causality, kind, unit) in INTERFACE.items():
@@ -208,6 +212,11 @@ class Kit:
     def inputs(self, s: Sample) -> dict:
         return {k: v for k, v in s.inputs().items() if k in self.has}
 
+    def reference(self, params, samples) -> list:
+        """The core over ``samples`` as this FMU steps (:func:`tdpa.kit.cases.core_run`; an FMI 3
+        FMU with a fixedInternalStepSize takes whole fixed steps with the inputs held)."""
+        return cases.core_run(params, samples, fixed_step=self.facts.fixed_step)
+
     def start(self, config, label: str = "kit") -> Instance:
         inst = self.open(label)
         status, stage = inst.initialize(self.parameters(config))
@@ -307,7 +316,7 @@ def numbers(kit: Kit) -> Result:
                     f"{k} = {_fmt(got[k])}, core {_fmt(initial[k])}" for k in differs[:3]),
                     dict(config=cfg.describe(), sequence="outputs after fmi2ExitInitializationMode",
                          expected=_subset(initial, got), actual=got, differs=differs))
-            kit.compare(cases.core_run(params, samples), kit.run(inst, samples), samples,
+            kit.compare(kit.reference(params, samples), kit.run(inst, samples), samples,
                         config=cfg, sequence=seq.name, inst=inst)
             inst.free()
             total += len(samples)
@@ -399,7 +408,7 @@ def bad_input(kit: Kit) -> Result:
     tried = []
     for label, bad in _bad_input_probes(kit):
         bad_sample = dataclasses.replace(tail[0], **bad)
-        refused = cases.core_run(params, head + (bad_sample,))[-1]
+        refused = kit.reference(params, head + (bad_sample,))[-1]
         if not isinstance(refused, core.PassivityInputError):
             continue  # the core takes it: not a bad input
         probe(f"bad_input: {label}")
@@ -655,7 +664,7 @@ def step_sizes(kit: Kit) -> Result:
             outs = kit.run(inst, samples)
             _all_ok(outs, inst, label)
             inst.free()
-            core_outs = cases.core_run(params, samples)
+            core_outs = kit.reference(params, samples)
             # the quiet sample at which the core's reset first fires (round(tau/dT) at a fixed dT)
             want = [bool(o["reset_active"]) for o in core_outs[15:40]].index(True) + 1
             fired = [bool(o["reset_active"]) if "reset_active" in o else None for o in outs[15:40]]

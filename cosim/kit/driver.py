@@ -1,4 +1,5 @@
-"""One controller FMU instance driven through ``fmpy.fmi2.FMU2Slave``, variables by the kit's names.
+"""One controller FMU instance driven through ``fmpy.fmi2.FMU2Slave`` (an FMI 3.0 FMU through
+:class:`tdpa.fmi3_slave.Fmi3Slave`, the same calls), variables by the kit's names.
 
 The kit speaks the reference core's names (``v``, ``f_ve``, ``f_out``, ``eps``, ...); a name map
 turns them into the FMU's own. Every FMI call returns its status instead of raising, and the
@@ -39,9 +40,21 @@ def call(f, *args, **kwargs) -> int:
 
 
 def instantiate_logged(*, guid: str, unzip_dir: str, model_identifier: str, instance_name: str,
-                       logging_on: bool, on_log) -> tuple[FMU2Slave, fmi2CallbackFunctions]:
-    """An instantiated ``FMU2Slave`` whose log messages reach ``on_log(status, category, text)``
-    (``category`` and ``text`` decoded). Keep the returned callbacks alive as long as the instance."""
+                       logging_on: bool, on_log, fmi_version: str = "2.0") -> tuple[FMU2Slave, fmi2CallbackFunctions]:
+    """An instantiated ``FMU2Slave`` (``fmi_version`` "3.0": a :class:`tdpa.fmi3_slave.Fmi3Slave`)
+    whose log messages reach ``on_log(status, category, text)`` (``category`` and ``text``
+    decoded). Keep the returned callbacks alive as long as the instance."""
+    if fmi_version == "3.0":
+        from tdpa.fmi3_slave import Fmi3Slave
+
+        def log3(name, status, category, message):
+            on_log(status, category.decode(errors="replace") if category else None,
+                   message.decode(errors="replace") if message else "")
+
+        fmu = Fmi3Slave(guid=guid, unzipDirectory=unzip_dir, modelIdentifier=model_identifier,
+                        instanceName=instance_name, on_log=log3)
+        fmu.instantiate(loggingOn=logging_on)
+        return fmu, None
 
     def logger(env, name, status, category, message):
         on_log(status, category.decode(errors="replace") if category else None,
@@ -72,6 +85,8 @@ class FmuFacts:
     can_serialize_state: bool
     fixed: tuple = ()  # kit names of the parameters with variability fixed
     outputs: tuple = ()  # kit names of the controller outputs the FMU has, in the core's order
+    fmi_version: str = "2.0"
+    fixed_step: float | None = None  # FMI 3 fixedInternalStepSize [s]
 
 
 class Instance:
@@ -87,7 +102,8 @@ class Instance:
         self.fmu, self._callbacks = instantiate_logged(
             guid=facts.guid, unzip_dir=facts.unzip_dir, model_identifier=facts.model_identifier,
             instance_name=instance_name, logging_on=True,
-            on_log=lambda status, category, text: self.messages.append((status, text)))
+            on_log=lambda status, category, text: self.messages.append((status, text)),
+            fmi_version=facts.fmi_version)
         self._freed = False
         self.time = 0.0
         vr, ty = facts.value_references, facts.types

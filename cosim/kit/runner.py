@@ -100,7 +100,8 @@ def _facts(fmu_path: str, unzip_dir: str, md, found: dict):
         types={k: v.type for k, v in found.items()},
         can_get_set_state=bool(cs.canGetAndSetFMUstate), can_serialize_state=bool(cs.canSerializeFMUstate),
         fixed=tuple(k for k, v in found.items() if v.causality == "parameter" and v.variability == "fixed"),
-        outputs=tuple(k for k in cases.OUTPUTS if k in found))
+        outputs=tuple(k for k in cases.OUTPUTS if k in found), fmi_version=md.fmiVersion,
+        fixed_step=float(cs.fixedInternalStepSize) if md.fmiVersion == "3.0" and cs.fixedInternalStepSize else None)
 
 
 def _signal_name(code: int) -> str:

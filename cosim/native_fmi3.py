@@ -1,0 +1,183 @@
+"""Build native models as FMI 3.0 co-simulation FMUs: ``PassivityControllerFMI3.fmu`` from the
+same table and ``model.c`` as the FMI 2.0 one (:mod:`tdpa.native_build`), with the FMI 3 glue
+``fmu_src/native/fmi3_glue.c``.
+
+The FMI 3 interface: the table's variables with the same value references (Real as Float64,
+Integer as Int32), the independent variable ``time`` after them, ``instantiationToken`` from
+:func:`tdpa.native_model.model_token`, ``fixedInternalStepSize`` = the model's ``fixed_step``
+(a communication step of n fixed steps runs n samples with the inputs held; any other step size
+is refused; see the glue's header comment), FMU state get/set/serialise. No event mode, clocks
+or Scheduled Execution: the controller is one synchronous sampled loop, so clocks would add a
+second way to say "every 1 ms" and nothing a host could use.
+"""
+from __future__ import annotations
+
+import hashlib
+import inspect
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash
+from .native_build import (
+    CFLAGS,
+    LOG_CATEGORIES,
+    _compiler_version,
+    _entry,
+    _start,
+    _unit_definitions,
+    _xml,
+    build_description_xml,
+    c_files,
+    compile_library,
+    controller_model,
+    find_compiler,
+    fmi_include_dir,
+    fmu_sources,
+    start_values,
+)
+from .native_model import NativeModel, fmi_ranges, model_token
+
+__all__ = ["FMI3_PLATFORM", "model_description3_xml", "hash_inputs3", "build_native_model3", "build_native3"]
+
+FMI3_PLATFORM = "x86_64-linux"  # the machine's own platform tuple
+_FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+LOG_CATEGORIES3 = (
+    ("logStatusWarning", "Warnings (fmi3Warning): a communication step of several fixed internal steps, once."),
+    ("logStatusDiscard", "Refused steps (fmi3Discard): an input or result not finite or beyond 1e100."),
+    ("logStatusError", "Refused calls (fmi3Error): call sequence, value reference, time, step size, parameters, "
+                       "state."),
+)
+
+
+def model_description3_xml(model: NativeModel | None = None) -> bytes:
+    """FMI 3.0 modelDescription.xml of ``model`` (default: the controller), from its table."""
+    model = model or controller_model()
+    start, stop, step = model.default_experiment
+    starts = start_values(model)
+    ranges = fmi_ranges(model.parameters)
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": model.identifier_fmi3, "instantiationToken": model_token(model, 3),
+        "description": model.description.replace("native C99", "native C99, FMI 3.0"), "author": model.author,
+        "generationTool": "tdpa-fmu (tdpa.native_fmi3)", "variableNamingConvention": "structured"})
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": model.identifier_fmi3, "needsExecutionTool": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
+        "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
+        "providesAdjointDerivatives": "false", "providesPerElementDependencies": "false",
+        "canHandleVariableCommunicationStepSize": "true", "fixedInternalStepSize": repr(float(model.fixed_step)),
+        "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false",
+        "mightReturnEarlyFromDoStep": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
+        "hasEventMode": "false", "providesEvaluateDiscreteStates": "false"})
+    _unit_definitions(root, model)
+    cats = ET.SubElement(root, "LogCategories")
+    categories = LOG_CATEGORIES3 if model.log_categories == LOG_CATEGORIES else \
+        tuple((n, d.replace("fmi2", "fmi3")) for n, d in model.log_categories)
+    for name, description in categories:
+        ET.SubElement(cats, "Category", name=name, description=description)
+    ET.SubElement(root, "DefaultExperiment", startTime=repr(float(start)), stopTime=repr(float(stop)),
+                  stepSize=repr(float(step)))
+    mv = ET.SubElement(root, "ModelVariables")
+    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(len(model.variables)),
+                                  "causality": "independent", "variability": "continuous",
+                                  "description": "Simulation time"})
+    outputs = []
+    for vr, (name, kind, causality, unit, description) in enumerate(model.variables):
+        attrs = {"name": name, "valueReference": str(vr), "description": description, "causality": causality}
+        if causality == "parameter":
+            attrs["variability"] = "fixed"
+        elif causality == "output":
+            attrs["variability"] = "continuous" if kind == "Real" else "discrete"
+            attrs["initial"] = "exact"
+            outputs.append(vr)
+        attrs["start"] = _start(kind, starts.get(name, 0.0))
+        if kind == "Real" and unit != "1":
+            attrs["unit"] = unit
+        lo, hi = ranges.get(name, (None, None)) if causality == "parameter" else (None, None)
+        if lo is not None:
+            attrs["min"] = _start(kind, lo)
+        if hi is not None:
+            attrs["max"] = _start(kind, hi)
+        ET.SubElement(mv, _FMI3_TYPES[kind], attrs)
+    ms = ET.SubElement(root, "ModelStructure")
+    for vr in outputs:
+        ET.SubElement(ms, "Output", valueReference=str(vr))
+    return _xml(root)
+
+
+def hash_inputs3(cc: str | None = None, model: NativeModel | None = None) -> list[tuple[str, bytes]]:
+    """What determines the FMI 3 FMU, as :func:`tdpa.native_build.hash_inputs` for FMI 2."""
+    model = model or controller_model()
+    cc = cc or find_compiler() or "none"
+    parts = [("compiler", f"{_compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
+             ("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
+    parts += fmu_sources(model, 3)
+    parts += [("modelDescription.xml", model_description3_xml(model)),
+              ("buildDescription.xml", build_description_xml(model, 3))]
+    parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi3*.h"))]
+    parts += [(f.__name__, inspect.getsource(f).encode()) for f in _FMU_SHAPING3]
+    return parts
+
+
+def _digest(cc: str, model: NativeModel) -> str:
+    h = hashlib.sha256()
+    for name, data in hash_inputs3(cc, model):
+        h.update(name.encode() + b"\0" + data + b"\0")
+    return h.hexdigest()
+
+
+def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
+    from fmpy.validation import validate_fmu
+
+    from .build import FmuBuildError
+
+    sources = fmu_sources(model, 3)
+    with tempfile.TemporaryDirectory(prefix="tdpa_build_fmi3_") as tmp:
+        src = Path(tmp) / "sources"
+        src.mkdir()
+        for name, data in sources:
+            (src / name).write_bytes(data)
+        binary = Path(tmp) / f"{model.identifier_fmi3}.so"
+        compile_library([src / n for n in c_files(model, 3)], [src], binary, target=FMI3_PLATFORM, cc=cc)
+        with atomic_output(dest) as partial:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                zf.writestr(_entry("modelDescription.xml"), model_description3_xml(model))
+                zf.writestr(_entry(f"binaries/{FMI3_PLATFORM}/{model.identifier_fmi3}.so", 0o755),
+                            binary.read_bytes())
+                for name, data in sources:
+                    zf.writestr(_entry(f"sources/{name}"), data)
+                zf.writestr(_entry("sources/buildDescription.xml"), build_description_xml(model, 3))
+                zf.writestr(_entry(HASH_ENTRY), digest + "\n")
+            problems = validate_fmu(partial)
+            if problems:
+                raise FmuBuildError(f"{dest.name} failed validation:\n  " + "\n  ".join(problems))
+
+
+_FMU_SHAPING3 = (fmu_sources, compile_library, _entry, _write_fmu3)
+
+
+def build_native_model3(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print) -> Path | None:
+    """Build ``out_dir/<identifier_fmi3>.fmu`` of ``model`` (FMI 3.0) unless up to date; None
+    (and one line to ``say``) without a C compiler.
+
+    Raises:
+        NativeBuildError: the model's table is inconsistent, or the compiler failed.
+        tdpa.build.FmuBuildError: fmpy's validation found fault with the FMU.
+    """
+    cc = find_compiler()
+    if cc is None:
+        say(f"  {model.identifier_fmi3}: not built: no C compiler found (set CC or install gcc); the rest is built")
+        return None
+    dest = Path(out_dir) / f"{model.identifier_fmi3}.fmu"
+    digest = _digest(cc, model)
+    if not force and stored_hash(dest) == digest:
+        return dest
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    _write_fmu3(cc, model, dest, digest)
+    return dest
+
+
+def build_native3(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
+    """Build ``out_dir/PassivityControllerFMI3.fmu`` (unless up to date); None without a C compiler."""
+    return build_native_model3(controller_model(), out_dir, force=force, say=say)
