@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 from tdpa.build import build_fmus
+from tdpa.fmi3_slave import as_fmi2_types
 from tdpa.kit.driver import call, instantiate_logged
 
 
@@ -16,7 +17,8 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
 
 
 class FmuInstance:
-    """One co-simulation instance driven through ``fmpy.fmi2.FMU2Slave``, variables by name.
+    """One co-simulation instance driven through ``fmpy.fmi2.FMU2Slave`` (FMI 3.0:
+    :class:`tdpa.fmi3_slave.Fmi3Slave`, the same calls), variables by name.
 
     Log messages the FMU sends (logging is on) are collected in ``messages`` as
     ``(status, category, text)``.
@@ -27,6 +29,8 @@ class FmuInstance:
     def __init__(self, fmu_path: Path, instance_name: str = "instance", logging_on: bool = True):
         fmu_path = Path(fmu_path)
         self.md = read_model_description(str(fmu_path))
+        if self.md.fmiVersion == "3.0":  # driven through the same calls (tdpa.fmi3_slave)
+            as_fmi2_types(self.md)
         self.variables = {v.name: v for v in self.md.modelVariables}
         if fmu_path not in self._unzipped:
             self._unzipped[fmu_path] = extract(str(fmu_path))
@@ -36,7 +40,8 @@ class FmuInstance:
         self.fmu, self._callbacks = instantiate_logged(
             guid=self.md.guid, unzip_dir=self.unzip_dir, model_identifier=self.md.coSimulation.modelIdentifier,
             instance_name=instance_name, logging_on=logging_on,
-            on_log=lambda status, category, text: self.messages.append((status, category, text)))
+            on_log=lambda status, category, text: self.messages.append((status, category, text)),
+            fmi_version=self.md.fmiVersion)
         self._freed = False
 
     def vr(self, name: str) -> int:

@@ -647,7 +647,8 @@ def step_sizes(kit: Kit) -> Result:
     judged = [n for n in ("reset_active", "reset_count") if n in kit.has]
     if not judged:
         return Result("step_sizes", SKIP, "the FMU publishes neither reset_active nor reset_count")
-    facts = []
+    facts, held, exact_at_fixed = [], [], set()
+    fixed = kit.facts.fixed_step
     for dt in (1e-3, 2e-3):
         for tau in (0.01, 0.006):
             params = core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau).validate()
@@ -680,8 +681,23 @@ def step_sizes(kit: Kit) -> Result:
             kit.compare(expected, [{k: o[k] for k in judged} for o in outs], samples, config=config,
                         sequence=f"contact, quiet and random blocks at dT = {dt * 1e3:g} ms", inst=inst)
             facts.append(f"{label}: reset after {want} quiet samples")
+            # an FMU with a fixed internal step: a longer step is whole fixed steps with the inputs
+            # held, every output; judged only where the same sequence at the fixed step is exact,
+            # so that a wrong equation stays the numbers check's
+            if fixed is not None and dt == fixed:
+                try:
+                    kit.compare(core_outs, outs, samples, config=config, sequence="")
+                    exact_at_fixed.add(tau)
+                except _Failure:
+                    pass
+            elif fixed is not None and tau in exact_at_fixed:
+                kit.compare(core_outs, outs, samples, config=config, inst=inst,
+                            sequence=f"{round(dt / fixed)} fixed internal steps with the inputs held per step")
+                held.append(label)
     return Result("step_sizes", PASS, "; ".join(facts[::2]) + f" (and at tau = 6 ms); {', '.join(judged)} "
-                  f"equal the core's sample by sample at both steps")
+                  f"equal the core's sample by sample at both steps"
+                  + (f"; every output equals whole fixed steps of {fixed * 1e3:g} ms with the inputs held "
+                     f"({len(held)} runs)" if held else ""))
 
 
 CHECKS = {"numbers": numbers, "passivity": passivity, "bad_input": bad_input, "bad_parameters": bad_parameters,
