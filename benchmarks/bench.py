@@ -103,9 +103,15 @@ class _RawLoop:
         for inst in ("plant", "controller"):
             path = str(models / files[inst])
             md = read_model_description(path)
+            slave = FMU2Slave
+            if md.fmiVersion == "3.0":  # the FMI 3 controller, through the master's adapter
+                from tdpa.fmi3_slave import Fmi3Slave, as_fmi2_types
+
+                as_fmi2_types(md)
+                slave = Fmi3Slave
             self.vars[inst] = {v.name: v for v in md.modelVariables}
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=_extracted_fmu(os.path.abspath(path)),
-                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
+            fmu = slave(guid=md.guid, unzipDirectory=_extracted_fmu(os.path.abspath(path)),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
             fmu.instantiate()
             self.fmus[inst] = fmu
         self.used = False
@@ -150,6 +156,9 @@ class _RawLoop:
         calls = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
         self.p_set, self.p_step, self.p_get = (fmi_function(p, n) for n in calls)
         self.c_set, self.c_step, self.c_get = (fmi_function(c, n) for n in calls)
+        self.c_step_extra = ()  # FMI 3: fmi3DoStep itself, with its out-arguments
+        if hasattr(c, "raw_do_step"):
+            self.c_step, self.c_step_extra = c.raw_do_step()
         # initial exchange as the master does it
         self.p_get(self.cp, self.p_out_vr, 3, self.p_buf)
         self.c_get(self.cc, self.c_out_vr, 1, self.c_buf)
@@ -168,11 +177,11 @@ class _RawLoop:
         p_set, p_step, p_get = self.p_set, self.p_step, self.p_get
         c_set, c_step, c_get = self.c_set, self.c_step, self.c_get
         p_in, p_out, c_in, c_out = self.p_in_vr, self.p_out_vr, self.c_in_vr, self.c_out_vr
-        pb, cb = self.p_buf, self.c_buf
+        pb, cb, extra = self.p_buf, self.c_buf, self.c_step_extra
         for k in range(n):
             t = k * h
             if p_set(cp, p_in, 1, cb) > 1 or p_step(cp, t, h, 1) > 1 or p_get(cp, p_out, 3, pb) > 1 \
-                    or c_set(cc, c_in, 3, pb) > 1 or c_step(cc, t, h, 1) > 1 or c_get(cc, c_out, 1, cb) > 1:
+                    or c_set(cc, c_in, 3, pb) > 1 or c_step(cc, t, h, 1, *extra) > 1 or c_get(cc, c_out, 1, cb) > 1:
                 raise RuntimeError(f"FMI call failed at step {k}")
         self.p_get(cp, self.x_vr, 1, self.x_buf)
         return self.x_buf[0]
@@ -184,7 +193,7 @@ class _RawLoop:
         p_set, p_step, p_get = self.p_set, self.p_step, self.p_get
         c_set, c_step, c_get = self.c_set, self.c_step, self.c_get
         p_in, p_out, c_in, c_out = self.p_in_vr, self.p_out_vr, self.c_in_vr, self.c_out_vr
-        pb, cb = self.p_buf, self.c_buf
+        pb, cb, extra = self.p_buf, self.c_buf, self.c_step_extra
         ctrl, plant = [0] * n, [0] * n
         for k in range(n):
             t = k * h
@@ -195,7 +204,7 @@ class _RawLoop:
             p_get(cp, p_out, 3, pb)
             c_set(cc, c_in, 3, pb)
             c0 = clock()
-            sc = c_step(cc, t, h, 1)
+            sc = c_step(cc, t, h, 1, *extra)
             c1 = clock()
             c_get(cc, c_out, 1, cb)
             if sp > 1 or sc > 1:
@@ -384,7 +393,9 @@ def child_controllers(models: Path, reps: int) -> dict:
     from tdpa.scenarios import ORDER
 
     sv = _fig6_values()
-    masters = {c: Master(closed_loop_system(models, controller=c)) for c in ("python", "native")}
+    controllers = ("python", "native", "fmi3") if (models / "PassivityControllerFMI3.fmu").exists() else \
+        ("python", "native")
+    masters = {c: Master(closed_loop_system(models, controller=c)) for c in controllers}
     times = {c: [] for c in masters}
     x_end = {}
     for m in masters.values():
@@ -401,13 +412,13 @@ def child_controllers(models: Path, reps: int) -> dict:
     return {"times": times, "steps": int(round(STOP / STEP)), "x_end": x_end}
 
 
-def bench_fmusim(models: Path, reps: int) -> dict:
-    """The native controller alone in fmusim (a C host, clean environment): wall time of a 30 s and
-    a 0.3 s run at 1 ms (CSV output every step); the loop rate is from their difference."""
+def bench_fmusim(models: Path, reps: int, name: str = "PassivityControllerNative") -> dict:
+    """The native controller ``name`` alone in fmusim (a C host, clean environment): wall time of a
+    30 s and a 0.3 s run at 1 ms (CSV output every step); the loop rate is from their difference."""
     fmusim = os.environ.get("FMUSIM") or shutil.which("fmusim")
     if not fmusim:
         return {"error": "fmusim not found (set FMUSIM or put ../shared/tools/fmi-hosts/bin on PATH)"}
-    fmu = models / "PassivityControllerNative.fmu"
+    fmu = models / f"{name}.fmu"
     if not fmu.exists():
         return {"error": f"{fmu} not built (no C compiler?)"}
     env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp")}
@@ -651,7 +662,10 @@ def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> d
     print(f"native C controller vs pythonfmu controller, fmi2DoStep through fmpy over {n['n']:,} "
           "closed-loop steps:")
     print(f"  {'':<30} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9}")
-    for name, s in (("pythonfmu controller [us]", py), ("native controller [us]", n)):
+    rows = [("pythonfmu controller [us]", py), ("native controller [us]", n)]
+    if (models / "PassivityControllerFMI3.fmu").exists():  # fmi3DoStep, the same loop (FMI 3 types)
+        rows.append(("native FMI 3 controller [us]", bench_latency(models, steps, "fmi3")["controller_ns"]))
+    for name, s in rows:
         print(f"  {name:<30} {s['p50']:>8.2f} {s['p99']:>8.2f} {s['p99.9']:>8.2f} {s['max']:>9.1f}")
     print(f"  ratio pythonfmu / native {'':<5} {py['p50'] / n['p50']:>7.0f}x {py['p99'] / n['p99']:>7.0f}x "
           f"{py['p99.9'] / n['p99.9']:>7.0f}x {py['max'] / n['max']:>8.0f}x")
@@ -663,19 +677,20 @@ def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> d
         steps_run = loop["steps"]
         print(f"closed loop through our master (fig6, {steps_run} steps, same ExcaliburWall plant, recording "
               f"plant.x; median of {reps}):")
-        for c in ("python", "native"):
+        for c in loop["times"]:
             t = statistics.median(loop["times"][c])
             print(f"  controller {c:<7} {steps_run / t:>10,.0f} steps/s  ({t:.3f} s/run)")
-        same = loop["x_end"]["python"] == loop["x_end"]["native"]
-        print(f"  check: both end at the same x(3 s): {same} ({loop['x_end']['native']!r} m)")
-    fs = bench_fmusim(models, reps=3)
-    if "error" in fs:
-        print(f"native controller alone in fmusim: missing: {fs['error']}")
-    else:
-        print(f"native controller alone in fmusim (clean environment, CSV row every 1 ms step): "
-              f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run "
-              f"{fs['t_short']:.2f} s, "
-              f"median of {fs['n']})")
+        same = len(set(loop["x_end"].values())) == 1
+        print(f"  check: all end at the same x(3 s): {same} ({loop['x_end']['native']!r} m)")
+    for name, label in (("PassivityControllerNative", "native controller"),
+                        ("PassivityControllerFMI3", "native FMI 3 controller")):
+        fs = bench_fmusim(models, reps=3, name=name)
+        if "error" in fs:
+            print(f"{label} alone in fmusim: missing: {fs['error']}")
+        else:
+            print(f"{label} alone in fmusim (clean environment, CSV row every 1 ms step): "
+                  f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run "
+                  f"{fs['t_short']:.2f} s, median of {fs['n']})")
     print("  " + load.report().replace("of this benchmark", "of these rows"))
     print(flush=True)
     return n
@@ -793,6 +808,9 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter everything (a smoke check)")
     ap.add_argument("--models", type=Path, default=REPO / "models", help="folder of the FMUs (built if missing)")
+    ap.add_argument("--controllers", action="store_true",
+                    help="only the controller rows: doStep latency of the pythonfmu, FMI 2 and FMI 3 native "
+                         "controllers side by side, the closed loop with each, fmusim")
     a = ap.parse_args(argv)
     quick = a.quick
     models = a.models.resolve()
@@ -801,6 +819,12 @@ def main(argv=None) -> int:
     build_fmus(models)
     rounds, reps = (2, 2) if quick else (6, 3)  # in-process reps per round; 1 per round for ssp/libcosim
     lat_steps = 20_000 if quick else 100_000
+    if a.controllers:
+        for line in machine_info():
+            print(line)
+        bench_native(models, lat_steps, bench_latency(models, lat_steps)["controller_ns"], reps=3 if quick else 6)
+        print(f"command: python benchmarks/bench.py --controllers{' --quick' if quick else ''}")
+        return 0
     mem_steps = 200_000 if quick else 3_600_000
     sweep_axes = ([0.02, 0.2], [0.001, 0.01, 0.1, 0.05]) if quick else \
         ([2e-4, 2e-3, 0.02, 0.2, 2, 20], [0.001, 0.002, 0.005, 0.01, 0.02, 0.05])

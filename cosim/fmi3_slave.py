@@ -54,10 +54,9 @@ class Fmi3Slave:
         self.dll = None  # no raw FMI 2 functions: the loops bind this object's methods
         self.component = None
         self._start, self._stop = 0.0, None
-        self._event = ctypes.c_bool()
-        self._terminate = ctypes.c_bool()
-        self._early = ctypes.c_bool()
-        self._last = ctypes.c_double()
+        # fmi3DoStep's out-arguments, made once (the step loop passes the same references)
+        self._outs = (ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double())
+        self._out_refs = tuple(ctypes.pointer(x) for x in self._outs)
         self._booleans: dict[int, Any] = {}
         # the ctypes functions FMPy bound (its argtypes), or with a call logger FMPy's logging
         # wrappers (which raise FMICallException themselves)
@@ -170,7 +169,10 @@ class Fmi3Slave:
             buf[i] = bool(values[i])
         return self._fmi3SetBoolean(component, vr, n, buf, n)
 
+    def raw_do_step(self) -> tuple[Callable[..., int], tuple]:
+        """``(fmi3DoStep, out_refs)``: ``f(component, t, h, no_set_prior, *out_refs) -> status``,
+        the ctypes function itself (for latency measurements without this adapter's call)."""
+        return self._fmi3DoStep, self._out_refs
+
     def fmi2DoStep(self, component, t: float, h: float, no_set_prior: int) -> int:
-        return self._fmi3DoStep(component, t, h, bool(no_set_prior), ctypes.byref(self._event),
-                                    ctypes.byref(self._terminate), ctypes.byref(self._early),
-                                    ctypes.byref(self._last))
+        return self._fmi3DoStep(component, t, h, bool(no_set_prior), *self._out_refs)
