@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 from tdpa.build import build_fmus
-from tdpa.fmi3_slave import as_fmi2_types
 from tdpa.kit.driver import call, instantiate_logged
+from tdpa.master.fmi3 import as_fmi2_types
 
 
 @pytest.fixture(scope="session")
@@ -18,7 +18,7 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
 
 class FmuInstance:
     """One co-simulation instance driven through ``fmpy.fmi2.FMU2Slave`` (FMI 3.0:
-    :class:`tdpa.fmi3_slave.Fmi3Slave`, the same calls), variables by name.
+    :class:`tdpa.master.fmi3.Fmi3Slave`, the same calls), variables by name.
 
     Log messages the FMU sends (logging is on) are collected in ``messages`` as
     ``(status, category, text)``.
@@ -29,7 +29,7 @@ class FmuInstance:
     def __init__(self, fmu_path: Path, instance_name: str = "instance", logging_on: bool = True):
         fmu_path = Path(fmu_path)
         self.md = read_model_description(str(fmu_path))
-        if self.md.fmiVersion == "3.0":  # driven through the same calls (tdpa.fmi3_slave)
+        if self.md.fmiVersion == "3.0":  # driven through the same calls (tdpa.master.fmi3)
             as_fmi2_types(self.md)
         self.variables = {v.name: v for v in self.md.modelVariables}
         if fmu_path not in self._unzipped:

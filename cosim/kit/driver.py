@@ -1,5 +1,5 @@
 """One controller FMU instance driven through ``fmpy.fmi2.FMU2Slave`` (an FMI 3.0 FMU through
-:class:`tdpa.fmi3_slave.Fmi3Slave`, the same calls), variables by the kit's names.
+:class:`tdpa.master.fmi3.Fmi3Slave`, the same calls), variables by the kit's names.
 
 The kit speaks the reference core's names (``v``, ``f_ve``, ``f_out``, ``eps``, ...); a name map
 turns them into the FMU's own. Every FMI call returns its status instead of raising, and the
@@ -41,11 +41,11 @@ def call(f, *args, **kwargs) -> int:
 
 def instantiate_logged(*, guid: str, unzip_dir: str, model_identifier: str, instance_name: str,
                        logging_on: bool, on_log, fmi_version: str = "2.0") -> tuple[FMU2Slave, fmi2CallbackFunctions]:
-    """An instantiated ``FMU2Slave`` (``fmi_version`` "3.0": a :class:`tdpa.fmi3_slave.Fmi3Slave`)
+    """An instantiated ``FMU2Slave`` (``fmi_version`` "3.0": a :class:`tdpa.master.fmi3.Fmi3Slave`)
     whose log messages reach ``on_log(status, category, text)`` (``category`` and ``text``
     decoded). Keep the returned callbacks alive as long as the instance."""
     if fmi_version == "3.0":
-        from tdpa.fmi3_slave import Fmi3Slave
+        from tdpa.master.fmi3 import Fmi3Slave
 
         def log3(name, status, category, message):
             on_log(status, category.decode(errors="replace") if category else None,
