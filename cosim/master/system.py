@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence, Union
 
 import numpy as np
+from tdpa.master.fmi3 import as_fmi2_types
 from tdpa.master.results import result_dtype
 from tdpa.variables import StartValue, VariableNameError, convert_start_value, quote_list, split_name
 
@@ -291,7 +292,6 @@ class Definition:
                             "2.0 and 3.0 are supported")
             return None
         if md.fmiVersion == "3.0":  # the master's type names (tdpa.master.fmi3)
-            from .fmi3_slave import as_fmi2_types
             as_fmi2_types(md)
         if md.coSimulation is None:
             problems.append(f"instance '{name}': {path} does not support co-simulation")
