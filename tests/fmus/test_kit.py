@@ -133,23 +133,24 @@ def assert_is_readme_report(report, first_line: str) -> None:
     assert readme[-1].rsplit(" in ", 1)[0] == got[-1].rsplit(" in ", 1)[0], hint
 
 
-def _native_fmu(built_fmus) -> Path | None:
+def _native_fmu(built_fmus, name: str = "PassivityControllerNative") -> Path | None:
     # tdpa build writes it next to the pythonfmu FMUs when a C compiler is there
-    path = Path(built_fmus[NAME]).with_name("PassivityControllerNative.fmu")
+    path = Path(built_fmus[NAME]).with_name(f"{name}.fmu")
     return path if path.is_file() else None
 
 
-@pytest.mark.parametrize("which", ["pythonfmu", "native"])
+@pytest.mark.parametrize("which", ["pythonfmu", "native", "fmi3"])
 def test_real_controller_passes_every_check(built_fmus, which):
     if which == "pythonfmu":
         fmu = built_fmus[NAME]
     else:
-        fmu = _native_fmu(built_fmus)
+        name = {"native": "PassivityControllerNative", "fmi3": "PassivityControllerFMI3"}[which]
+        fmu = _native_fmu(built_fmus, name)
         if fmu is None:
-            pytest.skip("models/PassivityControllerNative.fmu is not built (it needs a C compiler)")
-    # the native controller claims the time rule too; the pythonfmu one is judged as
-    # README's example shows
-    report = run_kit(fmu, options=Options(configs=("auto", "time")) if which == "native" else None)
+            pytest.skip(f"models/{name}.fmu is not built (it needs a C compiler)")
+    # the native controllers (FMI 2.0 and 3.0) claim the time rule too; the pythonfmu one is
+    # judged as README's example shows
+    report = run_kit(fmu, options=Options(configs=("auto", "time")) if which != "pythonfmu" else None)
     assert report.passed, "\n".join(f"{r.check}: {r.status}: {r.summary}" for r in report.results)
     assert [r.check for r in report.results] == list(CHECK_NAMES)
     assert all(r.status == "pass" for r in report.results), [(r.check, r.summary) for r in report.results]

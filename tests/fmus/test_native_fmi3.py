@@ -332,11 +332,14 @@ def test_fmusim_sees_whole_fixed_steps_held_and_other_intervals_refused(fmi3, tm
 
 # --- the kit --------------------------------------------------------------------------------------
 
-def test_the_kit_passes_it_with_every_check(fmi3, tmp_path):
-    done = subprocess.run([sys.executable, "-m", "tdpa.cli", "check", str(fmi3)], capture_output=True, text=True,
-                          timeout=600, cwd=tmp_path)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    assert "passed: 8 passed, 0 failed, 0 skipped" in done.stdout
+def test_the_pytest_plugin_takes_it(fmi3, tmp_path):
+    """The kit's pytest plugin on the FMI 3 FMU (every check passes: tests/fmus/test_kit.py)."""
+    done = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
+                           "--tdpa-fmu", str(fmi3), "--tdpa-checks", "model_description,state,step_sizes", "-v"],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert done.returncode == 0, done.stdout[-3000:]
+    for check in ("model_description", "state", "step_sizes"):
+        assert f"tdpa_kit[{fmi3}]::{check} PASSED" in done.stdout
 
 
 def test_the_kit_fails_an_fmi3_step_rule_that_ignores_the_fixed_step(fmi3, tmp_path, monkeypatch):
