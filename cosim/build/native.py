@@ -15,22 +15,18 @@ time. Without a compiler :func:`build_native` prints one line and returns None, 
 ``tdpa build`` goes on.
 
 The FMU's bytes depend only on :func:`hash_inputs` (fixed zip time stamps), whose hash it
-stores; its readme's prose lives in :mod:`tdpa.build.readmes`, outside the hash.
+stores, its readme (``documentation/index.html``) included.
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import inspect
-import os
-import shutil
 import subprocess
 import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from tdpa import fmu_src
 from tdpa.build.common import (
     HASH_ENTRY,
     UNIT_DEFINITIONS,
@@ -39,14 +35,36 @@ from tdpa.build.common import (
     atomic_output,
     find_compiler,
     fmi_include_dir,
-    load_adapter,
     stored_hash,
 )
-from tdpa.build.native_model import GENERATED_HEADER, Field, NativeModel, fmi_ranges, header_text, model_token
+from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
+from tdpa.build.model_structure import PROJECT_VERSION
+from tdpa.build.native_facts import (
+    BUILD_DESCRIPTION_OPTIONS,
+    CFLAGS,
+    LOG_CATEGORIES,
+    NATIVE_FMI3_NAME,
+    NATIVE_NAME,
+    NativeBuildError,
+    c_files,
+    controller_adapter,
+    controller_model,
+    fmu_sources,
+    glue_files,
+    start_text,
+    start_values,
+)
+from tdpa.build.native_model import NativeModel, fmi_ranges, model_token
+from tdpa.build.readmes import documentation_html
+
+HOST_TARGET = "linux64"  # the FMI 2 platform folder of the machine's compiler (FMI 3: x86_64-linux)
 
 __all__ = [
     "NATIVE_NAME",
+    "NATIVE_FMI3_NAME",
     "CFLAGS",
+    "BUILD_DESCRIPTION_OPTIONS",
+    "LOG_CATEGORIES",
     "HOST_TARGET",
     "NativeBuildError",
     "controller_adapter",
@@ -72,84 +90,6 @@ __all__ = [
     "build_native",
 ]
 
-NATIVE_NAME = "PassivityControllerNative"
-NATIVE_FMI3_NAME = "PassivityControllerFMI3"
-NATIVE_DIR = Path(fmu_src.__file__).resolve().parent / "native"
-# the model-independent glue: shared sources, then the FMI version's own
-GLUE_SOURCES = ("glue_core.c", "fmu_state.c")
-GLUE_HEADERS = ("native_model.h", "fmu_state.h")
-FMI_GLUE = {2: "fmi2_glue.c", 3: "fmi3_glue.c"}
-# exact doubles: C99, no fast-math, no FMA contraction; every warning an error; only the FMI
-# functions exported; no undefined symbol left (the library needs nothing but libc)
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
-          "-fvisibility=hidden", "-Wl,-z,defs")
-HOST_TARGET = "linux64"  # the FMI 2 platform folder of the machine's compiler (FMI 3: x86_64-linux)
-LOG_CATEGORIES = (
-    ("logStatusWarning", "Warnings (fmi2Warning): a communication step other than 1 ms, once."),
-    ("logStatusDiscard", "Refused steps (fmi2Discard): an input or result not finite or beyond 1e100."),
-    ("logStatusError", "Refused calls (fmi2Error): call sequence, value reference, time, parameters, state."),
-)
-
-
-class NativeBuildError(RuntimeError):
-    """A native model's table is inconsistent, or its sources did not compile."""
-
-
-def controller_adapter():
-    """The pythonfmu controller's adapter module (its VARIABLES table, its bundled core)."""
-    return load_adapter("PassivityController")
-
-
-def _fields(cls, wide=()) -> tuple[Field, ...]:
-    """The fields of a core dataclass as C fields: float Real, bool Boolean, int Integer (or
-    Int64 for the names in ``wide``)."""
-    kinds = {"float": "Real", "bool": "Boolean", "int": "Integer"}
-    return tuple(Field(f.name, "Int64" if f.name in wide else kinds[str(f.type)]) for f in dataclasses.fields(cls))
-
-
-def controller_model() -> NativeModel:
-    """The PassivityController as a native model: the adapter's variables, its core's parameter
-    specs, state and outputs (the core the adapter bundles, from the source folder), and
-    ``fmu_src/native/controller/model.c``."""
-    adapter = controller_adapter()
-    core = adapter.CORE
-    cls = adapter.PassivityController
-    exp = cls.default_experiment
-    return NativeModel(
-        identifier=NATIVE_NAME, identifier_fmi3=NATIVE_FMI3_NAME, state_magic="TDPAPCN",
-        description=cls.description + " (native C99 implementation)", author=cls.author,
-        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
-        variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
-        state_fields=_fields(core.PassivityState, wide=("n",)), output_fields=_fields(core.PassivityOutputs),
-        source_dir=NATIVE_DIR / "controller", model_files=("model.c", "model.h"),
-        output_starts=dataclasses.asdict(core.initial_outputs(core.initial_state())),
-        unchanged="the PO state was left unchanged", nominal_step=0.001,
-        step_warning=("is not the 1 ms the defaults assume: each step is one sample with dT = the step, and the "
-                      "reset rule counts tau in time"),
-        log_categories=LOG_CATEGORIES,
-    ).check()
-
-
-def glue_files(fmi_version: int = 2) -> list[Path]:
-    """The model-independent glue sources and headers for FMI ``fmi_version``."""
-    return [NATIVE_DIR / n for n in (*GLUE_SOURCES, FMI_GLUE[fmi_version], *GLUE_HEADERS)]
-
-
-def fmu_sources(model: NativeModel, fmi_version: int = 2) -> list[tuple[str, bytes]]:
-    """``(name, bytes)`` of the FMU's ``sources/``: the glue, the model's files and its generated
-    header, in one flat folder (the C files include each other by name)."""
-    files = [(p.name, p.read_bytes()) for p in [*glue_files(fmi_version), *model.c_sources()]]
-    names = [n for n, _ in files]
-    if len(set(names)) != len(names) or GENERATED_HEADER in names:
-        raise NativeBuildError(f"{model.identifier}: a model file has the name of a glue file: {names}")
-    return files + [(GENERATED_HEADER, header_text(model, fmi_version).encode())]
-
-
-def c_files(model: NativeModel, fmi_version: int = 2) -> list[str]:
-    """The C files compiled into the binary (sources/ order)."""
-    return [n for n, _ in fmu_sources(model, fmi_version) if n.endswith(".c")]
-
-
 def compile_library(sources, include_dirs, out: Path, *, target: str = HOST_TARGET, cc: str | None = None) -> None:
     """Compile the C files ``sources`` (with ``include_dirs`` and the FMI headers on the include
     path) into the shared library ``out`` for ``target`` (an FMI platform folder name; only the
@@ -168,22 +108,6 @@ def compile_library(sources, include_dirs, out: Path, *, target: str = HOST_TARG
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise NativeBuildError(f"compiling {Path(out).name} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
-
-
-def start_text(kind: str, value) -> str:
-    """A start, min or max value as the model description writes it."""
-    if kind == "Boolean":
-        return "true" if value else "false"
-    if kind == "Integer":
-        return str(int(value))
-    return repr(float(value))
-
-
-def start_values(model: NativeModel) -> dict[str, object]:
-    """Start values: parameters their defaults, outputs ``output_starts`` (else 0), inputs 0."""
-    starts = {s.name: s.default for s in model.parameters}
-    starts.update(model.output_starts)
-    return starts
 
 
 def unit_definitions(root: ET.Element, model: NativeModel) -> None:
@@ -207,7 +131,7 @@ def model_description_xml(model: NativeModel | None = None) -> bytes:
     starts = start_values(model)
     ranges = fmi_ranges(model.parameters)
     root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": model.identifier, "guid": model_token(model, 2),
+        "fmiVersion": "2.0", "modelName": model.identifier, "guid": model_token(model, 2), "version": PROJECT_VERSION,
         "description": model.description, "author": model.author,
         "generationTool": "tdpa-fmu (tdpa.build.native)", "variableNamingConvention": "structured",
         "numberOfEventIndicators": "0"})
@@ -251,7 +175,7 @@ def model_description_xml(model: NativeModel | None = None) -> bytes:
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
     for index in outputs:
-        ET.SubElement(outs, "Unknown", index=str(index))
+        ET.SubElement(outs, "Unknown", index=str(index), dependencies="")  # computed in fmi2DoStep only
     return xml_bytes(root)
 
 
@@ -263,12 +187,14 @@ def xml_bytes(root: ET.Element) -> bytes:
 
 def build_description_xml(model: NativeModel | None = None, fmi_version: int = 2) -> bytes:
     """sources/buildDescription.xml (the FMI 3.0 format, which tools also read for FMI 2.0 source
-    FMUs): the C files, C99."""
+    FMUs): the C files, C99, the compiler options of :data:`BUILD_DESCRIPTION_OPTIONS`."""
     model = model or controller_model()
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
     identifier = model.identifier if fmi_version == 2 else model.identifier_fmi3
-    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=identifier)
-    sfs = ET.SubElement(bc, "SourceFileSet", language="C99")
+    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=identifier,
+                       description="Bit-exact with the Python core only as stated: C99, no FMA contraction")
+    sfs = ET.SubElement(bc, "SourceFileSet", language="C99", compiler="gcc",
+                        compilerOptions=" ".join(BUILD_DESCRIPTION_OPTIONS))
     for name in c_files(model, fmi_version):
         ET.SubElement(sfs, "SourceFile", name=name)
     return xml_bytes(root)
@@ -283,12 +209,19 @@ def compiler_version(cc: str) -> str:
     return out.splitlines()[0] if out else "?"
 
 
+def documentation(model: NativeModel) -> bytes:
+    """``documentation/index.html`` of the FMU: the model's readme (the controller's:
+    :func:`tdpa.build.readmes.documentation_html`; another model's: its description)."""
+    if model.identifier == NATIVE_NAME:
+        return documentation_html(NATIVE_NAME)
+    return markdown_html(f"# {model.identifier}\n\n{model.description}\n", model.identifier).encode()
+
+
 def hash_inputs(cc: str | None = None, model: NativeModel | None = None) -> list[tuple[str, bytes]]:
     """``(name, bytes)`` of everything that determines the FMU, in hash order: compiler and
     flags, the C sources and headers (the generated header too, so the model's table), the
-    generated XML, the FMI headers, the zip layout and the code that writes the FMU
-    (:data:`_FMU_SHAPING`). Not the readme (:func:`tdpa.build.readmes.native_readme_text`): editing
-    its prose rebuilds nothing."""
+    generated XML, the FMI headers, the documentation (the readme the FMU carries), the zip layout
+    and the code that writes the FMU (:data:`_FMU_SHAPING`)."""
     model = model or controller_model()
     cc = cc or find_compiler() or "none"
     parts = [("compiler", f"{compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
@@ -297,6 +230,7 @@ def hash_inputs(cc: str | None = None, model: NativeModel | None = None) -> list
     parts += [("modelDescription.xml", model_description_xml(model)),
               ("buildDescription.xml", build_description_xml(model))]
     parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi2*.h"))]
+    parts += [(DOC_ENTRY, documentation(model))]
     parts += [(f.__name__, inspect.getsource(f).encode()) for f in _FMU_SHAPING]
     return parts
 
@@ -336,6 +270,7 @@ def _write_fmu(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
                 for name, data in sources:
                     zf.writestr(zip_entry(f"sources/{name}"), data)
                 zf.writestr(zip_entry("sources/buildDescription.xml"), build_description_xml(model))
+                zf.writestr(zip_entry(DOC_ENTRY), documentation(model))
                 zf.writestr(zip_entry(HASH_ENTRY), digest + "\n")
             problems = validate_fmu(partial)
             if problems:

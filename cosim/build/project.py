@@ -32,9 +32,9 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     write_readmes(out_dir, names=names)
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
-    if "PassivityController" in names:  # the native controller, FMI 2.0 and 3.0 (no C compiler: skipped)
+    if "PassivityController" in names:
         write_readmes(out_dir, names=(NATIVE_NAME,))
-        if build_native(out_dir, force=force) is not None:
+        if build_native(out_dir, force=force) is not None:  # and as FMI 3.0
             build_native3(out_dir, force=force)
     paths = fmu_paths(out_dir)
     return {name: paths[name] for name in names}

@@ -7,14 +7,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tdpa.fmu_src import tdpa_excalibur_core as plant_core
-
 from tdpa.build.common import FMU_NAMES, load_adapter
-from tdpa.build.native import CFLAGS, NATIVE_NAME, c_files, controller_model, start_text, start_values
+from tdpa.build.fmu_docs import markdown_html
+from tdpa.build.native_facts import (
+    BUILD_DESCRIPTION_OPTIONS,
+    CFLAGS,
+    NATIVE_NAME,
+    c_files,
+    controller_model,
+    start_text,
+    start_values,
+)
 from tdpa.build.native_model import fmi_ranges
 from tdpa.build.reference_results import controller_reference_case, plant_reference_case
+from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 
-__all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes"]
+__all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes", "documentation_html"]
 
 
 def _cell(text) -> str:
@@ -94,18 +102,27 @@ def controller_readme_text() -> str:
         "",
         *_parameter_table(adapter.CORE.PARAMETER_SPECS),
         "",
+        "## Sampling",
+        "",
+        "The controller is a sampled system designed for 1 kHz: run it with a communication step of",
+        "1 ms (the default experiment: 0.5 s at 1 ms). Each step is one sample with `dT` = the step, so",
+        "another step changes the PO's `dT` and the number of samples the reset rule waits; the FMU then",
+        "logs one warning, whatever the logging level. Its inputs must be the plant's samples at the",
+        "same communication points.",
+        "",
         "## Behaviour",
         "",
         "- A NaN or infinite input, an input beyond 1e100 in magnitude, or a sample whose state or",
         "  outputs would not be finite: the step returns `fmi2Discard`, logs an error naming the",
-        "  variable and its value (with logging on) and leaves the state unchanged.",
+        "  variable and its value and leaves the state unchanged.",
         "- `currentCommunicationPoint` must be the instance's time (the start time, then the end of the",
-        "  last accepted step) to a relative 1e-9; otherwise `fmi2Discard` naming both times.",
+        "  last accepted step) to a relative 1e-9; otherwise `fmi2Error` naming both times.",
         "- One warning is logged when the step size differs from 1 ms: `tau` and the PO's `dT` follow it.",
+        "- Errors and warnings are logged whether or not logging is on.",
         "- Invalid parameters (`eps < 0`, `tau < 0`, `f_max <= 0`, `v_min < 0`, `a_max < 0`, unknown",
         "  `pairing`, `reset_mode`, `reset_signal` or `reset_order`): `fmi2ExitInitializationMode` logs",
-        "  the parameter and value and fails (`fmi2Fatal`: pythonfmu 0.7.0 maps every Python exception",
-        "  to fatal); the instance stays in initialisation mode.",
+        "  the parameter and value and fails (`fmi2Error`); the instance stays in initialisation mode,",
+        "  and valid values may be set and tried again.",
         "- FMU state get/set/serialise covers all variables, the time and the whole PO/PC state; a state",
         "  of another model or version, or with any bad field, is refused whole, nothing overwritten.",
         "- `fmi2Reset` returns to the state after instantiation (parameters at their start values);",
@@ -172,20 +189,26 @@ def plant_readme_text() -> str:
                      f"| {_cell(s.source)} |")
     lines += [
         "",
+        "## Sampling",
+        "",
+        "The device runs its controller at 1 kHz: communicate at 1 ms (the default experiment: 0.5 s at",
+        "1 ms). A step up to 10 ms is integrated exactly as asked; above it the FMU logs one warning,",
+        "whatever the logging level, because a sampled wall that coarse no longer stands for the device.",
+        "",
         "## Behaviour",
         "",
         "- A NaN or infinite `f_cmd`, a step longer than the RK4 sub-steps can integrate",
         "  (`max_step_size`: their step times the fastest eigenvalue of the plant, friction at its",
         "  steepest, within 2.5; 43 ms with the defaults) or one whose state or outputs would not be",
         "  finite: the step returns `fmi2Discard`, logs an error naming the variable and its value",
-        "  (with logging on) and leaves the state unchanged.",
+        "  and leaves the state unchanged.",
         "- `currentCommunicationPoint` must be the instance's time (the start time, then the end of the",
-        "  last accepted step) to a relative 1e-9; otherwise `fmi2Discard` naming both times.",
+        "  last accepted step) to a relative 1e-9; otherwise `fmi2Error` naming both times.",
         "- One warning is logged for a step above 10 ms, where the sampled wall no longer stands for",
         "  the 1 kHz device.",
         "- Invalid parameters (the ranges are in the table; the integers are bounded so that memory and",
         "  time per step stay bounded): `fmi2ExitInitializationMode` logs the parameter, its value and",
-        "  the requirement, and fails (`fmi2Fatal`); the instance stays in initialisation mode. Reals",
+        "  the requirement, and fails (`fmi2Error`); the instance stays in initialisation mode. Reals",
         "  have lower bounds only: an extreme finite value is caught by the step's finiteness check.",
         "- FMU state get/set/serialise covers all variables, the time and the whole plant state",
         "  (the delay line is a ring buffer, saved in order); a state of another model or version, or",
@@ -271,6 +294,14 @@ def native_readme_text() -> str:
         "in both), and it is compiled without fast-math and without FMA contraction (`-ffp-contract=off`).",
         "A compiler that contracts `a * b + c` into one fused multiply-add, or `-ffast-math`, breaks it.",
         "",
+        "## Sampling",
+        "",
+        "The controller is a sampled system designed for 1 kHz: run it with a communication step of",
+        "1 ms (the default experiment: 0.5 s at 1 ms). Each step is one sample with `dT` = the step, so",
+        "another step changes the PO's `dT` and the number of samples the reset rule waits; the FMU then",
+        "logs one warning, whatever the logging level. Its inputs must be the plant's samples at the",
+        "same communication points.",
+        "",
         "## Behaviour",
         "",
         "- NaN, infinite or |x| > 1e100 inputs, or a sample whose results would not be finite:",
@@ -286,8 +317,8 @@ def native_readme_text() -> str:
         "  layout is fixed (magic `TDPAPCN`, layout version 1, total size, GUID, fields, FNV-1a checksum);",
         "  a foreign, truncated or corrupt blob is refused with `fmi2Error` and the reason.",
         "- `fmi2Reset`: as after `fmi2Instantiate`, parameters back to their start values.",
-        "- Messages reach the host's logger only with logging on; categories `logStatusWarning`,",
-        "  `logStatusDiscard`, `logStatusError`.",
+        "- Every message is a warning, a discard or an error, and reaches the host's logger whether or",
+        "  not logging is on; categories `logStatusWarning`, `logStatusDiscard`, `logStatusError`.",
         "",
         "## Build",
         "",
@@ -300,6 +331,11 @@ def native_readme_text() -> str:
         "```",
         "",
         "Without a C compiler `tdpa build` says so in one line and builds the other FMUs.",
+        "",
+        "`sources/buildDescription.xml` states the options the outputs' bit-exactness depends on,",
+        f"`compilerOptions=\"{' '.join(BUILD_DESCRIPTION_OPTIONS)}\"` (a tool adds its own `-fPIC -shared`",
+        "and may add CPU options such as `-march=haswell`: with these the doubles stay the same;",
+        "without `-ffp-contract=off` such a build contracts into fused multiply-adds and they do not).",
         "",
         "## On another platform",
         "",
@@ -335,3 +371,12 @@ def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Pa
               "PassivityControllerNative": native_readme_text}
     names = FMU_NAMES if names is None else tuple(names)
     return {n: _write_if_changed(Path(out_dir) / n / "readme.md", makers[n]()) for n in names}
+
+
+def documentation_html(name: str) -> bytes:
+    """``documentation/index.html`` of the FMU ``name``: its readme as an HTML page, UTF-8."""
+    makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text,
+              NATIVE_NAME: native_readme_text}
+    if name not in makers:
+        raise ValueError(f"no readme for {name!r}; known: {', '.join(makers)}")
+    return markdown_html(makers[name](), f"{name}: model documentation").encode("utf-8")

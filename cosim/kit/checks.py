@@ -23,14 +23,15 @@ from . import cases
 from .cases import PARAMETERS, Config, Sample
 from .driver import FmuFacts, Instance, status_name
 
-__all__ = ["CHECK_NAMES", "DESCRIPTIONS", "PASS", "FAIL", "SKIP", "Result", "Options", "Kit", "CHECKS"]
+__all__ = ["CHECK_NAMES", "DESCRIPTIONS", "Result", "Options", "Kit", "CHECKS"]
 
 PASS, FAIL, SKIP = "pass", "fail", "skip"
 
 DESCRIPTIONS = {
     "model_description": "the required variables exist with the core's causality, variability, type and unit",
     "numbers": "outputs equal the reference core sample by sample, in every supported configuration",
-    "passivity": "with the PC on and no clipping, E_obs(n) + f_pc(n) v(n) dT >= -tol at every sample",
+    "passivity": "the port's energy, from v, f_ve, f_hc and f_out alone, stays above its bound: the PC pays the "
+                 "debt since the last reset up to what f_max/a_max let through; reported values agree with it",
     "bad_input": "NaN, inf and overflowing inputs are refused (non-OK) and a good retry continues undisturbed",
     "bad_parameters": "invalid parameters are refused at initialisation; the valid limits are accepted",
     "state": "get/set and serialise/deserialise FMU state reproduce the continuation bit for bit",
@@ -61,7 +62,11 @@ class Options:
 
     rtol: float = 0.0
     atol: float = 0.0
-    passivity_tol_J: float = 1e-12  # plus 1e-9 of the sample's energies
+    passivity_tol_J: float = 1e-12  # J, absolute tolerance of the port's energy bound (tdpa.kit.oracle)
+    passivity_rtol: float = 1e-9  # of the energy through the account since the last reset, and of the forces
+    # parameters the FMU does not expose, with the values it has built in (e.g. reset_enabled=True
+    # for an FMU whose reset rule is always on); the core and the oracle use them
+    assume: dict | None = None
     configs: tuple | None = None  # group names asked for; None: every group the FMU has variables for
     random_samples: int = 300  # per random sequence
     scenario_time_s: float = 0.8  # of each fig4/5/6 recording: the approach and the first bounces
@@ -74,6 +79,13 @@ class _Failure(Exception):
         super().__init__(summary)
         self.summary = summary
         self.mismatch = mismatch
+
+
+CheckFailure = _Failure  # its public name, for the checks of other modules (tdpa.kit.strict)
+
+
+# ---------------------------------------------------------------------------------------------
+# the context the checks run in
 
 
 def _fmt(x) -> str:
@@ -111,9 +123,18 @@ class Kit:
             inst.free()
         self._instances.clear()
 
+    def params(self, config: Config) -> core.PassivityParams:
+        """The configuration's parameters as the FMU has them: its overrides over the core's
+        defaults, and the values the FMU has built in (``Options.assume``)."""
+        return dataclasses.replace(config.params(), **(self.options.assume or {})).validate()
+
+    def describe(self, config: Config) -> str:
+        built_in = ", ".join(f"{k}={v}" for k, v in (self.options.assume or {}).items() if k not in config.overrides)
+        return config.describe() + (f" with built-in {built_in}" if built_in else "")
+
     def parameters(self, config: Config | core.PassivityParams) -> dict:
         """Values of every parameter the FMU has, from the configuration (core defaults elsewhere)."""
-        params = config.params() if isinstance(config, Config) else config
+        params = self.params(config) if isinstance(config, Config) else config
         return {n: getattr(params, n) for n in PARAMETERS if n in self.has}
 
     def adapt(self, samples) -> tuple[Sample, ...]:
@@ -210,7 +231,7 @@ def numbers(kit: Kit) -> Result:
     total = 0
     seqs_per_config = 0
     for i, cfg in enumerate(kit.configs):
-        params = cfg.params()
+        params = kit.params(cfg)
         seqs = [cases.random_sequence(1000 + 17 * i + k, opt.random_samples, eps=params.eps, noise=cfg.noise,
                                       with_hc="f_hc" in kit.has) for k in range(2)]
         # one closed-loop recording each, in turn; fig5, fig4, fig6 first meet their own
@@ -239,57 +260,14 @@ def numbers(kit: Kit) -> Result:
                   details=["configurations: " + ", ".join(c.name for c in kit.configs)])
 
 
-_PASSIVE_GROUPS = {"base", "reset", "pairing", "reset_mode", "reset_signal", "reset_order", "noise"}
-
-
 def passivity(kit: Kit) -> Result:
-    configs = [c for c in kit.configs if set(c.groups) <= _PASSIVE_GROUPS]
-    if not configs:
-        return Result("passivity", SKIP, "no configuration with the PC on and no clipping")
-    unclipped = {"f_max": 1e6} if "f_max" in kit.has else {}
-    judged = skipped_v0 = skipped_clip = 0
-    opt = kit.options
-    for i, cfg in enumerate(configs):
-        params = dataclasses.replace(cfg.params(), **unclipped)
-        seqs = [cases.random_sequence(3000 + 11 * i, opt.random_samples, eps=params.eps, noise=cfg.noise,
-                                      with_hc="f_hc" in kit.has, v_nonzero=True)]
-        seqs.append(cases.scenario_sequences(opt.scenario_time_s)[i % 3])
-        for seq in seqs:
-            samples = kit.adapt(seq.samples)
-            probe(f"passivity: {cfg.name} on {seq.name}")
-            inst = kit.start(params)
-            outs = kit.run(inst, samples)
-            for n, (s, o) in enumerate(zip(samples, outs, strict=True)):
-                where = dict(config=f"{cfg.describe()} with f_max = {params.f_max:g}", sequence=seq.name,
-                             sample=n, inputs=kit.inputs(s) | {"dT": s.dt})
-                if isinstance(o, int):
-                    raise _Failure(f"{seq.name}, sample {n}: fmi2DoStep gave {status_name(o)}: "
-                                   f"{inst.last_error() or 'no message'}", dict(where, actual=status_name(o)))
-                if s.v == 0.0:
-                    skipped_v0 += 1  # no damping can act on a device at rest
-                    continue
-                # the PC force delivered, as the core defines it, when the FMU does not publish it
-                f_pc = o["f_pc"] if "f_pc" in o else o["f_out"] - core._clip(s.f_ve + s.f_hc, params.f_max)
-                if abs(o["f_out"]) >= params.f_max:
-                    skipped_clip += 1
-                    continue
-                dissipated = f_pc * s.v * s.dt
-                after = o["E_obs"] + dissipated
-                tol = opt.passivity_tol_J + 1e-9 * max(abs(o["E_obs"]), abs(dissipated))
-                judged += 1
-                if after < -tol:
-                    raise _Failure(
-                        f"{seq.name}, sample {n}: E_obs + f_pc v dT = {after!r} J < -{tol:.3g} J "
-                        f"(E_obs = {o['E_obs']!r} J, f_pc = {f_pc!r} N)",
-                        dict(where, expected=f"E_obs + f_pc v dT >= -{tol:.3g} J",
-                             actual={"E_obs": o["E_obs"], "f_pc": f_pc, "E_obs + f_pc v dT": after}))
-            inst.free()
-    notes = [f"configurations: {', '.join(c.name for c in configs)}"]
-    if skipped_clip:
-        notes.append(f"{skipped_clip} clipped samples not judged (the FMU has no f_max parameter to lift)")
-    return Result("passivity", PASS, f"{judged} samples in {len(configs)} configurations, PO after the PC's "
-                  f"dissipation >= -({opt.passivity_tol_J:g} J + 1e-9 |E|); {skipped_v0} samples with v = 0 "
-                  f"not judged", details=notes)
+    """The port judged by the oracle (:mod:`tdpa.kit.passivity`)."""
+    from .passivity import judge_kit_runs
+
+    outcome = judge_kit_runs(kit, probe)
+    if outcome.status == FAIL:
+        raise _Failure(outcome.summary, outcome.mismatch)
+    return Result("passivity", outcome.status, outcome.summary, details=outcome.details)
 
 
 def _bad_input_probes(kit: Kit) -> list[tuple[str, dict]]:
@@ -307,7 +285,7 @@ def _bad_input_probes(kit: Kit) -> list[tuple[str, dict]]:
 
 def bad_input(kit: Kit) -> Result:
     cfg = _pick(kit, "reset", "defaults")
-    params = cfg.params()
+    params = kit.params(cfg)
     seq = cases.random_sequence(41, 80, eps=params.eps, with_hc="f_hc" in kit.has)
     samples = kit.adapt(seq.samples)
     head, tail = samples[:40], samples[40:]
@@ -405,7 +383,7 @@ def state(kit: Kit) -> Result:
     if not f.can_get_set_state:
         return Result("state", SKIP, "the FMU does not declare canGetAndSetFMUstate")
     cfg = _pick(kit, "clip_reset", "held_reset", "reset", "defaults")
-    params = cfg.params()
+    params = kit.params(cfg)
     seq = cases.random_sequence(77, 160, eps=params.eps, with_hc="f_hc" in kit.has)
     samples = kit.adapt(seq.samples)
     head, tail = samples[:80], samples[80:]
@@ -455,7 +433,7 @@ def lifecycle(kit: Kit) -> Result:
     done = []
     cfg_a = _pick(kit, "reset_eps0.5_tau5ms", "reset", "defaults")
     cfg_b = _pick(kit, "held", "clip_f_max20", "pc_off", "defaults")
-    pa, pb = cfg_a.params(), cfg_b.params()
+    pa, pb = kit.params(cfg_a), kit.params(cfg_b)
     sa = kit.adapt(cases.random_sequence(51, 120, eps=pa.eps, with_hc="f_hc" in kit.has).samples)
     sb = kit.adapt(cases.random_sequence(52, 120, eps=pb.eps, with_hc="f_hc" in kit.has).samples)
 
@@ -554,7 +532,9 @@ def lifecycle(kit: Kit) -> Result:
 
 
 def step_sizes(kit: Kit) -> Result:
-    if "reset" not in kit.groups or not {"reset_enabled", "eps", "tau"} <= kit.has:
+    built_in = kit.options.assume or {}
+    if "reset" not in kit.groups or not {"eps", "tau"} <= kit.has or not (
+            "reset_enabled" in kit.has or built_in.get("reset_enabled")):
         return Result("step_sizes", SKIP, "the FMU has no reset rule the kit can configure (reset_enabled, eps, tau)")
     judged = [n for n in ("reset_active", "reset_count") if n in kit.has]
     if not judged:
@@ -563,7 +543,8 @@ def step_sizes(kit: Kit) -> Result:
     fixed = kit.facts.fixed_step
     for dt in (1e-3, 2e-3):
         for tau in (0.01, 0.006):
-            params = core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau).validate()
+            params = dataclasses.replace(core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau),
+                                         **built_in).validate()
             # contact (the PO moves), then a quiet stretch long enough for the reset, twice; then
             # the random blocks, whose quiet stretches are of every length
             rnd = cases.random_sequence(61, 150, eps=0.2, dt=dt, with_hc="f_hc" in kit.has).samples
@@ -616,10 +597,11 @@ CHECKS = {"numbers": numbers, "passivity": passivity, "bad_input": bad_input, "b
           "state": state, "lifecycle": lifecycle, "step_sizes": step_sizes}
 
 
-def run_check(name: str, kit: Kit) -> Result:
-    """Run one FMU-loading check; a :class:`_Failure` becomes a failed result."""
+def run_check(name: str, kit: Kit, table: dict | None = None) -> Result:
+    """Run one FMU-loading check of ``table`` (default :data:`CHECKS`; every check of the kit:
+    :data:`tdpa.kit.registry.CHECKS`); a :class:`_Failure` becomes a failed result."""
     try:
-        return CHECKS[name](kit)
+        return (CHECKS if table is None else table)[name](kit)
     except _Failure as fail:
         return Result(name, FAIL, fail.summary, mismatch=fail.mismatch)
     except Exception as err:  # fmpy or the FMU misbehaving in a way the check did not foresee

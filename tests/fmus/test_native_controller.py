@@ -24,6 +24,8 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK, fmi2Warning
 from fmpy.validation import validate_fmu
 from tdpa.build import common as files
 from tdpa.build import native as native_build
+from tdpa.build import native_facts
+from tdpa.build.model_structure import SMALLEST_POSITIVE
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NATIVE = "PassivityControllerNative"
@@ -197,8 +199,9 @@ def test_start_values_are_what_the_instance_reports(native, open_fmu):
     assert {v.name: v for v in md.modelVariables}["a_max"].start == repr(core.A_MAX_NO_CAP)
 
 
-BOUNDS = [  # (parameter, lowest valid value, a value just below it)
-    ("eps", 0.0, -5e-324), ("tau", 0.0, -5e-324), ("f_max", 5e-324, 0.0), ("v_min", 0.0, -5e-324),
+BOUNDS = [  # (parameter, lowest valid value, a value just below it); f_max > 0 declares the smallest
+    # positive normal double (a subnormal min breaks C++ parsers), the core refuses 0
+    ("eps", 0.0, -5e-324), ("tau", 0.0, -5e-324), ("f_max", SMALLEST_POSITIVE, 0.0), ("v_min", 0.0, -5e-324),
     ("a_max", 0.0, -5e-324), ("pairing", 0, -1), ("reset_mode", 0, -1), ("reset_signal", 0, -1),
     ("reset_order", 0, -1),
 ]
@@ -500,19 +503,21 @@ def test_native_and_pythonfmu_controllers_in_one_process(native, built_fmus, ope
     assert c.outputs() == b.outputs()
 
 
-def test_logging_only_when_on_and_by_category(native, open_fmu):
+def test_refusals_are_logged_with_logging_off(native, open_fmu):
     drv = open_native(open_fmu, native, {}, logging_on=False)
     drv.set_inputs(float("nan"), 0.0, 0.0, 0.0)
     assert drv.step(0.0, DT) == fmi2Discard
     assert drv.step(1.0, DT) == fmi2Error
-    assert drv.inst.messages == []
+    # errors, discards and warnings reach the host whatever fmi2SetDebugLogging says
+    assert [(s, c, m.split(":")[0]) for s, c, m in drv.inst.messages] == [
+        (fmi2Discard, "logStatusDiscard", f"{NATIVE} step at t = 0.0 s refused"),
+        (fmi2Error, "logStatusError", f"{NATIVE}")]
+    assert "input v = nan is not a finite number" in drv.inst.messages[0][2]
+    assert "currentCommunicationPoint = 1.0 s" in drv.last_message()
     cats = (ctypes.c_char_p * 1)(b"logStatusDiscard")
-    assert drv.raw("fmi2SetDebugLogging", 1, 1, cats) == fmi2OK
+    assert drv.raw("fmi2SetDebugLogging", 0, 1, cats) == fmi2OK
     assert drv.step(0.0, DT) == fmi2Discard
-    assert drv.step(1.0, DT) == fmi2Error  # logStatusError still off
-    assert [(c, m.split(":")[0]) for _, c, m in drv.inst.messages] == [
-        ("logStatusDiscard", f"{NATIVE} step at t = 0.0 s refused")]
-    assert "input v = nan is not a finite number" in drv.last_message()
+    assert len(drv.inst.messages) == 3
     bad = (ctypes.c_char_p * 1)(b"logNoSuchThing")
     assert drv.raw("fmi2SetDebugLogging", 1, 0, None) == fmi2OK
     assert drv.raw("fmi2SetDebugLogging", 1, 1, bad) == fmi2Error
@@ -1015,7 +1020,7 @@ def test_build_hash_covers_the_sources_and_the_interface(tmp_path, monkeypatch):
     copy = tmp_path / "fmu_src"
     shutil.copytree(common.SRC_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
     monkeypatch.setattr(common, "SRC_DIR", copy)
-    monkeypatch.setattr(native_build, "NATIVE_DIR", copy / "native")
+    monkeypatch.setattr(native_facts, "NATIVE_DIR", copy / "native")
     assert native_build.native_source_hash() == base  # the copy is the same
     core_file = copy / "tdpa_passivity_core.py"
     text = core_file.read_text()
@@ -1065,28 +1070,22 @@ def test_the_readme_states_the_subnormal_damping_rule():
         assert rule in text, rule
 
 
-def test_readme_prose_is_not_in_the_build_hash(native, tmp_path, monkeypatch):
-    """Editing the readme's prose rewrites the readme and leaves the FMU alone: no prose line is
-    among the hash inputs (no whole Python file is), and a changed readme text keeps the hash."""
-    from tdpa.build import readmes
+def test_readme_is_the_documentation_the_fmu_carries(native, monkeypatch):
+    """documentation/index.html is the readme (equations, variables with units, sampling, the
+    compiler flags), so the readme is among the hash inputs and an edit to it rebuilds the FMU;
+    no whole Python file is hashed."""
+    from tdpa.build import fmu_docs, readmes
 
+    with zipfile.ZipFile(native) as z:
+        page = z.read(fmu_docs.DOC_ENTRY).decode()
+    assert page == readmes.documentation_html(NATIVE).decode()
+    for fact in ("<h2>Equations", "<h2>Sampling", "-ffp-contract=off", "<td>m/s</td>", "<td>N.s/m</td>"):
+        assert fact in page, fact
     parts = native_build.hash_inputs()
-    blob = b"\n".join(data for _, data in parts)
-    prose = [line.strip() for line in readmes.native_readme_text().splitlines()
-             if len(line.strip()) > 30 and not line.startswith("|")]  # the table rows come from the XML's data
-    assert len(prose) > 40
-    assert [line for line in prose if line.encode() in blob] == []
     assert not [name for name, _ in parts if name.endswith(".py")]
-    assert b"def native_readme_text" not in blob
     base = native_build.native_source_hash()
     monkeypatch.setattr(readmes, "native_readme_text", lambda: "# PassivityControllerNative\n\nedited prose\n")
-    assert native_build.native_source_hash() == base
-    shutil.copy(native, tmp_path / native.name)
-    stamp = (tmp_path / native.name).stat().st_mtime_ns
-    assert native_build.build_native(tmp_path) == tmp_path / native.name
-    assert (tmp_path / native.name).stat().st_mtime_ns == stamp  # not rebuilt
-    readmes.write_readmes(tmp_path, names=(NATIVE,))
-    assert (tmp_path / NATIVE / "readme.md").read_text() == "# PassivityControllerNative\n\nedited prose\n"
+    assert native_build.native_source_hash() != base
     # what shapes the FMU does change the hash: the code that writes it
     monkeypatch.setattr(native_build, "_FMU_SHAPING", native_build._FMU_SHAPING[:-1])
     assert native_build.native_source_hash() != base

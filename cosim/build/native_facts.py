@@ -1,0 +1,113 @@
+"""What the native FMUs are, as data: their names, compiler flags, the controller's table as a
+:class:`tdpa.build.native_model.NativeModel`, the glue's files and the sources an FMU carries,
+start values. The native builds (:mod:`tdpa.build.native`, :mod:`tdpa.build.native_fmi3`) and
+the readme (:mod:`tdpa.build.readmes`, which the FMU also carries as its documentation) all read
+them here, so neither imports the other."""
+from __future__ import annotations
+
+import dataclasses
+import types
+from pathlib import Path
+
+from tdpa import fmu_src
+from tdpa.build.common import load_adapter
+from tdpa.build.native_model import GENERATED_HEADER, Field, NativeModel, header_text
+
+__all__ = ["NATIVE_NAME", "NATIVE_FMI3_NAME", "NATIVE_DIR", "CFLAGS", "BUILD_DESCRIPTION_OPTIONS", "LOG_CATEGORIES",
+           "NativeBuildError", "controller_adapter", "controller_model", "glue_files", "fmu_sources", "c_files",
+           "start_text", "start_values"]
+
+NATIVE_NAME = "PassivityControllerNative"
+NATIVE_FMI3_NAME = "PassivityControllerFMI3"
+NATIVE_DIR = Path(fmu_src.__file__).resolve().parent / "native"
+# the model-independent glue: shared sources, then the FMI version's own
+GLUE_SOURCES = ("glue_core.c", "fmu_state.c")
+GLUE_HEADERS = ("native_model.h", "fmu_state.h")
+FMI_GLUE = {2: "fmi2_glue.c", 3: "fmi3_glue.c"}
+# exact doubles: C99, no fast-math, no FMA contraction; every warning an error; only the FMI
+# functions exported; no undefined symbol left (the library needs nothing but libc)
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
+          "-fvisibility=hidden", "-Wl,-z,defs")
+# what the outputs' bit-exactness depends on, stated in the build description (a tool adds its own
+# -fPIC / -shared): ISO C99, and no contraction of a * b + c into a fused multiply-add
+BUILD_DESCRIPTION_OPTIONS = ("-std=c99", "-O2", "-ffp-contract=off")
+LOG_CATEGORIES = (
+    ("logStatusWarning", "Warnings (fmi2Warning): a communication step other than 1 ms, once."),
+    ("logStatusDiscard", "Refused steps (fmi2Discard): an input or result not finite or beyond 1e100."),
+    ("logStatusError", "Refused calls (fmi2Error): call sequence, value reference, time, parameters, state."),
+)
+
+
+class NativeBuildError(RuntimeError):
+    """A native model's table is inconsistent, or its sources did not compile."""
+
+
+def controller_adapter() -> types.ModuleType:
+    """The pythonfmu controller's adapter module: its VARIABLES table, its bundled core."""
+    return load_adapter("PassivityController")
+
+
+def _fields(cls, wide=()) -> tuple[Field, ...]:
+    """The fields of a core dataclass as C fields: float Real, bool Boolean, int Integer (or
+    Int64 for the names in ``wide``)."""
+    kinds = {"float": "Real", "bool": "Boolean", "int": "Integer"}
+    return tuple(Field(f.name, "Int64" if f.name in wide else kinds[str(f.type)]) for f in dataclasses.fields(cls))
+
+
+def controller_model() -> NativeModel:
+    """The PassivityController as a native model: the adapter's variables, its core's parameter
+    specs, state and outputs (the core the adapter bundles, from the source folder), and
+    ``fmu_src/native/controller/model.c``."""
+    adapter = controller_adapter()
+    core = adapter.CORE
+    cls = adapter.PassivityController
+    exp = cls.default_experiment
+    return NativeModel(
+        identifier=NATIVE_NAME, identifier_fmi3=NATIVE_FMI3_NAME, state_magic="TDPAPCN",
+        description=cls.description + " (native C99 implementation)", author=cls.author,
+        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
+        variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
+        state_fields=_fields(core.PassivityState, wide=("n",)), output_fields=_fields(core.PassivityOutputs),
+        source_dir=NATIVE_DIR / "controller", model_files=("model.c", "model.h"),
+        output_starts=dataclasses.asdict(core.initial_outputs(core.initial_state())),
+        unchanged="the PO state was left unchanged", nominal_step=0.001,
+        step_warning=("is not the 1 ms the defaults assume: each step is one sample with dT = the step, and the "
+                      "reset rule counts tau in time"),
+        log_categories=LOG_CATEGORIES,
+    ).check()
+
+
+def glue_files(fmi_version: int = 2) -> list[Path]:
+    """The model-independent glue sources and headers for FMI ``fmi_version``."""
+    return [NATIVE_DIR / n for n in (*GLUE_SOURCES, FMI_GLUE[fmi_version], *GLUE_HEADERS)]
+
+
+def fmu_sources(model: NativeModel, fmi_version: int = 2) -> list[tuple[str, bytes]]:
+    """``(name, bytes)`` of the FMU's ``sources/``: the glue, the model's files and its generated
+    header, in one flat folder (the C files include each other by name)."""
+    files = [(p.name, p.read_bytes()) for p in [*glue_files(fmi_version), *model.c_sources()]]
+    names = [n for n, _ in files]
+    if len(set(names)) != len(names) or GENERATED_HEADER in names:
+        raise NativeBuildError(f"{model.identifier}: a model file has the name of a glue file: {names}")
+    return files + [(GENERATED_HEADER, header_text(model, fmi_version).encode())]
+
+
+def c_files(model: NativeModel, fmi_version: int = 2) -> list[str]:
+    """The C files compiled into the binary (sources/ order)."""
+    return [n for n, _ in fmu_sources(model, fmi_version) if n.endswith(".c")]
+
+
+def start_text(kind: str, value) -> str:
+    """A start, min or max value as the model description writes it."""
+    if kind == "Boolean":
+        return "true" if value else "false"
+    if kind == "Integer":
+        return str(int(value))
+    return repr(float(value))
+
+
+def start_values(model: NativeModel) -> dict[str, object]:
+    """Start values: parameters their defaults, outputs ``output_starts`` (else 0), inputs 0."""
+    starts = {s.name: s.default for s in model.parameters}
+    starts.update(model.output_starts)
+    return starts
