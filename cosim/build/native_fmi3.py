@@ -20,6 +20,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from tdpa.build.common import HASH_ENTRY, ZIP_DATE, FmuBuildError, atomic_output, stored_hash
+from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
 from tdpa.build.model_structure import PROJECT_VERSION
 from tdpa.build.native import (
     build_description_xml,
@@ -34,6 +35,7 @@ from tdpa.build.native import (
 from tdpa.build.native_facts import (
     CFLAGS,
     LOG_CATEGORIES,
+    NATIVE_FMI3_NAME,
     c_files,
     controller_model,
     fmu_sources,
@@ -41,6 +43,7 @@ from tdpa.build.native_facts import (
     start_values,
 )
 from tdpa.build.native_model import NativeModel, fmi_ranges, model_token
+from tdpa.build.readmes import native_readme_text
 
 __all__ = ["FMI3_PLATFORM", "model_description3_xml", "hash_inputs3", "build_native_model3", "build_native3"]
 
@@ -110,6 +113,22 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
     return xml_bytes(root)
 
 
+FMI3_NOTES = (
+    "FMI 3.0 build: the same model.c, generated header and variables (Real as Float64, Integer as Int32, "
+    "plus the independent variable `time`) as the FMI 2.0 FMU described below. "
+    "`fixedInternalStepSize` is 1 ms: a communication step of n whole samples runs n samples with the "
+    "inputs held (one warning at the first such step), any other step size is refused with `fmi3Error`; "
+    "no event mode, clocks or Scheduled Execution.")
+
+
+def documentation3(model: NativeModel) -> bytes:
+    """``documentation/index.html`` of the FMI 3.0 FMU: what differs from FMI 2.0, then the FMI 2.0
+    FMU's readme (the controller's; another model's: its description)."""
+    body = native_readme_text() if model.identifier_fmi3 == NATIVE_FMI3_NAME else model.description
+    return markdown_html(f"# {model.identifier_fmi3}\n\n{FMI3_NOTES}\n\n{body}\n",
+                         f"{model.identifier_fmi3}: model documentation").encode("utf-8")
+
+
 def hash_inputs3(cc: str | None = None, model: NativeModel | None = None) -> list[tuple[str, bytes]]:
     """What determines the FMI 3 FMU, as :func:`tdpa.build.native.hash_inputs` for FMI 2."""
     model = model or controller_model()
@@ -120,6 +139,7 @@ def hash_inputs3(cc: str | None = None, model: NativeModel | None = None) -> lis
     parts += [("modelDescription.xml", model_description3_xml(model)),
               ("buildDescription.xml", build_description_xml(model, 3))]
     parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi3*.h"))]
+    parts += [(DOC_ENTRY, documentation3(model))]
     parts += [(f.__name__, inspect.getsource(f).encode()) for f in _FMU_SHAPING3]
     return parts
 
@@ -150,6 +170,7 @@ def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
                 for name, data in sources:
                     zf.writestr(zip_entry(f"sources/{name}"), data)
                 zf.writestr(zip_entry("sources/buildDescription.xml"), build_description_xml(model, 3))
+                zf.writestr(zip_entry(DOC_ENTRY), documentation3(model))
                 zf.writestr(zip_entry(HASH_ENTRY), digest + "\n")
             problems = validate_fmu(partial)
             if problems:
