@@ -3,7 +3,8 @@
 - :mod:`tdpa.build.common`: what the steps share (names, units, errors, compiler, files);
 - :mod:`tdpa.build.fmus`: the pythonfmu FMUs; :mod:`tdpa.build.pyhost` (with ``pyhost_shim.c``):
   the C loader that lets C hosts load them;
-- :mod:`tdpa.build.native`: the native C controller FMU;
+- :mod:`tdpa.build.native`, :mod:`tdpa.build.native_fmi3`: the native C FMUs (FMI 2.0, FMI 3.0) of any
+  :mod:`tdpa.build.native_model` table (the controller's: :mod:`tdpa.build.native_facts`);
 - :mod:`tdpa.build.ssp`, :mod:`tdpa.build.container`: the closed loop as an SSP package and as an
   FMI 3 container FMU;
 - :mod:`tdpa.build.readmes`, :mod:`tdpa.build.reference_results`: each model's readme and
