@@ -56,15 +56,18 @@ def _declared(kit: Kit):
     Outputs ``dependencies`` (None: attribute absent) and its InitialUnknowns dependencies
     (absent: not listed), all as sets of variable names."""
     root = _xml_root(kit)
-    variables = list(root.iter("ScalarVariable"))
-    name_of = {str(i): sv.get("name") for i, sv in enumerate(variables, start=1)}
+    fmi3 = root.get("fmiVersion") == "3.0"  # variables by value reference, ModelStructure/Output
+    variables = list(root.find("ModelVariables")) if fmi3 else list(root.iter("ScalarVariable"))
+    name_of = {sv.get("valueReference") if fmi3 else str(i): sv.get("name") for i, sv in enumerate(variables, start=1)}
     initial = {sv.get("name"): sv.get("initial") or "exact" for sv in variables if sv.get("causality") == "output"}
 
     def listed(section):
         out = {}
-        for u in root.findall(f"ModelStructure/{section}/Unknown"):
+        path, key = (f"ModelStructure/{section[:-1]}", "valueReference") if fmi3 else \
+            (f"ModelStructure/{section}/Unknown", "index")
+        for u in root.findall(path):
             text = u.get("dependencies")
-            out[name_of.get(u.get("index"))] = None if text is None else {name_of.get(i) for i in text.split()}
+            out[name_of.get(u.get(key))] = None if text is None else {name_of.get(i) for i in text.split()}
         return out
 
     return initial, listed("Outputs"), listed("InitialUnknowns")
@@ -234,7 +237,8 @@ def status_codes(kit: Kit) -> Result:
     try:
         fmu, _callbacks = instantiate_logged(guid=other, unzip_dir=kit.facts.unzip_dir,
                                              model_identifier=kit.facts.model_identifier, instance_name="wrong_guid",
-                                             logging_on=True, on_log=lambda s, c, t: messages.append((s, c, t)))
+                                             logging_on=True, on_log=lambda s, c, t: messages.append((s, c, t)),
+                                             fmi_version=kit.facts.fmi_version)
     except Exception:  # fmpy raises when fmi2Instantiate returns NULL: refused
         done.append("another GUID refused by fmi2Instantiate")
     else:
@@ -302,7 +306,8 @@ def logging_off(kit: Kit) -> Result:
     messages = []
     fmu, _callbacks = instantiate_logged(guid=kit.facts.guid, unzip_dir=kit.facts.unzip_dir,
                                          model_identifier=kit.facts.model_identifier, instance_name="quiet",
-                                         logging_on=False, on_log=lambda s, c, t: messages.append((s, c, t)))
+                                         logging_on=False, on_log=lambda s, c, t: messages.append((s, c, t)),
+                                         fmi_version=kit.facts.fmi_version)
     vr, kind = kit.facts.value_references[name], kit.facts.types[name]
     fmu.setupExperiment(startTime=0.0)
     setter = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean}[kind]

@@ -91,6 +91,11 @@ class Fmi3Slave:
     def reset(self) -> int:
         return self._fmu.reset()
 
+    def freeInstance(self) -> None:
+        """fmi3FreeInstance and unload the library, as ``FMU2Slave.freeInstance``."""
+        self._fmu.freeInstance()
+        self.component = None
+
     def fmi2FreeInstance(self, component) -> None:
         """fmi3FreeInstance only: the shared library stays loaded, as the master wants."""
         self._fmu.fmi3FreeInstance(component)
