@@ -1,5 +1,6 @@
 """Build ``PassivityControllerNative.fmu``: the C99 controller of ``fmu_src/native/`` as an FMI 2.0
-co-simulation FMU with its sources inside (a source FMU that also carries ``binaries/linux64``).
+co-simulation FMU with its sources inside (a source FMU that also carries ``binaries/linux64`` and
+``binaries/win64``).
 
 One source for the interface: ``modelDescription.xml`` is generated from the pythonfmu adapter's
 ``VARIABLES`` table (names, types, causality, units, descriptions, value references in table
@@ -8,9 +9,11 @@ of ``PassivityParams.validate``) and the adapter's default experiment and descri
 glue's own variable table is checked against the same table before compiling, so a reordered or
 renamed variable fails the build instead of shipping a wrong value reference.
 
-Compiled with the machine's C compiler (``$CC``, else ``gcc``, else ``cc``) with ``CFLAGS``
-below; the FMI 2.0 headers come from fmpy's ``c-code`` folder at build time. Without a compiler
-:func:`build_native` prints one line and returns None, so the rest of ``tdpa build`` goes on.
+Compiled for every FMI 2.0 platform of :data:`tdpa.targets.TARGETS` whose compiler is present
+(linux64: ``$CC``, else ``gcc``, else ``cc``; win64: MinGW-w64), all with the floating-point flags
+of :data:`tdpa.targets.FP_FLAGS`; the FMI 2.0 headers come from fmpy's ``c-code`` folder at build
+time. Without a host compiler :func:`build_native` prints one line and returns None, so the rest
+of ``tdpa build`` goes on; a missing cross compiler costs that platform only, said in one line.
 
 The FMU's bytes depend only on :func:`hash_inputs` (fixed zip time stamps), whose hash it
 stores; its readme's prose lives in :mod:`tdpa.readmes`, outside the hash.
@@ -19,9 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import os
 import shutil
-import subprocess
 import tempfile
 import zipfile
 from pathlib import Path
@@ -30,6 +31,7 @@ from xml.etree import ElementTree as ET
 from tdpa import fmu_src
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
+from . import targets
 from .files import HASH_ENTRY, ZIP_DATE, atomic_output, stored_hash
 
 __all__ = [
@@ -52,10 +54,11 @@ NATIVE_NAME = "PassivityControllerNative"
 NATIVE_DIR = Path(fmu_src.__file__).resolve().parent / "native"
 SOURCE_FILES = ("passivity_model.c", "fmi2_controller.c")
 HEADER_FILES = ("passivity_model.h",)
-# exact doubles: C99, no fast-math, no FMA contraction; every warning an error; only the FMI
-# functions exported; no undefined symbol left (the library needs nothing but libc)
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
-          "-fvisibility=hidden", "-Wl,-z,defs")
+# the linux64 flags: exact doubles (tdpa.targets.FP_FLAGS: C99, no fast-math, no FMA contraction);
+# every warning an error; only the FMI functions exported; no undefined symbol left
+CFLAGS = targets.target_flags(targets.HOST)
+# the FMI 2.0 platforms shipped (FMI 2.0 names no aarch64 folder: that binary is FMI 3's)
+FMI2_TARGETS = tuple(t for t in targets.TARGETS if t.fmi2_platform)
 
 # (min, max) of each parameter, from PassivityParams.validate(); None: no bound. FMI bounds are
 # inclusive, so f_max > 0 becomes min = the smallest positive double.
@@ -88,10 +91,14 @@ def native_sources() -> list[Path]:
 
 def find_compiler() -> str | None:
     """``$CC``, else ``gcc``, else ``cc`` on PATH; None if there is none."""
-    for name in (os.environ.get("CC"), "gcc", "cc"):
-        if name and shutil.which(name):
-            return shutil.which(name)
-    return None
+    return targets.find_compiler(targets.HOST)
+
+
+def _compilers(cc: str | None) -> list[tuple[targets.Target, str]]:
+    """``(target, compiler)`` of each FMI 2.0 platform built here: the host's ``cc``, then each
+    cross target whose compiler is present."""
+    found, _ = targets.split_available(t for t in FMI2_TARGETS if not t.host)
+    return ([(targets.HOST, cc)] if cc else []) + found
 
 
 def fmi_include_dir() -> Path:
@@ -234,14 +241,6 @@ def build_description_xml() -> bytes:
     return _xml(root)
 
 
-def _compiler_version(cc: str) -> str:
-    try:
-        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=60).stdout
-    except (OSError, subprocess.SubprocessError):
-        return "?"
-    return out.splitlines()[0] if out else "?"
-
-
 def hash_inputs(cc: str | None = None) -> list[tuple[str, bytes]]:
     """``(name, bytes)`` of everything that determines the FMU, in hash order: compiler and
     flags, the C sources and headers, the generated XML (so the adapter's table, the core's
@@ -249,8 +248,10 @@ def hash_inputs(cc: str | None = None) -> list[tuple[str, bytes]]:
     (:data:`_FMU_SHAPING`). Not the readme (:func:`tdpa.readmes.native_readme_text`): editing
     its prose rebuilds nothing."""
     cc = cc or find_compiler() or "none"
-    parts = [("compiler", f"{_compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
-             ("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
+    parts = [(f"compiler {t.fmi2_platform}",
+              f"{targets.compiler_version(c)}\n{' '.join(targets.target_flags(t))}\n".encode())
+             for t, c in _compilers(cc)]
+    parts += [("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
     parts += [(p.name, p.read_bytes()) for p in native_sources()]
     parts += [("modelDescription.xml", model_description_xml()),
               ("buildDescription.xml", build_description_xml())]
@@ -267,13 +268,13 @@ def native_source_hash(cc: str | None = None) -> str:
     return h.hexdigest()
 
 
-def compile_binary(cc: str, out: Path, sources_dir: Path) -> None:
-    """Compile the C sources in ``sources_dir`` into the shared library ``out``."""
-    cmd = [cc, *CFLAGS, "-I", str(fmi_include_dir()), "-I", str(sources_dir), "-o", str(out),
-           *(str(sources_dir / n) for n in SOURCE_FILES), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise NativeBuildError(f"compiling {NATIVE_NAME} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
+def compile_binary(cc: str, out: Path, sources_dir: Path, target: targets.Target = targets.HOST) -> None:
+    """Compile the C sources in ``sources_dir`` into the shared library ``out`` for ``target``."""
+    try:
+        targets.compile([sources_dir / n for n in SOURCE_FILES], [fmi_include_dir(), sources_dir], target, out,
+                        cc=cc)
+    except targets.CompileError as err:
+        raise NativeBuildError(f"{NATIVE_NAME}: {err}") from None
 
 
 def _entry(name: str, mode: int = 0o644) -> zipfile.ZipInfo:
@@ -295,12 +296,17 @@ def _write_fmu(cc: str, dest: Path, digest: str) -> None:
         src.mkdir()
         for p in native_sources():
             shutil.copyfile(p, src / p.name)
-        binary = Path(tmp) / f"{NATIVE_NAME}.so"
-        compile_binary(cc, binary, src)
+        binaries = {}
+        for target, compiler in _compilers(cc):
+            binary = Path(tmp) / target.name / f"{NATIVE_NAME}{target.library_suffix}"
+            binary.parent.mkdir()
+            compile_binary(compiler, binary, src, target)
+            binaries[f"binaries/{target.fmi2_platform}/{binary.name}"] = binary.read_bytes()
         with atomic_output(dest) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
                 zf.writestr(_entry("modelDescription.xml"), model_description_xml())
-                zf.writestr(_entry(f"binaries/linux64/{NATIVE_NAME}.so", 0o755), binary.read_bytes())
+                for name, data in binaries.items():
+                    zf.writestr(_entry(name, 0o755), data)
                 for p in native_sources():
                     zf.writestr(_entry(f"sources/{p.name}"), p.read_bytes())
                 zf.writestr(_entry("sources/buildDescription.xml"), build_description_xml())
@@ -312,7 +318,8 @@ def _write_fmu(cc: str, dest: Path, digest: str) -> None:
 
 # the code that writes the FMU: its source is part of the build hash (add a new build step here);
 # the XML writers are covered by their output
-_FMU_SHAPING = (native_sources, compile_binary, _entry, _write_fmu)
+_FMU_SHAPING = (native_sources, _compilers, compile_binary, _entry, _write_fmu, targets.compile,
+                targets.target_flags)
 
 
 def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
@@ -332,6 +339,10 @@ def build_native(out_dir: Path | str = "models", *, force: bool = False, say=pri
     if cc is None:
         say(f"  {NATIVE_NAME}: not built: no C compiler found (set CC or install gcc); the rest is built")
         return None
+    skipped = targets.skipped_line(NATIVE_NAME, targets.split_available(t for t in FMI2_TARGETS if not t.host)[1],
+                                   lambda t: t.fmi2_platform)
+    if skipped:
+        say(skipped)
     dest = out_dir / f"{NATIVE_NAME}.fmu"
     digest = native_source_hash(cc)
     if not force and stored_hash(dest) == digest:
