@@ -186,11 +186,25 @@ def plant_readme_text() -> str:
     return "\n".join(lines)
 
 
+def _target_commands() -> list[str]:
+    """The compile command of each FMI 2.0 platform the native FMU ships."""
+    from .native_build import FMI2_TARGETS, NATIVE_NAME, SOURCE_FILES
+    from .targets import target_flags
+
+    files = " ".join(f"sources/{n}" for n in SOURCE_FILES)
+    lines = []
+    for t in FMI2_TARGETS:
+        lines += [f"{t.compilers[0]} {' '.join(target_flags(t))} -I <fmpy>/c-code -I sources \\",
+                  f"    -o binaries/{t.fmi2_platform}/{NATIVE_NAME}{t.library_suffix} {files} {' '.join(t.libraries)}"
+                  .rstrip()]
+    return lines
+
+
 def native_readme_text() -> str:
     """models/PassivityControllerNative/readme.md: what the C FMU is, its equations, the variable
     table (from the adapter, the core's defaults and :data:`tdpa.native_build.PARAMETER_RANGES`),
     exactness, behaviour and how it is built."""
-    from .native_build import CFLAGS, NATIVE_NAME, PARAMETER_RANGES, _adapter, _start, _start_values
+    from .native_build import NATIVE_NAME, PARAMETER_RANGES, _adapter, _start, _start_values
 
     adapter = _adapter()
     starts = _start_values()
@@ -241,7 +255,6 @@ def native_readme_text() -> str:
                                      f"{_start(kind, lo)} .. {_start(kind, hi)}")
         lines.append(f"| `{name}` | {vr} | {causality} | {kind} | {_unit_cell(kind, unit)} | "
                      f"{_start(kind, starts.get(name, 0.0))} | {rng} | {_cell(description)} |")
-    flags = " ".join(CFLAGS)
     lines += [
         "",
         "## Exactness",
@@ -273,23 +286,27 @@ def native_readme_text() -> str:
         "",
         "## Build",
         "",
-        "`tdpa build` compiles it with the machine's C compiler (`$CC`, else `gcc`, else `cc`), the FMI 2.0",
-        "headers taken from fmpy's `c-code` folder:",
+        "`tdpa build` compiles it for each platform whose compiler is present (`tdpa.targets`), all with",
+        "the same floating-point flags, the FMI 2.0 headers taken from fmpy's `c-code` folder:",
         "",
         "```sh",
-        f"gcc {flags} -I <fmpy>/c-code -I sources \\",
-        f"    -o binaries/linux64/{NATIVE_NAME}.so sources/passivity_model.c sources/fmi2_controller.c -lm",
+        *_target_commands(),
         "```",
         "",
-        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs.",
+        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs; without the",
+        "MinGW-w64 cross compiler it ships linux64 only and says so in one line.",
+        "`tests/test_platforms.py` runs each binary through a C test driver (natively, under Wine) and an",
+        "aarch64 Linux build of `sources/` under QEMU, every output bit-equal to the Python core's.",
         "",
         "## On another platform",
         "",
         "The FMU is also a source FMU (`sources/` with `buildDescription.xml`, and `SourceFiles` in",
-        "modelDescription.xml). Compile the two `.c` files with the FMI 2.0 headers on the include path",
-        "into `binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
-        "contraction (`-ffp-contract=off` for gcc/clang, `/fp:precise` for MSVC; on 32-bit x86 also",
-        "`-msse2 -mfpmath=sse`, so no x87 extended precision), or let fmpy do it:",
+        "modelDescription.xml): macOS (`darwin64`) and any other platform build it from there. Compile the",
+        "two `.c` files with the FMI 2.0 headers on the include path into",
+        "`binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
+        "contraction (`-ffp-contract=off` for gcc/clang, which contract by default on arm64 such as Apple",
+        "silicon; `/fp:precise` for MSVC; on 32-bit x86 also `-msse2 -mfpmath=sse`, so no x87 extended",
+        "precision), or let fmpy do it:",
         "",
         "```python",
         "from fmpy import extract",
