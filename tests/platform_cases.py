@@ -48,8 +48,7 @@ class Interface:
         vr = {v.name: v.valueReference for v in md.modelVariables}
         kind = {v.name: kinds[v.type] for v in md.modelVariables if v.type in kinds}
         outs = tuple(sorted((v.name for v in md.modelVariables if v.causality == "output"), key=vr.get))
-        token = md.guid if md.fmiVersion.startswith("2") else md.instantiationToken
-        return cls(md.fmiVersion, token, vr, kind, outs)
+        return cls(md.fmiVersion, md.guid, vr, kind, outs)  # fmpy keeps FMI 3's instantiationToken there too
 
 
 @dataclass
@@ -81,6 +80,14 @@ class Script:
         text = bits(value) if kind == "real" else str(int(value))
         self.call(f"{kind} {self.iface.vr[name]} {text}", status, logs=logs, where=where)
 
+    def save(self, where: str = "") -> None:
+        """Get and serialise the FMU state: the driver prints the blob (any bytes accepted)."""
+        self.lines.append("save")
+        self.calls.append(Call("save", OK, None, [], where))
+
+    def restore(self, blob: str, where: str = "") -> None:
+        self.call(f"restore {blob}", OK, where=where)
+
     def init(self, t0: float = 0.0) -> None:
         self.lines.append(f"init {bits(t0)}")
         self.calls.append(Call("setup", OK))
@@ -108,20 +115,24 @@ def _set_parameters(s: Script, parameters: dict) -> None:
 
 
 def run_case(s: Script, label: str, parameters: dict, samples, *, dt: float = DT, t0: float = 0.0,
-             instance: bool = True) -> core.PassivityState:
+             instance: bool = True, after: tuple | None = None) -> tuple:
     """An instance with ``parameters`` stepped through ``samples`` (v, f_ve, f_hc, noise); every
     output after every step is the core's, a refused sample is discarded with the core's message
-    and leaves every output as it was. The grid time comes from the count of accepted steps."""
+    and leaves every output as it was. The grid time comes from the count of accepted steps.
+    ``after``: go on from a returned ``(state, outputs, steps)`` instead of the initial state.
+    Returns ``(state, outputs, steps)`` after the last sample."""
     p = core.PassivityParams(**parameters).validate()
     if instance:
         s.call(f"instantiate {label} {s.iface.token}", OK)
         _set_parameters(s, parameters)
         s.init(t0)
         s.call("exit", OK)
-    state = core.initial_state()
-    outs = dataclasses.asdict(core.initial_outputs(state))
+    if after is None:
+        state = core.initial_state()
+        outs, k = dataclasses.asdict(core.initial_outputs(state)), 0
+    else:
+        state, outs, k = after
     s.get_outputs(outs, f"{label} start")
-    k = 0
     for n, (v, f_ve, f_hc, noise) in enumerate(samples):
         where = f"{label} sample {n} (v={v!r}, f_ve={f_ve!r}, f_hc={f_hc!r}, noise={noise!r})"
         t = t0 + k * dt
@@ -136,7 +147,7 @@ def run_case(s: Script, label: str, parameters: dict, samples, *, dt: float = DT
             outs = dataclasses.asdict(o)
             k += 1
         s.get_outputs(outs, where)
-    return state
+    return state, outs, k
 
 
 SPECIALS = (
@@ -246,7 +257,7 @@ def parse_transcript(text: str) -> list[Call]:
             status, _, rest = rest.partition(" ")
             _category, _, message = rest.partition(" ")
             logs.append((int(status), message))
-        elif head in ("r", "i", "b"):
+        elif head in ("r", "i", "b", "blob"):
             if pending is None:
                 raise ValueError(f"value line before any call: {line!r}")
             pending.values.append(" ".join(line.split()[:3]))  # the %a text is for people
@@ -272,7 +283,7 @@ def compare(expected: Script, transcript: str, *, limit: int = 8) -> list[str]:
         where = f"call {i} ({want.line}{', ' + want.where if want.where else ''})"
         if (have.line, have.status) != (want.line, want.status):
             problems.append(f"{where}: {have.line} status {have.status}, expected {want.status}")
-        if have.values != want.values:
+        if want.values is not None and have.values != want.values:
             diff = [f"{h} != {w}" for h, w in zip(have.values, want.values, strict=False) if h != w]
             problems.append(f"{where}: got {'; '.join(diff) or have.values}, the core's values")
         loud = [(status, message) for status, message in have.logs if status >= WARNING]
@@ -282,3 +293,46 @@ def compare(expected: Script, transcript: str, *, limit: int = 8) -> list[str]:
         if len(problems) >= limit:
             break
     return problems[:limit]
+
+
+def saved_blobs(transcript: str) -> list[str]:
+    """The hex blobs the driver printed for the script's save calls, in order."""
+    return [c.values[0].split()[1] for c in parse_transcript(transcript) if c.line == "save" and c.values]
+
+
+HALF = 100  # the state is saved after this many reference samples
+
+
+def _reference_samples() -> tuple[dict, list]:
+    case = controller_reference_case()
+    return case["parameters"], list(zip(case["v"], case["f_ve"], case["f_hc"], [0.0] * len(case["v"]), strict=True))
+
+
+def save_script(iface: Interface) -> Script:
+    """The reference case's first :data:`HALF` samples, then the FMU state saved."""
+    parameters, samples = _reference_samples()
+    s = Script(iface)
+    run_case(s, "saving", parameters, samples[:HALF])
+    s.save(f"after {HALF} samples")
+    s.call("terminate", OK)
+    s.call("free", OK)
+    return s
+
+
+def restore_script(iface: Interface, blob: str) -> Script:
+    """A fresh instance given the saved ``blob`` goes on with the rest of the reference case as
+    the core goes on from its state after :data:`HALF` samples."""
+    parameters, samples = _reference_samples()
+    p = core.PassivityParams(**parameters).validate()
+    state = core.initial_state()
+    for v, f_ve, f_hc, noise in samples[:HALF]:
+        state, o = core.passivity_step(p, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=DT, f_reset_noise=noise)
+    s = Script(iface)
+    s.call(f"instantiate restoring {iface.token}", OK)
+    s.init()
+    s.call("exit", OK)
+    s.restore(blob, f"the state after {HALF} samples")
+    run_case(s, "restored", parameters, samples[HALF:], instance=False, after=(state, dataclasses.asdict(o), HALF))
+    s.call("terminate", OK)
+    s.call("free", OK)
+    return s

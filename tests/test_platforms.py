@@ -20,7 +20,17 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from platform_cases import DISCARD, ERROR, WARNING, Interface, compare, controller_script
+from platform_cases import (
+    DISCARD,
+    ERROR,
+    WARNING,
+    Interface,
+    compare,
+    controller_script,
+    restore_script,
+    save_script,
+    saved_blobs,
+)
 from tdpa import native_build, targets
 
 NATIVE = native_build.NATIVE_NAME
@@ -128,6 +138,26 @@ def script(native):
     return controller_script(Interface.of(native))
 
 
+@pytest.fixture(scope="module")
+def fmi2_binary(native, tmp_path_factory):
+    """``binary(target name)``: the FMU's linux64 or win64 binary, or an aarch64 build of its
+    sources (skips when this machine cannot build or run it)."""
+    folder = tmp_path_factory.mktemp("fmi2_binaries")
+
+    def binary(name: str) -> Path:
+        t = targets.target(name)
+        need(t)
+        if t.fmi2_platform is None:
+            return build_from_sources(native, t, folder / t.name)
+        return shipped_binary(native, t.fmi2_platform, t.library_suffix, folder)
+
+    return binary
+
+
+def run_script(t: targets.Target, library: Path, s, drivers, wine_env) -> str:
+    return run_driver(t, drivers(t, 2), library, "\n".join(s.lines) + "\n", wine_env)
+
+
 def test_the_script_reaches_the_cases_that_need_care(script):
     """The fixed sequence is not only the easy path: it holds refused inputs, refused calls, a
     warning, clipping, the a_max cap, a reset, a subnormal and an overflowing sample."""
@@ -156,6 +186,24 @@ def test_aarch64_build_of_the_fmus_sources_equals_the_core_bit_for_bit(native, s
     library = build_from_sources(native, AARCH64, tmp_path)
     transcript = run_driver(AARCH64, drivers(AARCH64, 2), library, "\n".join(script.lines) + "\n")
     assert compare(script, transcript) == []
+
+
+@pytest.mark.parametrize("name", [t.name for t in targets.TARGETS])
+def test_a_state_saved_on_linux_continues_on_every_platform(native, drivers, wine_env, fmi2_binary, name):
+    """fmi2SerializeFMUstate gives the same bytes on every platform (a fixed little-endian
+    layout), and a blob saved on x86-64 Linux, given to a fresh instance on this platform, goes on
+    exactly as the core goes on from its state."""
+    iface = Interface.of(native)
+    saving = save_script(iface)
+    host = run_script(targets.HOST, fmi2_binary(targets.HOST.name), saving, drivers, wine_env)
+    assert compare(saving, host) == []
+    (blob,) = saved_blobs(host)
+    t = targets.target(name)
+    library = fmi2_binary(name)
+    own = run_script(t, library, saving, drivers, wine_env)
+    assert compare(saving, own) == [] and saved_blobs(own) == [blob]
+    restoring = restore_script(iface, blob)
+    assert compare(restoring, run_script(t, library, restoring, drivers, wine_env)) == []
 
 
 def _fused_ops(library: Path) -> int:

@@ -14,10 +14,12 @@
  *   exit                              exit initialization mode
  *   step T_BITS H_BITS                doStep(currentCommunicationPoint, communicationStepSize)
  *   getreal VR... | getint VR... | getbool VR...
+ *   save                              get the FMU state and serialise it
+ *   restore HEX                       deserialise HEX (a saved blob) and set it as the FMU state
  *   reset | terminate | free
  * Output: "log STATUS CATEGORY MESSAGE" for each logger call, then "CALL STATUS" for each call
  * (status as the FMI enum's number); a get prints "r VR BITS HEX" (HEX: printf %a), "i VR N" or
- * "b VR 0/1" per value. A script line it cannot read ends the run with exit code 2.
+ * "b VR 0/1" per value; save prints "blob HEX" (the serialised bytes). A script line it cannot read ends the run with exit code 2.
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -43,6 +45,8 @@ static void close_library(Library lib) { dlclose(lib); }
 #endif
 
 #define MAX_VRS 64
+#define MAX_BLOB 4096 /* bytes of a serialised FMU state */
+#define MAX_LINE (2 * MAX_BLOB + 64)
 
 static double from_bits(const char *hex) {
     unsigned long long bits = strtoull(hex, NULL, 16);
@@ -55,6 +59,25 @@ static void print_real(unsigned vr, double x) {
     unsigned long long bits;
     memcpy(&bits, &x, sizeof bits);
     printf("r %u %016llx %a\n", vr, bits, x);
+}
+
+static void print_blob(const unsigned char *data, size_t size) {
+    size_t i;
+    printf("blob ");
+    for (i = 0; i < size; i++) printf("%02x", data[i]);
+    printf("\n");
+}
+
+/* HEX into data; returns the byte count, or 0 if it is not an even run of hex digits that fits */
+static size_t read_blob(const char *hex, unsigned char *data) {
+    size_t n = 0;
+    unsigned byte;
+    while (hex[0] != '\0' && hex[0] != '\n' && hex[0] != '\r' && hex[0] != ' ') {
+        if (n == MAX_BLOB || sscanf(hex, "%2x", &byte) != 1) return 0;
+        data[n++] = (unsigned char)byte;
+        hex += 2;
+    }
+    return n;
 }
 
 /* the value references after the command word; returns how many */
@@ -105,9 +128,17 @@ static int run(Library lib) {
     LOAD(fmi2ResetTYPE, fmi2Reset)
     LOAD(fmi2TerminateTYPE, fmi2Terminate)
     LOAD(fmi2FreeInstanceTYPE, fmi2FreeInstance)
+    LOAD(fmi2GetFMUstateTYPE, fmi2GetFMUstate)
+    LOAD(fmi2SetFMUstateTYPE, fmi2SetFMUstate)
+    LOAD(fmi2FreeFMUstateTYPE, fmi2FreeFMUstate)
+    LOAD(fmi2SerializedFMUstateSizeTYPE, fmi2SerializedFMUstateSize)
+    LOAD(fmi2SerializeFMUstateTYPE, fmi2SerializeFMUstate)
+    LOAD(fmi2DeSerializeFMUstateTYPE, fmi2DeSerializeFMUstate)
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     fmi2Component c = NULL;
-    char line[1024], cmd[32], a[128], b[128];
+    static char line[MAX_LINE];
+    static unsigned char blob[MAX_BLOB];
+    char cmd[32], a[128], b[128];
     unsigned vrs[MAX_VRS];
     while (fgets(line, sizeof line, stdin) != NULL) {
         int status = -1, used = 0;
@@ -151,6 +182,23 @@ static int run(Library lib) {
             printf("getbool %d\n", status);
             for (i = 0; i < n && status <= 1; i++) printf("b %u %d\n", vrs[i], k[i] ? 1 : 0);
             continue;
+        } else if (strcmp(cmd, "save") == 0) {
+            fmi2FMUstate state = NULL;
+            size_t size = 0;
+            status = fmi2GetFMUstate(c, &state);
+            if (status <= 1) status = fmi2SerializedFMUstateSize(c, state, &size);
+            if (status <= 1 && size > MAX_BLOB) status = 3;
+            if (status <= 1) status = fmi2SerializeFMUstate(c, state, (fmi2Byte *)blob, size);
+            if (state != NULL) fmi2FreeFMUstate(c, &state);
+            printf("save %d\n", status);
+            if (status <= 1) print_blob(blob, size);
+            continue;
+        } else if (strcmp(cmd, "restore") == 0) {
+            fmi2FMUstate state = NULL;
+            size_t size = read_blob(line + used + strspn(line + used, " \t"), blob);
+            status = size == 0 ? 3 : fmi2DeSerializeFMUstate(c, (const fmi2Byte *)blob, size, &state);
+            if (status <= 1) status = fmi2SetFMUstate(c, state);
+            if (state != NULL) fmi2FreeFMUstate(c, &state);
         } else if (strcmp(cmd, "reset") == 0) {
             status = fmi2Reset(c);
         } else if (strcmp(cmd, "terminate") == 0) {
@@ -197,8 +245,16 @@ static int run(Library lib) {
     LOAD(fmi3ResetTYPE, fmi3Reset)
     LOAD(fmi3TerminateTYPE, fmi3Terminate)
     LOAD(fmi3FreeInstanceTYPE, fmi3FreeInstance)
+    LOAD(fmi3GetFMUStateTYPE, fmi3GetFMUState)
+    LOAD(fmi3SetFMUStateTYPE, fmi3SetFMUState)
+    LOAD(fmi3FreeFMUStateTYPE, fmi3FreeFMUState)
+    LOAD(fmi3SerializedFMUStateSizeTYPE, fmi3SerializedFMUStateSize)
+    LOAD(fmi3SerializeFMUStateTYPE, fmi3SerializeFMUState)
+    LOAD(fmi3DeserializeFMUStateTYPE, fmi3DeserializeFMUState)
     fmi3Instance c = NULL;
-    char line[1024], cmd[32], a[128], b[128];
+    static char line[MAX_LINE];
+    static unsigned char blob[MAX_BLOB];
+    char cmd[32], a[128], b[128];
     fmi3ValueReference vrs[MAX_VRS];
     unsigned uvrs[MAX_VRS];
     while (fgets(line, sizeof line, stdin) != NULL) {
@@ -254,6 +310,23 @@ static int run(Library lib) {
             printf("getbool %d\n", status);
             for (i = 0; i < n && status <= 1; i++) printf("b %u %d\n", uvrs[i], k[i] ? 1 : 0);
             continue;
+        } else if (strcmp(cmd, "save") == 0) {
+            fmi3FMUState state = NULL;
+            size_t size = 0;
+            status = fmi3GetFMUState(c, &state);
+            if (status <= 1) status = fmi3SerializedFMUStateSize(c, state, &size);
+            if (status <= 1 && size > MAX_BLOB) status = 3;
+            if (status <= 1) status = fmi3SerializeFMUState(c, state, blob, size);
+            if (state != NULL) fmi3FreeFMUState(c, &state);
+            printf("save %d\n", status);
+            if (status <= 1) print_blob(blob, size);
+            continue;
+        } else if (strcmp(cmd, "restore") == 0) {
+            fmi3FMUState state = NULL;
+            size_t size = read_blob(line + used + strspn(line + used, " \t"), blob);
+            status = size == 0 ? 3 : fmi3DeserializeFMUState(c, blob, size, &state);
+            if (status <= 1) status = fmi3SetFMUState(c, state);
+            if (state != NULL) fmi3FreeFMUState(c, &state);
         } else if (strcmp(cmd, "reset") == 0) {
             status = fmi3Reset(c);
         } else if (strcmp(cmd, "terminate") == 0) {
