@@ -140,11 +140,24 @@ def find_compiler() -> str | None:
     return targets.find_compiler(targets.HOST)
 
 
-def _compilers(cc: str | None) -> list[tuple[targets.Target, str]]:
-    """``(target, compiler)`` of each FMI 2.0 platform built here: the host's ``cc``, then each
+def _compilers(cc: str | None, platforms=FMI2_TARGETS) -> list[tuple[targets.Target, str]]:
+    """``(target, compiler)`` of each of ``platforms`` built here: the host's ``cc``, then each
     cross target whose compiler is present."""
-    found, _ = targets.split_available(t for t in FMI2_TARGETS if not t.host)
+    found, _ = targets.split_available(t for t in platforms if not t.host)
     return ([(targets.HOST, cc)] if cc else []) + found
+
+
+def compiler_parts(cc: str | None, platforms=FMI2_TARGETS) -> list[tuple[str, bytes]]:
+    """The build-hash entries of the compilers: version and flags of each platform built here."""
+    return [(f"compiler {t.name}", f"{targets.compiler_version(c)}\n{' '.join(targets.target_flags(t))}\n".encode())
+            for t, c in _compilers(cc, platforms)]
+
+
+def skipped_platforms_line(names: str, platforms=FMI2_TARGETS) -> str:
+    """One line naming the ``platforms`` of the FMUs ``names`` this machine has no compiler for
+    ("" if none): an FMI 2.0 folder name with its FMI 3.0 platform tuple."""
+    missing = targets.split_available(t for t in platforms if not t.host)[1]
+    return targets.skipped_line(names, missing, lambda t: "/".join(filter(None, (t.fmi2_platform, t.name))))
 
 
 def fmi_include_dir() -> Path:
@@ -284,9 +297,7 @@ def hash_inputs(cc: str | None = None, model: NativeModel | None = None) -> list
     its prose rebuilds nothing."""
     model = model or controller_model()
     cc = cc or find_compiler() or "none"
-    parts = [(f"compiler {t.fmi2_platform}",
-              f"{targets.compiler_version(c)}\n{' '.join(targets.target_flags(t))}\n".encode())
-             for t, c in _compilers(cc)]
+    parts = compiler_parts(cc)
     parts += [("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
     parts += fmu_sources(model, 2)
     parts += [("modelDescription.xml", model_description_xml(model)),
@@ -346,12 +357,14 @@ def _write_fmu(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
 
 # the code that writes the FMU: its source is part of the build hash (add a new build step here);
 # the XML writers and the header are covered by their output
-_FMU_SHAPING = (fmu_sources, _compilers, compile_library, _entry, _write_fmu, targets.compile,
+_FMU_SHAPING = (fmu_sources, _compilers, compiler_parts, compile_library, _entry, _write_fmu, targets.compile,
                 targets.target_flags)
 
 
-def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print) -> Path | None:
-    """Build ``out_dir/<identifier>.fmu`` of ``model`` (FMI 2.0) unless up to date.
+def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print,
+                       say_skipped: bool = True) -> Path | None:
+    """Build ``out_dir/<identifier>.fmu`` of ``model`` (FMI 2.0) unless up to date, for every
+    FMI 2.0 platform with a compiler here; with ``say_skipped`` one line names the others.
 
     Returns the FMU's path, or None when there is no C compiler (``say`` gets one line).
 
@@ -363,8 +376,7 @@ def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool =
     if cc is None:
         say(f"  {model.identifier}: not built: no C compiler found (set CC or install gcc); the rest is built")
         return None
-    skipped = targets.skipped_line(model.identifier, targets.split_available(
-        t for t in FMI2_TARGETS if not t.host)[1], lambda t: t.fmi2_platform)
+    skipped = skipped_platforms_line(model.identifier) if say_skipped else ""
     if skipped:
         say(skipped)
     dest = Path(out_dir) / f"{model.identifier}.fmu"
@@ -376,7 +388,8 @@ def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool =
     return dest
 
 
-def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
+def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print,
+                 say_skipped: bool = True) -> Path | None:
     """Build ``out_dir/PassivityControllerNative.fmu`` (unless up to date) and write its readme.
 
     Returns the FMU's path, or None when there is no C compiler (``say`` gets one line).
@@ -384,4 +397,4 @@ def build_native(out_dir: Path | str = "models", *, force: bool = False, say=pri
     from .readmes import write_readmes
 
     write_readmes(out_dir, names=(NATIVE_NAME,))
-    return build_native_model(controller_model(), out_dir, force=force, say=say)
+    return build_native_model(controller_model(), out_dir, force=force, say=say, say_skipped=say_skipped)

@@ -6,8 +6,9 @@ two parameter sets stepped through inputs that reach every branch of the core (c
 a_max cap, v_min, both pairings and reset orders, subnormal and huge values, results that
 overflow) with refused inputs (NaN, inf, beyond the input limit) mixed in, and refused calls:
 parameters the core rejects, a parameter set in step mode, a step at the wrong time, and a
-communication step other than 1 ms (FMI 2: a warning, once). Doubles travel as their IEEE bits in
-hex both ways, so nothing is lost to decimal conversion.
+communication step other than 1 ms (FMI 2: one sample of that length, warned once; FMI 3: whole
+fixed steps with the inputs held, warned once, any other size refused). Doubles travel as their
+IEEE bits in hex both ways, so nothing is lost to decimal conversion.
 """
 from __future__ import annotations
 
@@ -219,6 +220,24 @@ def refused_calls(s: Script) -> None:
                    logs=[(WARNING, "")] if i == 0 else [], where=where)
             s.get_outputs(dataclasses.asdict(o), where)
             t = t + h
+    else:
+        # FMI 3: a step of n whole fixed steps runs n samples with the inputs held (warned once);
+        # any other size is refused and changes nothing
+        p = core.PassivityParams(**case["parameters"]).validate()
+        state = core.initial_state()
+        for v, f_ve, f_hc, noise in samples:
+            state, o = core.passivity_step(p, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=DT, f_reset_noise=noise)
+        t = 40 * DT
+        for h, n in ((2e-3, 2), (5e-4, 0), (3e-3, 3), (1e-3, 1)):
+            where = f"a step of {h!r} s"
+            for name, value in (("v", 0.05), ("f_ve", 1.0), ("f_hc", -0.5)):
+                s.set(name, value, where=where)
+            for _ in range(n):
+                state, o = core.passivity_step(p, state, v=0.05, f_ve=1.0, f_hc=-0.5, dt=DT)
+            status = WARNING if h == 2e-3 else (ERROR if n == 0 else OK)
+            s.call(f"step {bits(t)} {bits(h)}", status, logs=[(status, "")] if status else [], where=where)
+            s.get_outputs(dataclasses.asdict(o), where)
+            t = t + h if n else t
     s.call("terminate", OK)
     s.call("reset", OK)  # back to the instantiated state: the same instance runs afresh
     _set_parameters(s, case["parameters"])

@@ -1,14 +1,15 @@
 """The native controller's binaries for every platform, run on this machine and held equal to the
 Python core bit for bit.
 
-``tests/drivers/fmu_driver.c`` is compiled for each target (:mod:`tdpa.targets`) and loads that
-target's binary of the FMU: x86-64 Linux natively, x86-64 Windows under Wine, aarch64 Linux under
-QEMU user mode. It runs the fixed call sequence of ``tests/platform_cases.py`` (the reference case,
-extreme and refused inputs, refused calls) and prints every status and every output's IEEE bits;
-each line must be the one the core gives. The FMI 2.0 FMU ships linux64 and win64 (FMI 2.0 has no
-aarch64 folder name), so the aarch64 test compiles the FMU's own ``sources/`` with the same
-machinery as ``tdpa build``. A test without its cross compiler or emulator skips and says which
-Debian package brings it (``.ci/run`` installs them all).
+``tests/drivers/fmu_driver.c`` is compiled for each target (:mod:`tdpa.targets`), for FMI 2.0 or
+3.0, and loads that target's binary of the FMU: x86-64 Linux natively, x86-64 Windows under Wine,
+aarch64 Linux under QEMU user mode. It runs the fixed call sequence of ``tests/platform_cases.py``
+(the reference case, extreme and refused inputs, refused calls) and prints every status and every
+output's IEEE bits; each line must be the one the core gives. The FMI 3.0 FMU ships all three
+platforms; the FMI 2.0 FMU ships linux64 and win64 (FMI 2.0 has no aarch64 folder name), so its
+aarch64 test compiles the FMU's own ``sources/`` with the same machinery as ``tdpa build``. A
+test without its cross compiler or emulator skips and says which Debian package brings it
+(``.ci/run`` installs them all).
 """
 from __future__ import annotations
 
@@ -31,20 +32,25 @@ from platform_cases import (
     save_script,
     saved_blobs,
 )
-from tdpa import native_build, targets
+from tdpa import native_build, native_fmi3, targets
 
 NATIVE = native_build.NATIVE_NAME
+NAMES = {2: NATIVE, 3: native_build.NATIVE_FMI3_NAME}
 DRIVER = Path(__file__).resolve().parent / "drivers" / "fmu_driver.c"
 AARCH64 = targets.target("aarch64-linux")
 WIN64 = targets.target("win64")
+CASES = [(fmi, t.name) for fmi in (2, 3) for t in targets.TARGETS]
+CASE_IDS = [f"fmi{fmi}-{name}" for fmi, name in CASES]
 
 
 @pytest.fixture(scope="module")
-def native(built_fmus) -> Path:
-    path = built_fmus["PassivityController"].parent / f"{NATIVE}.fmu"
-    if not path.exists():
-        pytest.skip("no C compiler on this machine: tdpa build did not build the native controller")
-    return path
+def fmus(built_fmus) -> dict:
+    """``{2: PassivityControllerNative.fmu, 3: PassivityControllerFMI3.fmu}`` of the session's build."""
+    folder = built_fmus["PassivityController"].parent
+    paths = {fmi: folder / f"{name}.fmu" for fmi, name in NAMES.items()}
+    if not all(p.exists() for p in paths.values()):
+        pytest.skip("no C compiler on this machine: tdpa build did not build the native controllers")
+    return paths
 
 
 def need(t: targets.Target) -> list[str]:
@@ -113,10 +119,11 @@ def run_driver(t: targets.Target, driver: Path, library: Path, script: str, env=
 
 
 def shipped_binary(fmu: Path, platform: str, suffix: str, dest: Path) -> Path:
-    name = f"binaries/{platform}/{NATIVE}{suffix}"
+    """The FMU's binary for ``platform``, unpacked into ``dest`` (the caller has checked that
+    this machine has its compiler, so tdpa build must have shipped it)."""
+    name = f"binaries/{platform}/{fmu.stem}{suffix}"
     with zipfile.ZipFile(fmu) as zf:
-        if name not in zf.namelist():
-            pytest.skip(f"{fmu.name} has no {name} (tdpa build had no compiler for it)")
+        assert name in zf.namelist(), f"{fmu.name} has no {name} although its compiler is installed"
         zf.extract(name, dest)
     return dest / name
 
@@ -129,81 +136,86 @@ def build_from_sources(fmu: Path, t: targets.Target, dest: Path, fp_flags=target
         zf.extractall(dest, sources)
         description = zf.read("sources/buildDescription.xml").decode()
     files = [dest / "sources" / n for n in re.findall(r'SourceFile name="([^"]+)"', description)]
-    out = dest / f"{NATIVE}-{t.name}{t.library_suffix}"
+    out = dest / f"{fmu.stem}-{t.name}{t.library_suffix}"
     return targets.compile(files, [native_build.fmi_include_dir(), dest / "sources"], t, out, fp_flags=fp_flags)
 
 
 @pytest.fixture(scope="module")
-def script(native):
-    return controller_script(Interface.of(native))
+def scripts(fmus) -> dict:
+    """The fixed call sequence and the core's expectations, for each FMU."""
+    return {fmi: controller_script(Interface.of(path)) for fmi, path in fmus.items()}
 
 
 @pytest.fixture(scope="module")
-def fmi2_binary(native, tmp_path_factory):
-    """``binary(target name)``: the FMU's linux64 or win64 binary, or an aarch64 build of its
-    sources (skips when this machine cannot build or run it)."""
-    folder = tmp_path_factory.mktemp("fmi2_binaries")
+def binary(fmus, tmp_path_factory):
+    """``binary(fmi, target name)``: the binary the FMU ships for that platform, or for FMI 2.0
+    on aarch64 a build of its sources (skips when this machine cannot build or run it)."""
+    folder = tmp_path_factory.mktemp("binaries")
 
-    def binary(name: str) -> Path:
+    def get(fmi: int, name: str) -> Path:
         t = targets.target(name)
         need(t)
-        if t.fmi2_platform is None:
-            return build_from_sources(native, t, folder / t.name)
-        return shipped_binary(native, t.fmi2_platform, t.library_suffix, folder)
+        dest = folder / f"fmi{fmi}"
+        if fmi == 2 and t.fmi2_platform is None:
+            return build_from_sources(fmus[2], t, dest / t.name)
+        return shipped_binary(fmus[fmi], t.fmi2_platform if fmi == 2 else t.name, t.library_suffix, dest)
 
-    return binary
-
-
-def run_script(t: targets.Target, library: Path, s, drivers, wine_env) -> str:
-    return run_driver(t, drivers(t, 2), library, "\n".join(s.lines) + "\n", wine_env)
+    return get
 
 
-def test_the_script_reaches_the_cases_that_need_care(script):
+def run_script(fmi: int, t: targets.Target, library: Path, s, drivers, wine_env) -> str:
+    return run_driver(t, drivers(t, fmi), library, "\n".join(s.lines) + "\n", wine_env)
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_the_script_reaches_the_cases_that_need_care(scripts, fmi):
     """The fixed sequence is not only the easy path: it holds refused inputs, refused calls, a
     warning, clipping, the a_max cap, a reset, a subnormal and an overflowing sample."""
+    script = scripts[fmi]
     statuses = [c.status for c in script.calls if c.line == "step"]
-    assert statuses.count(DISCARD) >= 10 and statuses.count(ERROR) == 1 and statuses.count(WARNING) == 1
+    assert statuses.count(DISCARD) >= 10 and statuses.count(WARNING) == 1
+    assert statuses.count(ERROR) == (1 if fmi == 2 else 2)  # the wrong time; FMI 3 also half a fixed step
     assert sum(c.status == ERROR for c in script.calls if c.line in ("exit", "real")) == 2
     text = " ".join(c.where for c in script.calls)
     assert "5e-324" in text and "1e+100" in text and "nan" in text and "inf" in text
     assert len(script.calls) > 5000
 
 
-@pytest.mark.parametrize("platform", ["linux64", "win64"])
-def test_fmi2_binary_equals_the_core_bit_for_bit(native, script, drivers, wine_env, platform, tmp_path):
-    """The shipped binary of each FMI 2.0 platform, run here (natively or under Wine): every
-    status, every output's bits and every refusal's message is the core's."""
-    t = targets.target(platform)
-    need(t)
-    library = shipped_binary(native, platform, t.library_suffix, tmp_path)
-    transcript = run_driver(t, drivers(t, 2), library, "\n".join(script.lines) + "\n", wine_env)
-    assert compare(script, transcript) == []
+@pytest.mark.parametrize("fmi, name", CASES, ids=CASE_IDS)
+def test_binary_equals_the_core_bit_for_bit(scripts, binary, drivers, wine_env, fmi, name):
+    """Each platform's binary, run here (natively, under Wine or under QEMU): every status, every
+    output's bits and every refusal's message is the core's. FMI 2.0 on aarch64 is the FMU's
+    sources compiled for it (aarch64 compilers contract a*b+c into FMA unless told not to)."""
+    s = scripts[fmi]
+    assert compare(s, run_script(fmi, targets.target(name), binary(fmi, name), s, drivers, wine_env)) == []
 
 
-def test_aarch64_build_of_the_fmus_sources_equals_the_core_bit_for_bit(native, script, drivers, tmp_path):
-    """The FMU's sources compiled for aarch64 Linux (which contracts a*b+c into FMA unless told
-    not to) with the flags every target gets, run under QEMU: bit-equal to the core."""
-    library = build_from_sources(native, AARCH64, tmp_path)
-    transcript = run_driver(AARCH64, drivers(AARCH64, 2), library, "\n".join(script.lines) + "\n")
-    assert compare(script, transcript) == []
+@pytest.fixture(scope="module")
+def host_blobs(fmus, binary, drivers, wine_env) -> dict:
+    """``{fmi: serialised FMU state}`` saved on x86-64 Linux after half the reference case."""
+    blobs = {}
+    for fmi, fmu in fmus.items():
+        saving = save_script(Interface.of(fmu))
+        transcript = run_script(fmi, targets.HOST, binary(fmi, targets.HOST.name), saving, drivers, wine_env)
+        assert compare(saving, transcript) == []
+        (blobs[fmi],) = saved_blobs(transcript)
+    return blobs
 
 
-@pytest.mark.parametrize("name", [t.name for t in targets.TARGETS])
-def test_a_state_saved_on_linux_continues_on_every_platform(native, drivers, wine_env, fmi2_binary, name):
-    """fmi2SerializeFMUstate gives the same bytes on every platform (a fixed little-endian
+@pytest.mark.parametrize("fmi, name", CASES, ids=CASE_IDS)
+def test_a_state_saved_on_linux_continues_on_every_platform(fmus, host_blobs, binary, drivers, wine_env, fmi,
+                                                            name):
+    """The serialised FMU state is the same bytes on every platform (a fixed little-endian
     layout), and a blob saved on x86-64 Linux, given to a fresh instance on this platform, goes on
     exactly as the core goes on from its state."""
-    iface = Interface.of(native)
-    saving = save_script(iface)
-    host = run_script(targets.HOST, fmi2_binary(targets.HOST.name), saving, drivers, wine_env)
-    assert compare(saving, host) == []
-    (blob,) = saved_blobs(host)
-    t = targets.target(name)
-    library = fmi2_binary(name)
-    own = run_script(t, library, saving, drivers, wine_env)
-    assert compare(saving, own) == [] and saved_blobs(own) == [blob]
-    restoring = restore_script(iface, blob)
-    assert compare(restoring, run_script(t, library, restoring, drivers, wine_env)) == []
+    iface = Interface.of(fmus[fmi])
+    both = save_script(iface)
+    restoring = restore_script(iface, host_blobs[fmi])
+    both.lines += restoring.lines
+    both.calls += restoring.calls
+    transcript = run_script(fmi, targets.target(name), binary(fmi, name), both, drivers, wine_env)
+    assert compare(both, transcript) == []
+    assert saved_blobs(transcript) == [host_blobs[fmi]]
 
 
 def _fused_ops(library: Path) -> int:
@@ -214,23 +226,26 @@ def _fused_ops(library: Path) -> int:
     return len(re.findall(r"\bf(?:n?madd|n?msub)\b", text))
 
 
-def test_contraction_on_aarch64_breaks_bit_equality_and_the_check_says_where(native, script, drivers, tmp_path):
-    """The same sources with FMA contraction allowed (-ffp-contract=fast): the binary has fused
-    multiply-adds, and the comparison with the core fails on output bits (never on a status), so
-    the check above can fail and the flag is what keeps it from failing."""
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_contraction_on_aarch64_breaks_bit_equality_and_the_check_says_where(fmus, scripts, drivers, fmi,
+                                                                             tmp_path):
+    """The FMU's sources with FMA contraction allowed (-ffp-contract=fast): the aarch64 binary
+    has fused multiply-adds, and the comparison with the core fails on output bits (never on a
+    status), so the check above can fail and the flag is what keeps it from failing."""
     contracting = tuple("-ffp-contract=fast" if f == "-ffp-contract=off" else f for f in targets.FP_FLAGS)
-    exact = build_from_sources(native, AARCH64, tmp_path / "exact")
-    fused = build_from_sources(native, AARCH64, tmp_path / "fused", fp_flags=contracting)
+    exact = build_from_sources(fmus[fmi], AARCH64, tmp_path / "exact")
+    fused = build_from_sources(fmus[fmi], AARCH64, tmp_path / "fused", fp_flags=contracting)
     assert _fused_ops(exact) == 0 and _fused_ops(fused) > 0
-    transcript = run_driver(AARCH64, drivers(AARCH64, 2), fused, "\n".join(script.lines) + "\n")
-    problems = compare(script, transcript, limit=1000)
+    transcript = run_driver(AARCH64, drivers(AARCH64, fmi), fused, "\n".join(scripts[fmi].lines) + "\n")
+    problems = compare(scripts[fmi], transcript, limit=1000)
     assert problems, "an FMA-contracted build gave the core's bits: the check cannot tell"
     assert all(" != " in p for p in problems), problems[:3]  # value bits differ, statuses agree
 
 
-def test_the_check_fails_on_a_changed_status_or_message(native, script):
+def test_the_check_fails_on_a_changed_status_or_message(scripts):
     """compare() on a transcript made from the script itself passes, and fails on one changed
     status, one changed bit and one changed message."""
+    script = scripts[2]
     lines = []
     for call in script.calls:
         lines += [f"log {st} cat x {end}" for st, end in call.logs]
@@ -257,18 +272,27 @@ def _machine(data: bytes) -> str:
     return "?"
 
 
-def test_the_fmu_ships_linux64_and_win64_and_its_sources(native):
-    """binaries/linux64 is an x86-64 ELF library, binaries/win64 an x86-64 PE DLL (where MinGW-w64
-    is installed), and sources/ carries the build description for the other platforms."""
-    with zipfile.ZipFile(native) as zf:
-        names = set(zf.namelist())
-        assert _machine(zf.read(f"binaries/linux64/{NATIVE}.so")) == "x86-64"
-        if targets.find_compiler(WIN64) is None:
-            assert f"binaries/win64/{NATIVE}.dll" not in names
-            pytest.skip(f"no MinGW-w64: install {WIN64.compiler_package}")
-        assert _machine(zf.read(f"binaries/win64/{NATIVE}.dll")) == "x86-64"
-        assert "sources/buildDescription.xml" in names
-        assert not [n for n in names if n.startswith("binaries/") and "linux64" not in n and "win64" not in n]
+def test_the_fmus_ship_their_platforms_and_their_sources(fmus):
+    """FMI 2.0: binaries/linux64 an x86-64 ELF library, binaries/win64 an x86-64 PE DLL; FMI 3.0:
+    x86_64-linux, x86_64-windows and aarch64-linux (each where its compiler is installed); both
+    carry sources/ with the build description for the other platforms."""
+    for fmi, fmu in fmus.items():
+        with zipfile.ZipFile(fmu) as zf:
+            names = set(zf.namelist())
+            assert "sources/buildDescription.xml" in names
+            platforms = native_build.FMI2_TARGETS if fmi == 2 else native_fmi3.FMI3_TARGETS
+            want = set()
+            for t in platforms:
+                name = f"binaries/{t.fmi2_platform if fmi == 2 else t.name}/{fmu.stem}{t.library_suffix}"
+                if targets.find_compiler(t) is None:
+                    assert name not in names
+                    continue
+                want.add(name)
+                assert _machine(zf.read(name)) == ("aarch64" if t is AARCH64 else "x86-64"), name
+            assert {n for n in names if n.startswith("binaries/")} == want
+    if len(want) < len(native_fmi3.FMI3_TARGETS):
+        missing = targets.split_available(native_fmi3.FMI3_TARGETS)[1]
+        pytest.skip("no compiler for " + ", ".join(f"{t.name} (install {t.compiler_package})" for t in missing))
 
 
 def test_every_target_gets_the_same_floating_point_flags():
@@ -280,18 +304,23 @@ def test_every_target_gets_the_same_floating_point_flags():
 
 
 def test_build_says_in_one_line_which_platforms_it_skipped(tmp_path, monkeypatch):
-    """Without the cross compilers, tdpa build ships linux64 only and says so in one line naming
-    win64 and the package that brings its compiler."""
+    """Without the cross compilers, tdpa build ships the host's platform only and says so in one
+    line for both native controllers, naming each platform and the package of its compiler."""
     real = targets.find_compiler
-    monkeypatch.setattr(targets, "find_compiler", lambda t=targets.HOST: real(t) if t.host else None)
     if real(targets.HOST) is None:
         pytest.skip("no C compiler on this machine")
+    monkeypatch.setattr(targets, "find_compiler", lambda t=targets.HOST: real(t) if t.host else None)
     lines: list[str] = []
-    fmu = native_build.build_native(tmp_path, say=lines.append)
-    assert lines == [f"  {NATIVE}: skipped win64 (win64: no x86_64-w64-mingw32-gcc (install "
-                     "gcc-mingw-w64-x86-64)); the other platforms are built"]
-    with zipfile.ZipFile(fmu) as zf:
-        assert [n for n in zf.namelist() if n.startswith("binaries/")] == [f"binaries/linux64/{NATIVE}.so"]
+    paths = native_fmi3.build_native_controllers(tmp_path, say=lines.append)
+    assert lines == [f"  {NATIVE} and {NAMES[3]}: skipped win64/x86_64-windows, aarch64-linux "
+                     "(win64/x86_64-windows: no x86_64-w64-mingw32-gcc (install gcc-mingw-w64-x86-64); "
+                     "aarch64-linux: no aarch64-linux-gnu-gcc (install gcc-aarch64-linux-gnu)); "
+                     "the other platforms are built"]
+    shipped = []
+    for fmu in paths:
+        with zipfile.ZipFile(fmu) as zf:
+            shipped += [n for n in zf.namelist() if n.startswith("binaries/")]
+    assert shipped == [f"binaries/linux64/{NATIVE}.so", f"binaries/x86_64-linux/{NAMES[3]}.so"]
 
 
 def test_a_missing_compiler_or_emulator_is_named(monkeypatch):
