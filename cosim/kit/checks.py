@@ -4,8 +4,9 @@ Every check drives fresh instances through :class:`tdpa.kit.driver.Instance` and
 sees against the reference core (:mod:`tdpa.kit.cases`), against the FMU's own undisturbed runs
 (bad input, state, lifecycle: so a wrong equation fails ``numbers`` alone) or against a fact of
 the FMI standard.
-``model_description`` reads the FMU's XML only; the others load the FMU and run, one check per
-process (:mod:`tdpa.kit.runner`), so an FMU that crashes fails that check and nothing else.
+``model_description`` (:mod:`tdpa.kit.interface`) reads the FMU's XML only; the others load the
+FMU and run, one check per process (:mod:`tdpa.kit.runner`), so an FMU that crashes fails that
+check and nothing else.
 """
 from __future__ import annotations
 
@@ -19,10 +20,10 @@ from fmpy.fmi2 import fmi2OK
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 from . import cases
-from .cases import CONFIGS, INTERFACE, PARAMETERS, REQUIRED, Config, Sample
+from .cases import PARAMETERS, Config, Sample
 from .driver import FmuFacts, Instance, status_name
 
-__all__ = ["CHECK_NAMES", "DESCRIPTIONS", "Result", "Options", "Kit", "model_description", "CHECKS"]
+__all__ = ["CHECK_NAMES", "DESCRIPTIONS", "PASS", "FAIL", "SKIP", "Result", "Options", "Kit", "CHECKS"]
 
 PASS, FAIL, SKIP = "pass", "fail", "skip"
 
@@ -73,95 +74,6 @@ class _Failure(Exception):
         super().__init__(summary)
         self.summary = summary
         self.mismatch = mismatch
-
-
-# ---------------------------------------------------------------------------------------------
-# what the kit knows before loading the FMU
-
-
-def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict]:
-    """The ``model_description`` check; also returns ``{kit name: fmpy ModelVariable}`` of the
-    variables found (empty when the FMU cannot be read)."""
-    from fmpy import read_model_description
-
-    try:
-        md = md or read_model_description(fmu_path)
-    except Exception as err:  # a zip or XML error: the FMU is unusable, say why in one line
-        return Result("model_description", FAIL, f"cannot read the model description: {err}"), {}
-    unknown = sorted(set(names) - set(INTERFACE))
-    problems = []
-    if unknown:
-        problems.append(f"--map names no variable the kit knows: {', '.join(unknown)} "
-                        f"(known: {', '.join(INTERFACE)})")
-    if md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None:
-        problems.append(f"not an FMI 2.0 or 3.0 co-simulation FMU (fmiVersion {md.fmiVersion!r}, "
-                        f"co-simulation {'yes' if md.coSimulation else 'no'})")
-    if md.fmiVersion == "3.0":  # Float64 / Int32 as the kit's Real / Integer
-        from tdpa.fmi3_slave import as_fmi2_types
-        as_fmi2_types(md)
-    by_name = {v.name: v for v in md.modelVariables}
-    found, absent = {}, []
-    for kit_name, (causality, kind, unit) in INTERFACE.items():
-        fmu_name = names.get(kit_name, kit_name)
-        var = by_name.get(fmu_name)
-        label = kit_name if fmu_name == kit_name else f"{kit_name} (as {fmu_name})"
-        if var is None:
-            (problems if kit_name in REQUIRED else absent).append(
-                f"required variable {label} is missing" if kit_name in REQUIRED else kit_name)
-            continue
-        if var.causality != causality or var.type != kind:
-            # the kit cannot drive it as that variable: judged, then treated as absent
-            problems.append(f"{label}: {var.causality} {var.type}, expected {causality} {kind}")
-            continue
-        found[kit_name] = var
-        allowed = {"input": ("continuous", "discrete"), "parameter": ("fixed", "tunable"),
-                   "output": ("continuous", "discrete") if kind == "Real" else ("discrete",)}[causality]
-        if var.variability not in allowed:
-            problems.append(f"{label}: variability {var.variability}, expected {' or '.join(allowed)}")
-        got_unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
-        if unit is not None and got_unit != unit:
-            problems.append(f"{label}: unit {got_unit!r}, expected {unit!r}")
-    result_ok = not problems
-    summary = (f"{len(found)} of {len(INTERFACE)} kit variables found with the core's causality, "
-               f"variability, type and unit" + (f"; absent (their configurations are skipped): "
-                                                f"{', '.join(absent)}" if absent else ""))
-    if not result_ok:
-        return Result("model_description", FAIL, problems[0], details=problems[1:]), found
-    return Result("model_description", PASS, summary), found
-
-
-def covered_groups(found: set, asked) -> set:
-    """The configuration groups to cover: ``asked`` (``None`` or ``"auto"`` in it: every group
-    the FMU has the variables for, opt-in ones excepted), always with ``base``."""
-    groups = {"base"}
-    if asked is None or "auto" in asked:
-        groups |= {g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= found}
-    return groups | (set(asked or ()) - {"auto"})
-
-
-def select_configs(found: set, asked) -> tuple[list[Config], list[str]]:
-    """The configurations to run and the problems with ``asked`` (group names the FMU lacks
-    variables for)."""
-    problems = []
-    groups = covered_groups(found, asked)
-    if asked is not None:
-        for g in asked:
-            if g == "auto":
-                continue
-            if g not in cases.GROUPS:
-                problems.append(f"unknown configuration group {g!r} (known: {', '.join(cases.GROUPS)})")
-            else:
-                missing = [n for n in cases.GROUPS[g] if n not in found]
-                if missing:
-                    problems.append(f"configuration group {g} needs variable(s) {', '.join(missing)}, "
-                                    f"which the FMU lacks")
-    chosen = [c for c in CONFIGS if set(c.groups) <= groups
-              and set(c.overrides) <= found and (not c.noise or "f_reset_noise" in found)]
-    return chosen, problems
-
-
-# ---------------------------------------------------------------------------------------------
-# the context the checks run in
 
 
 def _fmt(x) -> str:
