@@ -20,12 +20,11 @@ Every Python method pythonfmu 0.7.0's C++ wrapper calls (``setup_experiment``,
 (``BaseException``: also ``KeyboardInterrupt``, ``MemoryError``, ``OverflowError``), logs it in
 one line and fails the call the way that call can fail safely:
 
-- ``do_step`` returns False: ``fmi2Discard``, nothing changed (the core is pure; the instance
-  only stores its result after the core returned), the instance stays usable.
-- every other instance method can fail only by raising (pythonfmu ignores return values); the
-  host gets ``fmi2Fatal`` with the message, and ``raise_to_host`` offsets the references
-  pythonfmu drops when a callback raises, so the instance stays usable and freeing or
-  resetting it is safe.
+- ``do_step`` returns False, nothing changed (the core is pure; the instance only stores its
+  result after the core returned), the instance stays usable.
+- every other instance method can fail only by raising (pythonfmu ignores return values), and
+  ``raise_to_host`` offsets the references pythonfmu drops when a callback raises, so the
+  instance stays usable and freeing or resetting it is safe.
 - an exception while the instance is writing its own state (storing a step's result, restoring
   a validated FMU state) could leave it half-written: the instance then logs one fatal message
   and refuses every later call except fmi2Reset and fmi2FreeInstance.
@@ -33,13 +32,23 @@ one line and fails the call the way that call can fail safely:
   the class cannot name), so ``_fmu_state_from_bytes`` never raises: a blob that is not a state
   of this model decodes to a refused state, and ``fmi2SetFMUstate`` of it is refused naming why.
 
+Status codes, as the native controller returns them: a bad call sequence, value reference,
+time, parameter or FMU state gives ``fmi2Error`` (the instance unchanged, the call may be
+retried), bad inputs to a step ``fmi2Discard``, a half-written instance ``fmi2Fatal``.
+pythonfmu 0.7.0 itself can only say ``fmi2Discard`` (``do_step`` returned False) or
+``fmi2Fatal`` (a callback raised): the glue names the status through the C loader in front of
+pythonfmu's binary (``tdpaRequestStatus`` of ``tdpa/build/pyhost_shim.c``), which returns it. Where
+that loader is absent (an FMU built without a C compiler), pythonfmu's two codes remain.
+
 Time: the instance keeps its own time, the ``startTime`` of ``fmi2SetupExperiment``, then the
 ``currentCommunicationPoint + communicationStepSize`` of each accepted step, saved and restored
 with the FMU state. ``fmi2DoStep`` at any other ``currentCommunicationPoint`` (relative tolerance
-``TIME_TOLERANCE``; the native C FMU uses the same rule) is discarded naming both times.
+``TIME_TOLERANCE``; the native C FMU uses the same rule) is refused (``fmi2Error``) naming both
+times.
 
 Other pythonfmu 0.7.0 behaviour this relies on (checked with fmpy 0.3.32):
-- ``self.log`` messages reach the host only when it instantiated with ``loggingOn``.
+- ``self.log`` messages reach the host only when pythonfmu's instance has ``loggingOn``: the C
+  loader always instantiates it so and filters itself (errors and warnings always reach the host).
 - ``fmi2Reset`` re-runs ``__init__``: the instance is as after ``fmi2Instantiate``, parameters
   back to their start values; the host reapplies its parameters (fmpy's ``simulate_fmu`` does).
 - At every ``fmi2Instantiate`` the wrapper re-executes the adapter's source in the module's
@@ -63,9 +72,11 @@ import importlib.util
 import json
 import math
 import os
+import struct
 import sys
 import threading
 import types
+import zlib
 from abc import abstractmethod
 from pathlib import Path
 from typing import NoReturn
@@ -73,12 +84,17 @@ from typing import NoReturn
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-__all__ = ["CheckedSlave", "DefaultExperiment", "FmiCallSequenceError", "STATE_VERSION", "TIME_TOLERANCE",
+__all__ = ["CheckedSlave", "DefaultExperiment", "FmiCallSequenceError", "STATE_MAGIC", "STATE_VERSION",
+           "TIME_TOLERANCE", "pack_state", "unpack_state",
            "interface_tables", "keep_first_class", "load_bundled", "raise_to_host", "time_mismatch"]
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 # version of the FMU state blob (kind, version, time, variables, core); another version is refused
 STATE_VERSION = 1
+# a serialised FMU state: this magic, the JSON's length and CRC-32 (little-endian u32 each), the
+# JSON; a CRC-32 detects every single-bit and burst error up to 32 bits
+STATE_MAGIC = b"TDPAPYS\0"
+_STATE_HEADER = struct.Struct("<8sII")
 # currentCommunicationPoint must be the instance's time to this relative tolerance (the native C
 # FMU uses the same rule): wide enough for hosts that compute the time from integer nanoseconds
 # (libcosim) or as t0 + k h, far below any step
@@ -177,6 +193,26 @@ def finalize_binary_at_exit(resources, model_identifier: str) -> bool:
 _FINALIZED_BINARIES: set = set()
 
 
+def status_channel(resources, model_identifier: str):
+    """The C loader's ``tdpaRequestStatus(status)`` in this FMU's library (see the module
+    docstring), or ``None`` where the FMU has no loader (pythonfmu's own status codes)."""
+    if not resources or not sys.platform.startswith("linux"):
+        return None
+    path = str(Path(resources).resolve().parent / "binaries" / "linux64" / f"{model_identifier}.so")
+    if path not in _STATUS_CHANNELS:
+        try:
+            request = ctypes.CDLL(path, mode=os.RTLD_NOW | os.RTLD_NOLOAD).tdpaRequestStatus
+        except (OSError, AttributeError):
+            request = None
+        else:
+            request.restype, request.argtypes = None, [ctypes.c_int]
+        _STATUS_CHANNELS[path] = request
+    return _STATUS_CHANNELS[path]
+
+
+_STATUS_CHANNELS: dict = {}
+
+
 def raise_to_host(instance, err: BaseException) -> NoReturn:
     """Raise ``err`` out of a pythonfmu callback so the call fails, without a later crash.
 
@@ -206,13 +242,13 @@ def _guarded(fmi_function: str, *, step: bool = False):
                 self._writing = False
                 if fatal:
                     self._fatal = fmi_function
-                    self.log(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; the instance "
-                             f"may be half-written and refuses every further call", Fmi2Status.fatal)
+                    self._log_status(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; the "
+                                     f"instance may be half-written and refuses every further call", Fmi2Status.fatal)
                 elif not isinstance(err, _Refused):
                     # a step stores nothing before its core returned; a setter may have set some values
                     what = "nothing was changed" if step else "the instance stays usable"
-                    self.log(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; {what}",
-                             Fmi2Status.error)
+                    self._log_status(f"{self._name}: {fmi_function} failed: {type(err).__name__}: {err}; {what}",
+                                     Fmi2Status.discard if step else Fmi2Status.error)
                 if step and not fatal:
                     return False
                 raise_to_host(self, err if isinstance(err, Exception) else _Refused(repr(err)))
@@ -238,6 +274,7 @@ class CheckedSlave(Fmi2Slave):
         self._writing = False  # storing a result: an exception now leaves the instance unusable
         super().__init__(**kwargs)
         self._name = type(self).__name__
+        self._request_status = status_channel(self.resources, self._name)
         # FMI 2.0 state of this instance: instantiated -> initialization -> step -> terminated
         # (fmi2Reset re-runs __init__)
         self._fmi_state = "instantiated"
@@ -247,7 +284,7 @@ class CheckedSlave(Fmi2Slave):
             self._set_up()
         except BaseException as err:  # noqa: BLE001 - an exception here would corrupt pythonfmu's fmi2Reset
             self._fatal = "fmi2Instantiate"
-            self.log(f"{self._name}: fmi2Instantiate failed: {type(err).__name__}: {err}; the instance refuses "
+            self._log_status(f"{self._name}: fmi2Instantiate failed: {type(err).__name__}: {err}; the instance refuses "
                      f"every further call", Fmi2Status.fatal)
 
     def _set_up(self):
@@ -293,8 +330,9 @@ class CheckedSlave(Fmi2Slave):
     def _register_variables(self, variables):
         """Register the ``(name, type, causality, unit, description)`` rows of ``variables``.
 
-        Outputs are ``initial="exact"`` (pythonfmu writes no InitialUnknowns: exact outputs keep
-        fmpy validate clean) and, unless Real, discrete; parameters are fixed.
+        Outputs are registered ``initial="exact"`` and, unless Real, discrete; parameters are
+        fixed. ``tdpa build`` then declares the outputs computed from parameters
+        ``initial="calculated"`` with their InitialUnknowns (pythonfmu writes none).
         """
         for name, kind, causality, _, description in variables:
             kw = {"causality": getattr(Fmi2Causality, causality), "description": description}
@@ -317,11 +355,30 @@ class CheckedSlave(Fmi2Slave):
         for name in self._output_names:
             setattr(self, name, getattr(outputs, name))
 
+    def _follow_parameters(self, function: str) -> None:
+        """Before fmi2ExitInitializationMode the outputs are those of the parameters as set: the
+        outputs computed from parameters are ``initial="calculated"`` (tdpa.build.model_structure)."""
+        if self._fmi_state not in ("instantiated", "initialization"):
+            return
+        try:
+            params = self._make_params({name: getattr(self, name) for name in self._parameter_names})
+        except ValueError as err:
+            raise self._refusal(f"{self._name}: {function} refused: the outputs follow the parameters before "
+                                f"fmi2ExitInitializationMode, and {err}") from None
+        self._publish(self._initial(params)[1])
+
     # ------------------------------------------------------------------ failing a call
 
+    def _log_status(self, message: str, status) -> None:
+        """Log ``message`` with ``status`` and make it the status of the call under way."""
+        self.log(message, status, f"logStatus{status.name.capitalize()}")
+        if self._request_status is not None:
+            self._request_status(int(status))
+
     def _refusal(self, message: str, status=Fmi2Status.error) -> _Refused:
-        """Log ``message``; returns the exception that fails the call (raise it)."""
-        self.log(message, status)
+        """Log ``message``, make ``status`` the call's status; returns the exception that fails
+        the call (raise it)."""
+        self._log_status(message, status)
         return _Refused(message)
 
     def _check_vrs(self, function: str, kind: str, vrs):
@@ -367,16 +424,19 @@ class CheckedSlave(Fmi2Slave):
     @_guarded("fmi2GetReal")
     def get_real(self, vrs) -> list[float]:
         self._check_vrs("fmi2GetReal", "Real", vrs)
+        self._follow_parameters("fmi2GetReal")
         return super().get_real(vrs)
 
     @_guarded("fmi2GetInteger")
     def get_integer(self, vrs) -> list[int]:
         self._check_vrs("fmi2GetInteger", "Integer", vrs)
+        self._follow_parameters("fmi2GetInteger")
         return super().get_integer(vrs)
 
     @_guarded("fmi2GetBoolean")
     def get_boolean(self, vrs) -> list[bool]:
         self._check_vrs("fmi2GetBoolean", "Boolean", vrs)
+        self._follow_parameters("fmi2GetBoolean")
         return super().get_boolean(vrs)
 
     @_guarded("fmi2GetString")
@@ -409,8 +469,8 @@ class CheckedSlave(Fmi2Slave):
         try:
             params = self._make_params({name: getattr(self, name) for name in self._parameter_names})
         except ValueError as err:
-            # raising is the only way to fail this call (pythonfmu ignores the return value): fmi2Fatal;
-            # the instance stays in initialization mode, and good parameters may be set and tried again
+            # fmi2Error: the instance stays in initialization mode, and good parameters may be set
+            # and tried again
             raise self._refusal(f"{self._name} refused its parameters: {err}") from None
         state, outputs = self._initial(params)
         self._writing = True
@@ -440,7 +500,7 @@ class CheckedSlave(Fmi2Slave):
                                              {name: getattr(self, name) for name in self._input_names}, step_size)
         except ValueError as err:
             # fmi2Discard: the state is untouched and the host may retry with good inputs
-            raise self._refusal(f"{where} refused: {err}") from None
+            raise self._refusal(f"{where} refused: {err}", Fmi2Status.discard) from None
         self._writing = True
         self._state = state
         self._publish(outputs)
@@ -462,7 +522,8 @@ class CheckedSlave(Fmi2Slave):
         else:
             return
         self._step_warned = True
-        self.log(f"{self._name}: communication step size {step_size!r} s {why} (warned once)", Fmi2Status.warning)
+        self._log_status(f"{self._name}: communication step size {step_size!r} s {why} (warned once)",
+                         Fmi2Status.warning)
 
     # ------------------------------------------------------------------ FMU state
     # a plain JSON-able dict: the model's kind, the blob version, the instance's time, all
@@ -535,22 +596,45 @@ class CheckedSlave(Fmi2Slave):
     def _fmu_state_to_bytes(cls, state) -> bytes:
         # called on the class: must not raise (see the module docstring)
         try:
-            return json.dumps(state).encode("utf-8")
+            return pack_state(state)
         except BaseException as err:  # noqa: BLE001
-            return json.dumps({"refused": f"the state could not be serialised ({type(err).__name__}: {err})"}
-                              ).encode("utf-8")
+            return pack_state({"refused": f"the state could not be serialised ({type(err).__name__}: {err})"})
 
     @classmethod
     def _fmu_state_from_bytes(cls, state) -> dict:
         # called on the class: must not raise (see the module docstring); fmi2SetFMUstate refuses
         # what is not a state of this model, naming why
         try:
-            decoded = json.loads(bytes(state).decode("utf-8"))
+            return unpack_state(state)
         except BaseException as err:  # noqa: BLE001
-            return {"refused": f"the serialised state is not one of {cls.__name__} "
-                               f"({type(err).__name__}: {err})"}
-        return decoded if isinstance(decoded, dict) else {"refused": f"the serialised state is not one of "
-                                                                     f"{cls.__name__} (not a JSON object)"}
+            return {"refused": f"the serialised state is not one of {cls.__name__} ({err})"}
+
+
+def pack_state(state: dict) -> bytes:
+    """The serialised FMU state: the header (:data:`STATE_MAGIC`, the JSON's length and CRC-32)
+    and ``state`` as JSON."""
+    payload = json.dumps(state).encode("utf-8")
+    return _STATE_HEADER.pack(STATE_MAGIC, len(payload), zlib.crc32(payload)) + payload
+
+
+def unpack_state(blob) -> dict:
+    """The state dict :func:`pack_state` made into ``blob``; ``ValueError`` naming what is wrong."""
+    data = bytes(blob)
+    if len(data) < _STATE_HEADER.size or data[:len(STATE_MAGIC)] != STATE_MAGIC:
+        raise ValueError(f"no {STATE_MAGIC!r} header")
+    _, length, crc = _STATE_HEADER.unpack_from(data)
+    payload = data[_STATE_HEADER.size:]
+    if length != len(payload):
+        raise ValueError(f"{len(payload)} bytes follow the header, which says {length}: truncated or corrupt")
+    if zlib.crc32(payload) != crc:
+        raise ValueError("its checksum does not match: corrupt")
+    try:
+        decoded = json.loads(payload.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"not JSON ({err})") from None
+    if not isinstance(decoded, dict):
+        raise ValueError("not a JSON object")
+    return decoded
 
 
 def _drop_repeated_path(resources) -> None:

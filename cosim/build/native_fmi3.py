@@ -21,34 +21,39 @@ from xml.etree import ElementTree as ET
 
 from tdpa.build import targets
 from tdpa.build.common import HASH_ENTRY, ZIP_DATE, FmuBuildError, atomic_output, stored_hash
+from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
+from tdpa.build.model_structure import PROJECT_VERSION
 from tdpa.build.native import (
-    LOG_CATEGORIES,
-    NATIVE_FMI3_NAME,
-    NATIVE_NAME,
     build_description_xml,
     build_native,
-    c_files,
     compile_library,
     compiler_parts,
     compilers_here,
-    controller_model,
     find_compiler,
     fmi_include_dir,
-    fmu_sources,
     skipped_platforms_line,
-    start_text,
-    start_values,
     unit_definitions,
     xml_bytes,
     zip_entry,
 )
+from tdpa.build.native_facts import (
+    FMI3_TARGETS,
+    LOG_CATEGORIES,
+    NATIVE_FMI3_NAME,
+    NATIVE_NAME,
+    c_files,
+    controller_model,
+    fmu_sources,
+    start_text,
+    start_values,
+)
 from tdpa.build.native_model import NativeModel, fmi_ranges, model_token
+from tdpa.build.readmes import native_readme_text
 
 __all__ = ["FMI3_PLATFORM", "FMI3_TARGETS", "model_description3_xml", "hash_inputs3", "build_native_model3",
            "build_native3", "build_native_controllers"]
 
 FMI3_PLATFORM = targets.HOST.name  # the machine's own platform tuple
-FMI3_TARGETS = targets.TARGETS  # FMI 3.0 names them all: x86_64-linux, x86_64-windows, aarch64-linux
 _FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 LOG_CATEGORIES3 = (
     ("logStatusWarning", "Warnings (fmi3Warning): a communication step of several fixed internal steps, once."),
@@ -66,6 +71,7 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
     ranges = fmi_ranges(model.parameters)
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "3.0", "modelName": model.identifier_fmi3, "instantiationToken": model_token(model, 3),
+        "version": PROJECT_VERSION,
         "description": model.description.replace("native C99", "native C99, FMI 3.0"), "author": model.author,
         "generationTool": "tdpa-fmu (tdpa.build.native_fmi3)", "variableNamingConvention": "structured"})
     ET.SubElement(root, "CoSimulation", {
@@ -109,8 +115,24 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
         ET.SubElement(mv, _FMI3_TYPES[kind], attrs)
     ms = ET.SubElement(root, "ModelStructure")
     for vr in outputs:
-        ET.SubElement(ms, "Output", valueReference=str(vr))
+        ET.SubElement(ms, "Output", valueReference=str(vr), dependencies="")  # computed in fmi3DoStep only
     return xml_bytes(root)
+
+
+FMI3_NOTES = (
+    "FMI 3.0 build: the same model.c, generated header and variables (Real as Float64, Integer as Int32, "
+    "plus the independent variable `time`) as the FMI 2.0 FMU described below. "
+    "`fixedInternalStepSize` is 1 ms: a communication step of n whole samples runs n samples with the "
+    "inputs held (one warning at the first such step), any other step size is refused with `fmi3Error`; "
+    "no event mode, clocks or Scheduled Execution.")
+
+
+def documentation3(model: NativeModel) -> bytes:
+    """``documentation/index.html`` of the FMI 3.0 FMU: what differs from FMI 2.0, then the FMI 2.0
+    FMU's readme (the controller's; another model's: its description)."""
+    body = native_readme_text() if model.identifier_fmi3 == NATIVE_FMI3_NAME else model.description
+    return markdown_html(f"# {model.identifier_fmi3}\n\n{FMI3_NOTES}\n\n{body}\n",
+                         f"{model.identifier_fmi3}: model documentation").encode("utf-8")
 
 
 def hash_inputs3(cc: str | None = None, model: NativeModel | None = None) -> list[tuple[str, bytes]]:
@@ -123,6 +145,7 @@ def hash_inputs3(cc: str | None = None, model: NativeModel | None = None) -> lis
     parts += [("modelDescription.xml", model_description3_xml(model)),
               ("buildDescription.xml", build_description_xml(model, 3))]
     parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi3*.h"))]
+    parts += [(DOC_ENTRY, documentation3(model))]
     parts += [(f.__name__, inspect.getsource(f).encode()) for f in _FMU_SHAPING3]
     return parts
 
@@ -157,6 +180,7 @@ def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
                 for name, data in sources:
                     zf.writestr(zip_entry(f"sources/{name}"), data)
                 zf.writestr(zip_entry("sources/buildDescription.xml"), build_description_xml(model, 3))
+                zf.writestr(zip_entry(DOC_ENTRY), documentation3(model))
                 zf.writestr(zip_entry(HASH_ENTRY), digest + "\n")
             problems = validate_fmu(partial)
             if problems:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import sys
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -112,15 +113,19 @@ class NativeModel:
 
 def fmi_ranges(specs) -> dict[str, tuple]:
     """``{parameter: (min, max)}`` (None: no bound) as an FMI model description declares them:
-    FMI bounds are inclusive, so a Real that must be > m gets the next double above m as its min,
-    an Integer m + 1. Booleans have none."""
+    FMI bounds are inclusive, so a Real that must be > m gets the next double above m as its min
+    (above 0: the smallest positive normal double, since a subnormal literal overflows some XML
+    readers' number parsers, C++'s std::stod among them), an Integer m + 1. Booleans have none."""
     ranges = {}
     for spec in specs:
         if spec.kind == "Boolean":
             continue
         lo = spec.minimum
         if lo is not None and spec.strict_min:
-            lo = math.nextafter(float(lo), math.inf) if spec.kind == "Real" else int(lo) + 1
+            if spec.kind != "Real":
+                lo = int(lo) + 1
+            else:
+                lo = sys.float_info.min if lo == 0 else math.nextafter(float(lo), math.inf)
         ranges[spec.name] = (lo, spec.maximum)
     return ranges
 

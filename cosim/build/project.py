@@ -22,8 +22,7 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     loop is also packed as ``out_dir/HapticLoop.ssp`` (:func:`tdpa.build.ssp.write_ssp`) and
     ``out_dir/HapticLoop.fmu`` (:func:`tdpa.build.container.build_container`), each rewritten only
     when missing, built from other FMU files, or ``force``. With the controller, the native C
-    controller is built too, as FMI 2.0 and 3.0, for every platform with a compiler here (no C
-    compiler: one line says so and it is skipped; no cross compiler: one line names the platforms).
+    controller is built too, as FMI 2.0 and 3.0 (no C compiler: one line says so and it is skipped).
     """
     out_dir = Path(out_dir)
     names = FMU_NAMES if names is None else tuple(names)
@@ -33,9 +32,9 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     write_readmes(out_dir, names=names)
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
-    if "PassivityController" in names:  # the native controller, FMI 2.0 and 3.0 (no C compiler: skipped)
+    if "PassivityController" in names:
         write_readmes(out_dir, names=(NATIVE_NAME,))
-        build_native_controllers(out_dir, force=force)  # one line names the platforms skipped
+        build_native_controllers(out_dir, force=force)  # FMI 2.0 and 3.0; one line names the platforms skipped
     paths = fmu_paths(out_dir)
     return {name: paths[name] for name in names}
 

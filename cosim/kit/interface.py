@@ -5,6 +5,11 @@ Int32 variables as the kit's Real and Integer (:func:`tdpa.master.fmi3.as_fmi2_t
 """
 from __future__ import annotations
 
+import dataclasses
+
+from tdpa.fmu_src import tdpa_passivity_core as core
+from tdpa.master.fmi3 import as_fmi2_types
+
 from . import cases
 from .cases import CONFIGS, INTERFACE, REQUIRED, Config
 from .checks import FAIL, PASS, Result
@@ -30,7 +35,6 @@ def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict
         problems.append(f"not an FMI 2.0 or 3.0 co-simulation FMU (fmiVersion {md.fmiVersion!r}, "
                         f"co-simulation {'yes' if md.coSimulation else 'no'})")
     if md.fmiVersion == "3.0":  # Float64 / Int32 as the kit's Real / Integer
-        from tdpa.master.fmi3 import as_fmi2_types
         as_fmi2_types(md)
     by_name = {v.name: v for v in md.modelVariables}
     found, absent = {}, []
@@ -63,20 +67,32 @@ def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict
     return Result("model_description", PASS, summary), found
 
 
-def covered_groups(found: set, asked) -> set:
+def covered_groups(found: set, asked, assumed: dict | None = None) -> set:
     """The configuration groups to cover: ``asked`` (``None`` or ``"auto"`` in it: every group
-    the FMU has the variables for, opt-in ones excepted), always with ``base``."""
+    the FMU has the variables for, or has built in (``assumed``), opt-in ones excepted), always
+    with ``base``."""
+    found = set(found) | set(assumed or ())
     groups = {"base"}
     if asked is None or "auto" in asked:
         groups |= {g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= found}
     return groups | (set(asked or ()) - {"auto"})
 
 
-def select_configs(found: set, asked) -> tuple[list[Config], list[str]]:
+def select_configs(found: set, asked, assumed: dict | None = None) -> tuple[list[Config], list[str]]:
     """The configurations to run and the problems with ``asked`` (group names the FMU lacks
-    variables for)."""
-    problems = []
-    groups = covered_groups(found, asked)
+    variables for) and with ``assumed`` (parameters the FMU has, or values the core refuses).
+
+    A configuration runs when the FMU has every parameter it sets, or has it built in with the
+    same value (``assumed``)."""
+    assumed = dict(assumed or {})
+    problems = [f"--assume {n}: the FMU has this parameter; the kit sets it" for n in sorted(set(assumed) & found)]
+    try:
+        dataclasses.replace(core.PassivityParams(), **assumed).validate()
+    except (core.PassivityParameterError, TypeError) as err:
+        problems.append(f"--assume: {err}")
+        assumed = {}
+    groups = covered_groups(found, asked, assumed)
+    found = set(found) | set(assumed)
     if asked is not None:
         for g in asked:
             if g == "auto":
@@ -89,9 +105,6 @@ def select_configs(found: set, asked) -> tuple[list[Config], list[str]]:
                     problems.append(f"configuration group {g} needs variable(s) {', '.join(missing)}, "
                                     f"which the FMU lacks")
     chosen = [c for c in CONFIGS if set(c.groups) <= groups
-              and set(c.overrides) <= found and (not c.noise or "f_reset_noise" in found)]
+              and set(c.overrides) <= found and (not c.noise or "f_reset_noise" in found)
+              and all(c.overrides[n] == v for n, v in assumed.items() if n in c.overrides)]
     return chosen, problems
-
-
-# ---------------------------------------------------------------------------------------------
-# the context the checks run in

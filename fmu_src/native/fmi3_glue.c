@@ -15,7 +15,8 @@
  * - no event mode, clocks, early return or intermediate update (Scheduled Execution and Model
  *   Exchange instantiation are refused).
  * Rules as in fmi2_glue.c: no mutable globals, no allocation in fmi3DoStep, a refused call
- * changes nothing and the instance stays usable, messages only with logging on.
+ * changes nothing and the instance stays usable, errors and warnings logged always, the rest
+ * only with logging on.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -86,7 +87,8 @@ typedef struct {
 static void log_message(const Instance *c, fmi3Status status, int category, const char *fmt, ...) {
     char text[1024];
     va_list ap;
-    if (c == NULL || c->logger == NULL || !c->log_on[category]) return;
+    /* errors and warnings always reach the host; the rest follows fmi3SetDebugLogging */
+    if (c == NULL || c->logger == NULL || (status == fmi3OK && !c->log_on[category])) return;
     va_start(ap, fmt);
     vsnprintf(text, sizeof text, fmt, ap);
     va_end(ap);

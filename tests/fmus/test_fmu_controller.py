@@ -7,7 +7,6 @@ import csv
 import dataclasses
 import gc
 import inspect
-import json
 import math
 import re
 import shutil
@@ -26,7 +25,9 @@ from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 from tdpa.build import common, project, readmes, reference_results
 from tdpa.build import fmus as build
+from tdpa.build.model_structure import SMALLEST_POSITIVE
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
+from tdpa.fmu_src import tdpa_fmi_glue as glue
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NAME = "PassivityController"
@@ -148,7 +149,7 @@ def test_interface_matches_the_issue(fmu):
     assert {n for n, (c, _, _) in got.items() if c == "output"} == set(OUTPUTS)
     assert float({v.name: v for v in md.modelVariables}["f_hc"].start) == 0.0
     de = md.defaultExperiment
-    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 3.0, 0.001)
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 0.5, 0.001)
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
     assert md.coSimulation.canHandleVariableCommunicationStepSize
 
@@ -215,7 +216,7 @@ def test_get_set_and_serialised_state_round_trip(fmu, open_fmu):
     # serialised: JSON with the whole core state, restored into an instance with other parameters
     blob = inst.fmu.serializeFMUstate(state)
     inst.fmu.freeFMUstate(state)
-    assert set(json.loads(blob)["core"]) == {f.name for f in dataclasses.fields(core.PassivityState)}
+    assert set(glue.unpack_state(blob)["core"]) == {f.name for f in dataclasses.fields(core.PassivityState)}
     other = open_fmu(fmu, "other")
     assert other.initialize({"pc_enabled": False}) == fmi2OK
     restored = other.fmu.deSerializeFMUstate(blob)
@@ -293,7 +294,7 @@ def test_non_finite_input_is_refused_and_the_state_kept(fmu, open_fmu, name, bad
 def test_bad_parameter_fails_initialisation_with_a_message(fmu, open_fmu, name, value):
     inst = open_fmu(fmu)
     status = inst.initialize({name: value})
-    assert status >= fmi2Error  # pythonfmu 0.7.0 turns the refusal into fmi2Fatal
+    assert status == fmi2Error
     assert any(f"parameter {name} = {value!r} is invalid" in m for m in inst.error_messages()), inst.messages
 
 
@@ -480,8 +481,8 @@ def test_readmes_are_generated_from_the_sources():
 
 
 def test_the_build_hash_covers_the_build_options_and_units(monkeypatch):
-    """What shapes the FMU besides its sources is hashed; the readmes' prose (tdpa.build.readmes) is
-    not (editing it must not rebuild the FMUs)."""
+    """What shapes the FMU besides its sources is hashed: the build options, the units and the
+    readme it carries as documentation/index.html."""
     before = build.source_hash(NAME)
     monkeypatch.setattr(build, "UNIT_DEFINITIONS", {**build.UNIT_DEFINITIONS, "W": {"kg": 1}})
     assert build.source_hash(NAME) != before
@@ -489,8 +490,11 @@ def test_the_build_hash_covers_the_build_options_and_units(monkeypatch):
     monkeypatch.setattr(build, "_BUILD_OPTIONS", {**build._BUILD_OPTIONS, "canGetAndSetFMUstate": False})
     assert build.source_hash(NAME) != before
     monkeypatch.undo()
+    monkeypatch.setattr(readmes, "controller_readme_text", lambda: "# PassivityController\n\nedited\n")
+    assert build.source_hash(NAME) != before
+    monkeypatch.undo()
     assert build.source_hash(NAME) == before
-    assert all(f.__module__ == "tdpa.build.fmus" for f in build._FMU_SHAPING)
+    assert all(f.__module__ in ("tdpa.build.fmus", "tdpa.build.model_structure") for f in build._FMU_SHAPING)
 
 
 def test_parameter_ranges_are_declared_like_the_native_controllers(built_fmus):
@@ -515,7 +519,7 @@ def test_parameter_ranges_are_declared_like_the_native_controllers(built_fmus):
         assert declared(native) == python_side
     plant = declared(built_fmus["ExcaliburWall"])
     assert plant["delay_samples"] == ("0", "1000") and plant["n_substeps"] == ("1", "1000")
-    assert plant["k_wall"] == ("0.0", None) and plant["m_device"] == ("5e-324", None)  # m_device > 0
+    assert plant["k_wall"] == ("0.0", None) and plant["m_device"] == (repr(SMALLEST_POSITIVE), None)  # m_device > 0
     # each declared lower bound is the core's own: the bound is accepted, just below it refused
     for name, (lo, _hi) in build.parameter_ranges("ExcaliburWall").items():
         spec = plant_core.SPEC_BY_NAME[name]

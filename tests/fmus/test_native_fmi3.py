@@ -21,7 +21,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import fmi3Discard, fmi3Error, fmi3OK, fmi3Warning
 from fmpy.validation import validate_fmu
 from tdpa.build import native as native_build
-from tdpa.build import native_fmi3
+from tdpa.build import native_facts, native_fmi3
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 FMI3 = "PassivityControllerFMI3"
@@ -356,7 +356,7 @@ def test_the_kit_fails_an_fmi3_step_rule_that_ignores_the_fixed_step(fmi3, tmp_p
     assert text.count(old) == 1 and text.count("for (j = 0; j < n; j++)") == 1
     glue.write_text(text.replace(old, old.replace("MODEL_FIXED_STEP", "h")).replace("for (j = 0; j < n; j++)",
                                                                                     "for (j = 0; j < 1; j++)"))
-    monkeypatch.setattr(native_build, "NATIVE_DIR", copy / "native")
+    monkeypatch.setattr(native_facts, "NATIVE_DIR", copy / "native")
     broken = native_fmi3.build_native3(tmp_path / "models", force=True)
     done = subprocess.run([sys.executable, "-m", "tdpa.cli", "check", str(broken), "--checks",
                            "numbers,step_sizes,state"], capture_output=True, text=True, timeout=600, cwd=tmp_path)

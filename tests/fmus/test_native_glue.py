@@ -20,7 +20,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.validation import validate_fmu
-from tdpa.build import common, fmus
+from tdpa.build import common, fmus, native_facts
 from tdpa.build import native as native_build
 from tdpa.build.native_model import NativeModelError, header_text, model_token
 
@@ -93,7 +93,7 @@ def test_the_gain_interface_is_its_table(gain):
     assert [v.valueReference for v in md.modelVariables] == list(range(len(gain_table.VARIABLES)))
     var = {v.name: v for v in md.modelVariables}
     assert (var["k"].start, var["y_max"].min, var["exponent"].min, var["exponent"].max) == \
-           ("2.0", "5e-324", "-8", "8")
+           ("2.0", "2.2250738585072014e-308", "-8", "8")
     assert md.guid == model_token(gain_table.native_model())
     assert validate_fmu(str(gain)) == []
 
@@ -200,7 +200,7 @@ def test_a_changed_default_and_range_in_the_table_reach_every_place(tmp_path, mo
                          .replace(old_tau, 'Sec. III: 10 samples at 1 kHz", 0.002)'))
     monkeypatch.setattr(common, "SRC_DIR", copy)
     monkeypatch.setattr(fmus, "SRC_DIR", copy)
-    monkeypatch.setattr(native_build, "NATIVE_DIR", copy / "native")
+    monkeypatch.setattr(native_facts, "NATIVE_DIR", copy / "native")
     # the core's validation
     core = _load(core_file, "_edited_passivity_core")
     try:
