@@ -1,5 +1,6 @@
 """Build native C models as FMI 2.0 co-simulation FMUs with their sources inside (source FMUs
-that also carry ``binaries/linux64``): ``PassivityControllerNative.fmu`` and any other
+that also carry ``binaries/linux64`` and ``binaries/win64``): ``PassivityControllerNative.fmu``
+and any other
 :class:`tdpa.build.native_model.NativeModel`.
 
 One source for the interface: each model's table (for the controller: the pythonfmu adapter's
@@ -9,10 +10,12 @@ messages; :func:`tdpa.build.native_model.header_text`) and ``modelDescription.xm
 causality, units, descriptions, value references in table order, start, min and max). The glue
 of ``fmu_src/native/`` is the same for every model; the model brings ``model.c``.
 
-Compiled with the machine's C compiler (``$CC``, else ``gcc``, else ``cc``) with ``CFLAGS``
-below by :func:`compile_library`; the FMI headers come from fmpy's ``c-code`` folder at build
-time. Without a compiler :func:`build_native` prints one line and returns None, so the rest of
-``tdpa build`` goes on.
+Compiled by :func:`compile_library` for every FMI 2.0 platform of :data:`tdpa.build.targets.TARGETS`
+whose compiler is present (linux64: ``$CC``, else ``gcc``, else ``cc``; win64: MinGW-w64), all
+with the floating-point flags of :data:`tdpa.build.targets.FP_FLAGS`; the FMI headers come from
+fmpy's ``c-code`` folder at build time. Without a host compiler :func:`build_native` prints one
+line and returns None, so the rest of ``tdpa build`` goes on; a missing cross compiler costs that
+platform only, said in one line.
 
 The FMU's bytes depend only on :func:`hash_inputs` (fixed zip time stamps), whose hash it
 stores, its readme (``documentation/index.html``) included.
@@ -21,12 +24,12 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import subprocess
 import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from tdpa.build import targets
 from tdpa.build.common import (
     HASH_ENTRY,
     UNIT_DEFINITIONS,
@@ -42,6 +45,7 @@ from tdpa.build.model_structure import PROJECT_VERSION
 from tdpa.build.native_facts import (
     BUILD_DESCRIPTION_OPTIONS,
     CFLAGS,
+    FMI2_TARGETS,
     LOG_CATEGORIES,
     NATIVE_FMI3_NAME,
     NATIVE_NAME,
@@ -57,7 +61,7 @@ from tdpa.build.native_facts import (
 from tdpa.build.native_model import NativeModel, fmi_ranges, model_token
 from tdpa.build.readmes import documentation_html
 
-HOST_TARGET = "linux64"  # the FMI 2 platform folder of the machine's compiler (FMI 3: x86_64-linux)
+HOST_TARGET = targets.HOST.fmi2_platform  # the FMI 2 platform folder of the machine's compiler
 
 __all__ = [
     "NATIVE_NAME",
@@ -75,7 +79,9 @@ __all__ = [
     "find_compiler",
     "fmi_include_dir",
     "compile_library",
-    "compiler_version",
+    "compilers_here",
+    "compiler_parts",
+    "skipped_platforms_line",
     "start_text",
     "start_values",
     "unit_definitions",
@@ -90,24 +96,44 @@ __all__ = [
     "build_native",
 ]
 
+def compilers_here(cc: str | None, platforms=FMI2_TARGETS) -> list[tuple[targets.Target, str]]:
+    """``(target, compiler)`` of each of ``platforms`` built here: the host's ``cc``, then each
+    cross target whose compiler is present."""
+    found, _ = targets.split_available(t for t in platforms if not t.host)
+    return ([(targets.HOST, cc)] if cc else []) + found
+
+
+def compiler_parts(cc: str | None, platforms=FMI2_TARGETS) -> list[tuple[str, bytes]]:
+    """The build-hash entries of the compilers: version and flags of each platform built here."""
+    return [(f"compiler {t.name}", f"{targets.compiler_version(c)}\n{' '.join(targets.target_flags(t))}\n".encode())
+            for t, c in compilers_here(cc, platforms)]
+
+
+def skipped_platforms_line(names: str, platforms=FMI2_TARGETS) -> str:
+    """One line naming the ``platforms`` of the FMUs ``names`` this machine has no compiler for
+    ("" if none): an FMI 2.0 folder name with its FMI 3.0 platform tuple."""
+    missing = targets.split_available(t for t in platforms if not t.host)[1]
+    return targets.skipped_line(names, missing, lambda t: "/".join(filter(None, (t.fmi2_platform, t.name))))
+
+
 def compile_library(sources, include_dirs, out: Path, *, target: str = HOST_TARGET, cc: str | None = None) -> None:
     """Compile the C files ``sources`` (with ``include_dirs`` and the FMI headers on the include
-    path) into the shared library ``out`` for ``target`` (an FMI platform folder name; only the
-    machine's own: ``linux64`` / ``x86_64-linux``), with :data:`CFLAGS`.
+    path) into the shared library ``out`` for ``target`` (an FMI 2.0 folder or FMI 3.0 platform
+    name of :data:`tdpa.build.targets.TARGETS`), with that target's flags
+    (:func:`tdpa.build.targets.target_flags`).
 
     Raises:
-        NativeBuildError: no compiler for the target, or the compiler failed.
+        NativeBuildError: an unknown target, no compiler for it, or the compiler failed.
     """
-    if target not in (HOST_TARGET, "x86_64-linux"):  # the FMI 2 and FMI 3 names of the host platform
-        raise NativeBuildError(f"no compiler for target {target!r} here (the host's is {HOST_TARGET})")
-    cc = cc or find_compiler()
-    if cc is None:
-        raise NativeBuildError("no C compiler found (set CC or install gcc)")
-    includes = [a for d in (*include_dirs, fmi_include_dir()) for a in ("-I", str(d))]
-    cmd = [cc, *CFLAGS, *includes, "-o", str(out), *(str(s) for s in sources), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise NativeBuildError(f"compiling {Path(out).name} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
+    try:
+        t = targets.target(target)
+        if t.host and cc is None:
+            cc = find_compiler()
+            if cc is None:
+                raise NativeBuildError("no C compiler found (set CC or install gcc)")
+        targets.compile(sources, [*include_dirs, fmi_include_dir()], t, out, cc=cc)
+    except (KeyError, targets.CompileError) as err:
+        raise NativeBuildError(str(err).strip('"')) from None
 
 
 def unit_definitions(root: ET.Element, model: NativeModel) -> None:
@@ -200,15 +226,6 @@ def build_description_xml(model: NativeModel | None = None, fmi_version: int = 2
     return xml_bytes(root)
 
 
-def compiler_version(cc: str) -> str:
-    """The first line of ``cc --version`` (``?`` when it does not answer)."""
-    try:
-        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=60).stdout
-    except (OSError, subprocess.SubprocessError):
-        return "?"
-    return out.splitlines()[0] if out else "?"
-
-
 def documentation(model: NativeModel) -> bytes:
     """``documentation/index.html`` of the FMU: the model's readme (the controller's:
     :func:`tdpa.build.readmes.documentation_html`; another model's: its description)."""
@@ -224,8 +241,8 @@ def hash_inputs(cc: str | None = None, model: NativeModel | None = None) -> list
     and the code that writes the FMU (:data:`_FMU_SHAPING`)."""
     model = model or controller_model()
     cc = cc or find_compiler() or "none"
-    parts = [("compiler", f"{compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
-             ("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
+    parts = compiler_parts(cc)
+    parts += [("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
     parts += fmu_sources(model, 2)
     parts += [("modelDescription.xml", model_description_xml(model)),
               ("buildDescription.xml", build_description_xml(model))]
@@ -261,12 +278,17 @@ def _write_fmu(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
         src.mkdir()
         for name, data in sources:
             (src / name).write_bytes(data)
-        binary = Path(tmp) / f"{model.identifier}.so"
-        compile_library([src / n for n in c_files(model, 2)], [src], binary, cc=cc)
+        binaries = {}
+        for target, compiler in compilers_here(cc):
+            binary = Path(tmp) / target.name / f"{model.identifier}{target.library_suffix}"
+            binary.parent.mkdir()
+            compile_library([src / n for n in c_files(model, 2)], [src], binary, target=target.name, cc=compiler)
+            binaries[f"binaries/{target.fmi2_platform}/{binary.name}"] = binary.read_bytes()
         with atomic_output(dest) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
                 zf.writestr(zip_entry("modelDescription.xml"), model_description_xml(model))
-                zf.writestr(zip_entry(f"binaries/{HOST_TARGET}/{model.identifier}.so", 0o755), binary.read_bytes())
+                for name, data in binaries.items():
+                    zf.writestr(zip_entry(name, 0o755), data)
                 for name, data in sources:
                     zf.writestr(zip_entry(f"sources/{name}"), data)
                 zf.writestr(zip_entry("sources/buildDescription.xml"), build_description_xml(model))
@@ -279,11 +301,14 @@ def _write_fmu(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
 
 # the code that writes the FMU: its source is part of the build hash (add a new build step here);
 # the XML writers and the header are covered by their output
-_FMU_SHAPING = (fmu_sources, compile_library, zip_entry, _write_fmu)
+_FMU_SHAPING = (fmu_sources, compilers_here, compiler_parts, compile_library, zip_entry, _write_fmu,
+                targets.compile, targets.target_flags)
 
 
-def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print) -> Path | None:
-    """Build ``out_dir/<identifier>.fmu`` of ``model`` (FMI 2.0) unless up to date.
+def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print,
+                       say_skipped: bool = True) -> Path | None:
+    """Build ``out_dir/<identifier>.fmu`` of ``model`` (FMI 2.0) unless up to date, for every
+    FMI 2.0 platform with a compiler here; with ``say_skipped`` one line names the others.
 
     Returns the FMU's path, or None when there is no C compiler (``say`` gets one line).
 
@@ -295,6 +320,9 @@ def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool =
     if cc is None:
         say(f"  {model.identifier}: not built: no C compiler found (set CC or install gcc); the rest is built")
         return None
+    skipped = skipped_platforms_line(model.identifier) if say_skipped else ""
+    if skipped:
+        say(skipped)
     dest = Path(out_dir) / f"{model.identifier}.fmu"
     digest = native_source_hash(cc, model)
     if not force and stored_hash(dest) == digest:
@@ -304,10 +332,11 @@ def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool =
     return dest
 
 
-def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
+def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print,
+                 say_skipped: bool = True) -> Path | None:
     """Build ``out_dir/PassivityControllerNative.fmu`` unless up to date (its readme:
     :mod:`tdpa.build.readmes`).
 
     Returns the FMU's path, or None when there is no C compiler (``say`` gets one line).
     """
-    return build_native_model(controller_model(), out_dir, force=force, say=say)
+    return build_native_model(controller_model(), out_dir, force=force, say=say, say_skipped=say_skipped)

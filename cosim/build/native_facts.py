@@ -10,10 +10,12 @@ import types
 from pathlib import Path
 
 from tdpa import fmu_src
+from tdpa.build import targets
 from tdpa.build.common import load_adapter
 from tdpa.build.native_model import GENERATED_HEADER, Field, NativeModel, header_text
 
-__all__ = ["NATIVE_NAME", "NATIVE_FMI3_NAME", "NATIVE_DIR", "CFLAGS", "BUILD_DESCRIPTION_OPTIONS", "LOG_CATEGORIES",
+__all__ = ["NATIVE_NAME", "NATIVE_FMI3_NAME", "NATIVE_DIR", "CFLAGS", "FMI2_TARGETS", "FMI3_TARGETS",
+           "BUILD_DESCRIPTION_OPTIONS", "LOG_CATEGORIES",
            "NativeBuildError", "controller_adapter", "controller_model", "glue_files", "fmu_sources", "c_files",
            "start_text", "start_values"]
 
@@ -24,13 +26,17 @@ NATIVE_DIR = Path(fmu_src.__file__).resolve().parent / "native"
 GLUE_SOURCES = ("glue_core.c", "fmu_state.c")
 GLUE_HEADERS = ("native_model.h", "fmu_state.h")
 FMI_GLUE = {2: "fmi2_glue.c", 3: "fmi3_glue.c"}
-# exact doubles: C99, no fast-math, no FMA contraction; every warning an error; only the FMI
-# functions exported; no undefined symbol left (the library needs nothing but libc)
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
-          "-fvisibility=hidden", "-Wl,-z,defs")
+# the linux64 flags: exact doubles (tdpa.build.targets.FP_FLAGS: C99, no fast-math, no FMA
+# contraction); every warning an error; only the FMI functions exported; no undefined symbol left
+CFLAGS = targets.target_flags(targets.HOST)
+# the FMI 2.0 platforms shipped (FMI 2.0 names no aarch64 folder: that binary is FMI 3's); FMI 3.0
+# names them all
+FMI2_TARGETS = tuple(t for t in targets.TARGETS if t.fmi2_platform)
+FMI3_TARGETS = targets.TARGETS
 # what the outputs' bit-exactness depends on, stated in the build description (a tool adds its own
-# -fPIC / -shared): ISO C99, and no contraction of a * b + c into a fused multiply-add
-BUILD_DESCRIPTION_OPTIONS = ("-std=c99", "-O2", "-ffp-contract=off")
+# -fPIC / -shared): every target's floating-point flags (ISO C99, no fast-math, no contraction of
+# a * b + c into a fused multiply-add)
+BUILD_DESCRIPTION_OPTIONS = targets.FP_FLAGS
 LOG_CATEGORIES = (
     ("logStatusWarning", "Warnings (fmi2Warning): a communication step other than 1 ms, once."),
     ("logStatusDiscard", "Refused steps (fmi2Discard): an input or result not finite or beyond 1e100."),

@@ -19,23 +19,28 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from tdpa.build import targets
 from tdpa.build.common import HASH_ENTRY, ZIP_DATE, FmuBuildError, atomic_output, stored_hash
 from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
 from tdpa.build.model_structure import PROJECT_VERSION
 from tdpa.build.native import (
     build_description_xml,
+    build_native,
     compile_library,
-    compiler_version,
+    compiler_parts,
+    compilers_here,
     find_compiler,
     fmi_include_dir,
+    skipped_platforms_line,
     unit_definitions,
     xml_bytes,
     zip_entry,
 )
 from tdpa.build.native_facts import (
-    CFLAGS,
+    FMI3_TARGETS,
     LOG_CATEGORIES,
     NATIVE_FMI3_NAME,
+    NATIVE_NAME,
     c_files,
     controller_model,
     fmu_sources,
@@ -45,9 +50,10 @@ from tdpa.build.native_facts import (
 from tdpa.build.native_model import NativeModel, fmi_ranges, model_token
 from tdpa.build.readmes import native_readme_text
 
-__all__ = ["FMI3_PLATFORM", "model_description3_xml", "hash_inputs3", "build_native_model3", "build_native3"]
+__all__ = ["FMI3_PLATFORM", "FMI3_TARGETS", "model_description3_xml", "hash_inputs3", "build_native_model3",
+           "build_native3", "build_native_controllers"]
 
-FMI3_PLATFORM = "x86_64-linux"  # the machine's own platform tuple
+FMI3_PLATFORM = targets.HOST.name  # the machine's own platform tuple
 _FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 LOG_CATEGORIES3 = (
     ("logStatusWarning", "Warnings (fmi3Warning): a communication step of several fixed internal steps, once."),
@@ -133,8 +139,8 @@ def hash_inputs3(cc: str | None = None, model: NativeModel | None = None) -> lis
     """What determines the FMI 3 FMU, as :func:`tdpa.build.native.hash_inputs` for FMI 2."""
     model = model or controller_model()
     cc = cc or find_compiler() or "none"
-    parts = [("compiler", f"{compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
-             ("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
+    parts = compiler_parts(cc, FMI3_TARGETS)
+    parts += [("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
     parts += fmu_sources(model, 3)
     parts += [("modelDescription.xml", model_description3_xml(model)),
               ("buildDescription.xml", build_description_xml(model, 3))]
@@ -160,13 +166,17 @@ def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
         src.mkdir()
         for name, data in sources:
             (src / name).write_bytes(data)
-        binary = Path(tmp) / f"{model.identifier_fmi3}.so"
-        compile_library([src / n for n in c_files(model, 3)], [src], binary, target=FMI3_PLATFORM, cc=cc)
+        binaries = {}
+        for target, compiler in compilers_here(cc, FMI3_TARGETS):
+            binary = Path(tmp) / target.name / f"{model.identifier_fmi3}{target.library_suffix}"
+            binary.parent.mkdir()
+            compile_library([src / n for n in c_files(model, 3)], [src], binary, target=target.name, cc=compiler)
+            binaries[f"binaries/{target.name}/{binary.name}"] = binary.read_bytes()
         with atomic_output(dest) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
                 zf.writestr(zip_entry("modelDescription.xml"), model_description3_xml(model))
-                zf.writestr(zip_entry(f"binaries/{FMI3_PLATFORM}/{model.identifier_fmi3}.so", 0o755),
-                            binary.read_bytes())
+                for name, data in binaries.items():
+                    zf.writestr(zip_entry(name, 0o755), data)
                 for name, data in sources:
                     zf.writestr(zip_entry(f"sources/{name}"), data)
                 zf.writestr(zip_entry("sources/buildDescription.xml"), build_description_xml(model, 3))
@@ -177,12 +187,14 @@ def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
                 raise FmuBuildError(f"{dest.name} failed validation:\n  " + "\n  ".join(problems))
 
 
-_FMU_SHAPING3 = (fmu_sources, compile_library, zip_entry, _write_fmu3)
+_FMU_SHAPING3 = (fmu_sources, compilers_here, compiler_parts, compile_library, zip_entry, _write_fmu3)
 
 
-def build_native_model3(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print) -> Path | None:
-    """Build ``out_dir/<identifier_fmi3>.fmu`` of ``model`` (FMI 3.0) unless up to date; None
-    (and one line to ``say``) without a C compiler.
+def build_native_model3(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print,
+                        say_skipped: bool = True) -> Path | None:
+    """Build ``out_dir/<identifier_fmi3>.fmu`` of ``model`` (FMI 3.0) unless up to date, for every
+    platform of :data:`FMI3_TARGETS` with a compiler here (with ``say_skipped`` one line names the
+    others); None (and one line to ``say``) without a C compiler.
 
     Raises:
         NativeBuildError: the model's table is inconsistent, or the compiler failed.
@@ -192,6 +204,9 @@ def build_native_model3(model: NativeModel, out_dir: Path | str, *, force: bool 
     if cc is None:
         say(f"  {model.identifier_fmi3}: not built: no C compiler found (set CC or install gcc); the rest is built")
         return None
+    skipped = skipped_platforms_line(model.identifier_fmi3, FMI3_TARGETS) if say_skipped else ""
+    if skipped:
+        say(skipped)
     dest = Path(out_dir) / f"{model.identifier_fmi3}.fmu"
     digest = _digest(cc, model)
     if not force and stored_hash(dest) == digest:
@@ -201,6 +216,20 @@ def build_native_model3(model: NativeModel, out_dir: Path | str, *, force: bool 
     return dest
 
 
-def build_native3(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
+def build_native3(out_dir: Path | str = "models", *, force: bool = False, say=print,
+                  say_skipped: bool = True) -> Path | None:
     """Build ``out_dir/PassivityControllerFMI3.fmu`` (unless up to date); None without a C compiler."""
-    return build_native_model3(controller_model(), out_dir, force=force, say=say)
+    return build_native_model3(controller_model(), out_dir, force=force, say=say, say_skipped=say_skipped)
+
+
+def build_native_controllers(out_dir: Path | str = "models", *, force: bool = False, say=print) -> list[Path]:
+    """Build both native controller FMUs (FMI 2.0 and 3.0) for every platform with a compiler
+    here; ``say`` gets one line naming the platforms skipped (and why), or one line when there
+    is no C compiler at all. Returns the paths built."""
+    fmi2 = build_native(out_dir, force=force, say=say, say_skipped=False)
+    if fmi2 is None:
+        return []
+    line = skipped_platforms_line(f"{NATIVE_NAME} and {NATIVE_FMI3_NAME}", FMI3_TARGETS)
+    if line:
+        say(line)
+    return [fmi2, build_native3(out_dir, force=force, say=say, say_skipped=False)]

@@ -7,8 +7,8 @@ from pathlib import Path
 from tdpa.build import container, ssp
 from tdpa.build.common import FMU_NAMES, check_name
 from tdpa.build.fmus import build_pythonfmu, fmu_paths
-from tdpa.build.native import NATIVE_NAME, build_native
-from tdpa.build.native_fmi3 import build_native3
+from tdpa.build.native import NATIVE_NAME
+from tdpa.build.native_fmi3 import build_native_controllers
 from tdpa.build.readmes import write_readmes
 
 __all__ = ["build_fmus", "build_loop_packages"]
@@ -34,8 +34,7 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
         build_loop_packages(out_dir, force=force)
     if "PassivityController" in names:
         write_readmes(out_dir, names=(NATIVE_NAME,))
-        if build_native(out_dir, force=force) is not None:  # and as FMI 3.0
-            build_native3(out_dir, force=force)
+        build_native_controllers(out_dir, force=force)  # FMI 2.0 and 3.0; one line names the platforms skipped
     paths = fmu_paths(out_dir)
     return {name: paths[name] for name in names}
 

@@ -11,7 +11,7 @@ from tdpa.build.common import FMU_NAMES, load_adapter
 from tdpa.build.fmu_docs import markdown_html
 from tdpa.build.native_facts import (
     BUILD_DESCRIPTION_OPTIONS,
-    CFLAGS,
+    FMI2_TARGETS,
     NATIVE_NAME,
     c_files,
     controller_model,
@@ -20,6 +20,7 @@ from tdpa.build.native_facts import (
 )
 from tdpa.build.native_model import fmi_ranges
 from tdpa.build.reference_results import controller_reference_case, plant_reference_case
+from tdpa.build.targets import target_flags
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 
 __all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes", "documentation_html"]
@@ -225,6 +226,17 @@ def plant_readme_text() -> str:
     return "\n".join(lines)
 
 
+def _target_commands(model) -> list[str]:
+    """The compile command of each FMI 2.0 platform the native FMU ``model`` ships."""
+    files = " ".join(f"sources/{n}" for n in c_files(model))
+    lines = []
+    for t in FMI2_TARGETS:
+        lines += [f"{t.compilers[0]} {' '.join(target_flags(t))} -I <fmpy>/c-code -I sources \\",
+                  f"    -o binaries/{t.fmi2_platform}/{NATIVE_NAME}{t.library_suffix} {files} {' '.join(t.libraries)}"
+                  .rstrip()]
+    return lines
+
+
 def native_readme_text() -> str:
     """models/PassivityControllerNative/readme.md: what the C FMU is, its equations, the variable
     table (from the model's table: the adapter's variables, the core's PARAMETER_SPECS),
@@ -282,7 +294,6 @@ def native_readme_text() -> str:
                                      f"{start_text(kind, lo)} .. {start_text(kind, hi)}")
         lines.append(f"| `{name}` | {vr} | {causality} | {kind} | {_unit_cell(kind, unit)} | "
                      f"{start_text(kind, starts.get(name, 0.0))} | {rng} | {_cell(description)} |")
-    flags = " ".join(CFLAGS)
     lines += [
         "",
         "## Exactness",
@@ -322,15 +333,17 @@ def native_readme_text() -> str:
         "",
         "## Build",
         "",
-        "`tdpa build` compiles it with the machine's C compiler (`$CC`, else `gcc`, else `cc`), the FMI 2.0",
-        "headers taken from fmpy's `c-code` folder:",
+        "`tdpa build` compiles it for each platform whose compiler is present (`tdpa.build.targets`), all with",
+        "the same floating-point flags, the FMI 2.0 headers taken from fmpy's `c-code` folder:",
         "",
         "```sh",
-        f"gcc {flags} -I <fmpy>/c-code -I sources \\",
-        f"    -o binaries/linux64/{NATIVE_NAME}.so {' '.join('sources/' + n for n in c_files(model))} -lm",
+        *_target_commands(model),
         "```",
         "",
-        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs.",
+        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs; without the",
+        "MinGW-w64 cross compiler it ships linux64 only and says so in one line.",
+        "`tests/hosts/test_platforms.py` runs each binary through a C test driver (natively, under Wine) and an",
+        "aarch64 Linux build of `sources/` under QEMU, every output bit-equal to the Python core's.",
         "",
         "`sources/buildDescription.xml` states the options the outputs' bit-exactness depends on,",
         f"`compilerOptions=\"{' '.join(BUILD_DESCRIPTION_OPTIONS)}\"` (a tool adds its own `-fPIC -shared`",
@@ -340,10 +353,12 @@ def native_readme_text() -> str:
         "## On another platform",
         "",
         "The FMU is also a source FMU (`sources/` with `buildDescription.xml`, and `SourceFiles` in",
-        "modelDescription.xml). Compile the `.c` files with the FMI 2.0 headers on the include path",
-        "into `binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
-        "contraction (`-ffp-contract=off` for gcc/clang, `/fp:precise` for MSVC; on 32-bit x86 also",
-        "`-msse2 -mfpmath=sse`, so no x87 extended precision), or let fmpy do it:",
+        "modelDescription.xml): macOS (`darwin64`) and any other platform build it from there. Compile the",
+        "`.c` files with the FMI 2.0 headers on the include path into",
+        "`binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
+        "contraction (`-ffp-contract=off` for gcc/clang, which contract by default on arm64 such as Apple",
+        "silicon; `/fp:precise` for MSVC; on 32-bit x86 also `-msse2 -mfpmath=sse`, so no x87 extended",
+        "precision), or let fmpy do it:",
         "",
         "```python",
         "from fmpy import extract",
