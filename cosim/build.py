@@ -38,6 +38,8 @@ from .system import TimeGrid
 
 __all__ = [
     "FMU_NAMES",
+    "TELEOP_FMU_NAMES",
+    "ALL_FMU_NAMES",
     "FmuBuildError",
     "fmu_paths",
     "source_hash",
@@ -55,8 +57,15 @@ __all__ = [
 ]
 
 FMU_NAMES = ("PassivityController", "ExcaliburWall")
+# the teleoperator's FMUs (two-port controller, channel, slave): built with the others
+TELEOP_FMU_NAMES = ("TwoPortController", "DelayChannel", "SlaveWall")
+ALL_FMU_NAMES = FMU_NAMES + TELEOP_FMU_NAMES
 SRC_DIR = Path(fmu_src.__file__).resolve().parent
-_CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
+# each FMU's core, and the cores it imports (bundled with it)
+_TWOPORT_FILES = ("tdpa_twoport_core.py", "tdpa_passivity_core.py", "tdpa_excalibur_core.py")
+_CORE_FILES = {"PassivityController": ("tdpa_passivity_core.py",), "ExcaliburWall": ("tdpa_excalibur_core.py",),
+               "TwoPortController": _TWOPORT_FILES, "DelayChannel": ("tdpa_channel_core.py", *_TWOPORT_FILES),
+               "SlaveWall": ("tdpa_slave_core.py", *_TWOPORT_FILES)}
 _GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
 
 # FMI 2.0 base-unit exponents of every unit the adapters use
@@ -66,6 +75,7 @@ UNIT_DEFINITIONS = {
     "m/s": {"m": 1, "s": -1},
     "N.s/m": {"kg": 1, "s": -1},
     "N/m": {"kg": 1, "s": -2},
+    "m/(N.s)": {"kg": -1, "s": 1},
     "J": {"kg": 1, "m": 2, "s": -2},
     "s": {"s": 1},
     "kg": {"kg": 1},
@@ -86,18 +96,18 @@ class FmuBuildError(RuntimeError):
 
 
 def _check_name(name: str) -> None:
-    if name not in FMU_NAMES:
-        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
+    if name not in ALL_FMU_NAMES:
+        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(ALL_FMU_NAMES)}")
 
 
 def fmu_paths(out_dir: Path | str = "models") -> dict[str, Path]:
     """Where each FMU lives (or will) in ``out_dir``."""
-    return {name: Path(out_dir) / f"{name}.fmu" for name in FMU_NAMES}
+    return {name: Path(out_dir) / f"{name}.fmu" for name in ALL_FMU_NAMES}
 
 
 def _source_files(name: str) -> list[Path]:
     """Adapter, core and glue: the script and the project files of the FMU."""
-    return [SRC_DIR / f"{name}.py", SRC_DIR / _CORE_FILES[name], SRC_DIR / _GLUE_FILE]
+    return [SRC_DIR / f"{name}.py", *(SRC_DIR / f for f in _CORE_FILES[name]), SRC_DIR / _GLUE_FILE]
 
 
 def source_hash(name: str) -> str:
@@ -170,8 +180,13 @@ def parameter_ranges(name: str) -> dict[str, tuple]:
         from .native_build import PARAMETER_RANGES
 
         return dict(PARAMETER_RANGES)
+    specs = plant_core.PARAMETER_SPECS
+    if name in TELEOP_FMU_NAMES:
+        from .teleop_models import parameter_specs
+
+        specs = parameter_specs(name)
     ranges = {}
-    for spec in plant_core.PARAMETER_SPECS:
+    for spec in specs:
         if spec.kind == "Boolean":
             continue
         lo = spec.minimum
@@ -266,7 +281,8 @@ _FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _postprocess, _build_
 
 
 def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:
-    """Build the FMUs (all, or ``names``) into ``out_dir``; returns ``{name: path}``.
+    """Build the FMUs (the haptic loop's :data:`FMU_NAMES`, or ``names``, which may name any of
+    :data:`ALL_FMU_NAMES`) into ``out_dir``; returns ``{name: path}``.
 
     An FMU whose stored source hash matches is kept unless ``force``. The readmes in
     ``out_dir/<name>/readme.md`` are (re)written as well. When both FMUs are built, the closed
@@ -286,8 +302,10 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     for name in stale:
         _build_one(name, paths[name])
     from .readmes import write_readmes
+    from .teleop_models import write_teleop_readmes
 
-    write_readmes(out_dir, names=names)
+    write_readmes(out_dir, names=[n for n in names if n in FMU_NAMES])
+    write_teleop_readmes(out_dir, names=[n for n in names if n in TELEOP_FMU_NAMES])
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
     if "PassivityController" in names:  # and the native C controller (no C compiler: says so, skips it)

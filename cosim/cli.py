@@ -13,6 +13,7 @@ EPILOG = """examples:
   tdpa paper --out /tmp/paper         the same into another folder
   tdpa paper --quick                  a smoke run: every table, small parameter maps
   tdpa paper --update-readme README.md   the main job, then README's generated tables and figures
+  tdpa teleop                         two-port TDPA teleoperation study (table and figures in results/teleop)
   tdpa list                           the named scenarios
   tdpa run fig6 --plot                one scenario, its metrics, CSV and four-panel figure
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
@@ -43,11 +44,11 @@ def _writable_dir(option: str, path: Path | str) -> Path:
     return path
 
 
-def _ensure_built(models_dir: Path, force: bool = False) -> None:
+def _ensure_built(models_dir: Path, force: bool = False, names=None) -> None:
     from .build import build_fmus
 
     try:
-        built = build_fmus(models_dir, force=force)
+        built = build_fmus(models_dir, force=force, names=names)
     except OSError as err:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
@@ -78,7 +79,9 @@ def _add_controller_option(p) -> None:
 
 def cmd_build(args) -> int:
     print(f"building FMUs into {args.models}/")
-    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force)
+    from .build import ALL_FMU_NAMES
+
+    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force, names=ALL_FMU_NAMES)
     return 0
 
 
@@ -241,9 +244,23 @@ CHECK_EPILOG = """examples:
   tdpa check my_controller.fmu --map v=velocity,f_ve=F_env,f_hc=F_hc,f_out=F_cmd
   tdpa check my_controller.fmu --configs pc,reset,clip --rtol 1e-12 --json > report.json
   tdpa check models/PassivityControllerNative.fmu --configs auto,time --checks numbers,lifecycle
+  tdpa check --two-port models/TwoPortController.fmu
 
 Exit status: 0 when no check failed, 1 when one did, 2 on a usage error.
 """
+
+
+def _check_two_port(args) -> int:
+    """The two-port kit (tdpa.kit.twoport) on one two-port TDPA controller FMU."""
+    from .kit.twoport import format_twoport_report, is_two_port, run_twoport_kit
+
+    if not is_two_port(args.fmu):
+        raise ValueError(f"--two-port: {args.fmu} lacks the two-port variables (inputs v, f, E_peer_recv; "
+                         "parameters side, pc_enabled; outputs f_out, v_out, E_in, E_undelivered)")
+    print(f"tdpa check --two-port {args.fmu}", flush=True)
+    report = run_twoport_kit(args.fmu)
+    print(format_twoport_report(report))
+    return 0 if report.passed else 1
 
 
 def cmd_check(args) -> int:
@@ -251,6 +268,12 @@ def cmd_check(args) -> int:
     from .kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
     from .kit.report import format_result
 
+    if not Path(args.fmu).is_file():
+        raise ValueError(f"no FMU file at {args.fmu}")
+    from .kit.twoport import is_two_port
+
+    if args.two_port or is_two_port(args.fmu):
+        return _check_two_port(args)
     names, groups = parse_map(args.map), parse_configs(args.configs)
     checks = tuple(c.strip() for c in args.checks.split(",") if c.strip()) if args.checks else None
     unknown = [c for c in checks or () if c not in CHECK_NAMES]
@@ -266,6 +289,26 @@ def cmd_check(args) -> int:
     report = run_kit(args.fmu, names=names, options=options, checks=checks, progress=progress)
     print(report_json(report) if args.json else format_report(report).splitlines()[-1])
     return 0 if report.passed else 1
+
+
+def cmd_teleop(args) -> int:
+    """The teleoperation study: two-port TDPA over a delayed channel, with and without it."""
+    from .build import FMU_NAMES, TELEOP_FMU_NAMES
+    from .teleop import format_table, study
+
+    models_dir = _writable_dir("--models", _models_dir(args))
+    out = _writable_dir("--out", args.out)
+    print(f"building FMUs into {models_dir}/")
+    _ensure_built(models_dir, names=(FMU_NAMES[1], *TELEOP_FMU_NAMES))
+    print(f"running the teleoperation study into {out}/")
+    rows, written = study(models_dir, out, progress=lambda r: print(
+        f"  {r['case']:>24}  TDPA {r['tdpa']:>3}: settles {r['settles']:>3}, peak {r['peak_force_N']:7.1f} N, "
+        f"invariant {r['invariant']}", flush=True))
+    print(format_table(rows), end="")
+    for path in written:
+        print(f"  wrote {path}")
+    failed = [r for r in rows if r["invariant"] != "holds" and r["tdpa"] == "on"]
+    return 1 if failed else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -343,6 +386,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_controller_option(p)
     p.set_defaults(func=cmd_sweep)
 
+    p = add("teleop", help="bilateral teleoperation over a delayed channel: two-port TDPA on and off",
+            epilog="examples:\n  tdpa teleop\n  tdpa teleop --out /tmp/teleop",
+            formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="results/teleop", help="output folder (default: results/teleop)")
+    p.set_defaults(func=cmd_teleop)
+
     p = sub.add_parser("check", help="conformance kit: is a controller FMU correct and well behaved?",
                        epilog=CHECK_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("fmu", help="the controller FMU to check")
@@ -358,6 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative tolerance of the numbers check (default 0: exact)")
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance of the numbers check (default 0)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--two-port", action="store_true",
+                   help="the two-port TDPA kit (found by its variables without this option too)")
     p.add_argument("-v", "--verbose", action="store_true", help="also the details of the checks that pass")
     p.set_defaults(func=cmd_check)
     return parser
