@@ -307,8 +307,8 @@ def cmd_teleop(args) -> int:
     print(format_table(rows), end="")
     for path in written:
         print(f"  wrote {path}")
-    failed = [r for r in rows if r["invariant"] != "holds" and r["tdpa"] == "on"]
-    return 1 if failed else 0
+    # with TDPA the invariant must hold in every run (without it, its violation is the finding)
+    return 1 if any(r["invariant"] != "holds" and r["tdpa"] == "on" for r in rows) else 0
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -154,7 +154,8 @@ def case_metrics(case: TeleopCase, result, dt: float = 1e-3) -> dict:
       the PCs, ``max_n sum_k (-P_M - P_S) dT`` (> 0: it has put out more than it took in);
     - ``pc_active_*``: share of samples in which each side's PC acted; ``E_pc_J``: the dissipation both
       delivered;
-    - ``invariant``: the two-port invariant held at every sample on both sides.
+    - ``invariant``: the two-port invariant held at every sample on both sides, or where it was
+      first violated (without TDPA that is the channel generating energy).
     """
     from .kit.twoport import invariant_report
 
@@ -178,7 +179,7 @@ def case_metrics(case: TeleopCase, result, dt: float = 1e-3) -> dict:
         "pc_active_master": float(np.mean(result["master_pc.pc_active"])),
         "pc_active_slave": float(np.mean(result["slave_pc.pc_active"])),
         "E_pc_J": float(result["master_pc.E_pc"][-1] + result["slave_pc.E_pc"][-1]),
-        "invariant": "holds" if report.passed else f"FAILS ({report.summary})",
+        "invariant": "holds" if report.passed else f"violated: {report.side}, t = {report.sample * dt:.3f} s",
     }
 
 

@@ -119,7 +119,7 @@ class _ParamsMethods:
 
     def max_delay_samples(self) -> int:
         """The longest delay any packet can have, in samples (the ring buffer holds one more)."""
-        return int(math.ceil((self.delay + self.delay_variation + self.jitter) / self.dt + 0.5))
+        return int(math.floor((self.delay + self.delay_variation + self.jitter) / self.dt + 0.5))
 
 
 ChannelParams = make_dataclass(

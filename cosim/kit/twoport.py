@@ -42,6 +42,8 @@ class InvariantReport:
     passed: bool
     summary: str
     worst: dict = field(default_factory=dict)  # side -> largest excess E_out - E_peer - E_undelivered [J]
+    side: str = ""  # where the first violation is ('' when passed)
+    sample: int = -1
 
 
 def _tolerance(scale: float, atol: float, rtol: float) -> float:
@@ -76,7 +78,8 @@ def invariant_report(sides: dict, *, dt: float, atol: float = 1e-12, rtol: float
         if bad.size:
             k = int(bad[0])
             return InvariantReport(False, f"{name}: E_in = {float(reported[k])!r} J at sample {k} is not the input "
-                                          f"energy of its port, {float(e_in[k])!r} J (in and out not split?)", worst)
+                                          f"energy of its port, {float(e_in[k])!r} J (in and out not split?)",
+                                   worst, name, k)
         recv = np.asarray(s["E_recv"], dtype=float)
         others = [o for o in peers if o != name]
         if others:
@@ -86,7 +89,8 @@ def invariant_report(sides: dict, *, dt: float, atol: float = 1e-12, rtol: float
             if bad.size:
                 k = int(bad[0])
                 return InvariantReport(False, f"{name}: the channel delivered E = {float(recv[k])!r} J at sample {k}, "
-                                              f"more than {others[0]} had put in ({float(peer_in[k])!r} J)", worst)
+                                              f"more than {others[0]} had put in ({float(peer_in[k])!r} J)",
+                                       worst, name, k)
         held = np.maximum.accumulate(recv)
         undelivered = np.asarray(s["E_undelivered"], dtype=float)
         excess = e_out - held - undelivered
@@ -95,7 +99,8 @@ def invariant_report(sides: dict, *, dt: float, atol: float = 1e-12, rtol: float
         if bad.size:
             k = int(bad[0])
             return InvariantReport(False, f"{name}: at sample {k} E_out = {float(e_out[k])!r} J > E_peer received "
-                                          f"{float(held[k])!r} J + E_undelivered {float(undelivered[k])!r} J", worst)
+                                          f"{float(held[k])!r} J + E_undelivered {float(undelivered[k])!r} J",
+                                   worst, name, k)
     return InvariantReport(True, "E_out <= E_peer received + E_undelivered at every sample on every side", worst)
 
 
@@ -274,9 +279,26 @@ def _bad_parameter_check(fmu_path) -> tuple[bool, str]:
     return True, "side = 2, f_max = -1 and b_max = NaN refused"
 
 
-def run_twoport_kit(fmu_path: Path | str, *, delay: int = 20, steps: int = 1000) -> TwoPortKitReport:
+def run_twoport_kit(fmu_path: Path | str, *, delay: int = 20, steps: int = 1000,
+                    in_process: bool = False) -> TwoPortKitReport:
     """The two-port checks on one FMU: the invariant without and with limits (two instances in the
-    kit's loop), without delay, bad inputs and bad parameters."""
+    kit's loop), without delay, bad inputs and bad parameters.
+
+    They run in a process of their own unless ``in_process``: pythonfmu binds a model's Python
+    class by its name once per process, so an FMU checked after another of the same model name
+    would run the first one's code.
+    """
+    if not in_process:
+        import json
+        import subprocess
+        import sys
+
+        done = subprocess.run([sys.executable, "-m", "tdpa.kit.twoport", str(fmu_path), str(delay), str(steps)],
+                              capture_output=True, text=True, timeout=600)
+        if done.returncode != 0:
+            last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            return TwoPortKitReport([("load", False, f"the kit's process failed: {last}")])
+        return TwoPortKitReport([tuple(r) for r in json.loads(done.stdout)])
     report = TwoPortKitReport()
     for check, d, limited in (("invariant", delay, False), ("invariant_limits", delay, True),
                               ("invariant_no_delay", 0, False)):
@@ -299,3 +321,11 @@ def format_twoport_report(report: TwoPortKitReport) -> str:
     failed = sum(1 for _, ok, _ in report.results if not ok)
     lines.append(f"{len(report.results) - failed} of {len(report.results)} two-port checks passed")
     return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    _report = run_twoport_kit(sys.argv[1], delay=int(sys.argv[2]), steps=int(sys.argv[3]), in_process=True)
+    print(json.dumps(_report.results))
