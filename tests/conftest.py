@@ -15,6 +15,16 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
     return build_fmus(tmp_path_factory.mktemp("fmus"), force=True)
 
 
+@pytest.fixture(scope="session")
+def teleop_fmus(built_fmus) -> Path:
+    """The session's build folder with the teleoperator's FMUs (two-port controller, channel, slave) added."""
+    from tdpa.build import TELEOP_FMU_NAMES
+
+    models = built_fmus["ExcaliburWall"].parent
+    build_fmus(models, names=TELEOP_FMU_NAMES, force=True)
+    return models
+
+
 class FmuInstance:
     """One co-simulation instance driven through ``fmpy.fmi2.FMU2Slave``, variables by name.
 

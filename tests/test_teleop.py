@@ -20,11 +20,8 @@ NOT_SPLIT = ("W = E_peer - state.E_out - out_raw", "W = E_peer - (state.E_out - 
 
 
 @pytest.fixture(scope="module")
-def teleop_models(built_fmus) -> Path:
-    """The session's build folder with the teleoperator's FMUs added."""
-    models = built_fmus["ExcaliburWall"].parent
-    build.build_fmus(models, names=build.TELEOP_FMU_NAMES, force=True)
-    return models
+def teleop_models(teleop_fmus) -> Path:
+    return teleop_fmus
 
 
 def metrics(case, **kw):
@@ -107,7 +104,7 @@ def test_kit_passes_the_fmu_found_by_its_variables_and_fails_a_mutant_fmu(teleop
     monkeypatch.setattr(build, "SRC_DIR", src)
     mutant = tmp_path / "TwoPortController.fmu"
     build._build_one("TwoPortController", mutant)
-    report = kit.run_twoport_kit(mutant)
+    report = kit.run_twoport_kit(mutant, steps=300)
     failed = {check for check, ok, _ in report.results if not ok}
     assert failed == {"invariant", "invariant_limits", "invariant_no_delay"}, report.results
 
