@@ -94,10 +94,10 @@ def _cases() -> tuple[TeleopCase, ...]:
     for delay in (0.0, 0.01, 0.05, 0.2):
         for tdpa in (False, True):
             cases.append(TeleopCase(f"{delay * 1e3:g} ms", delay, tdpa))
-    for tdpa in (False, True):
-        cases.append(TeleopCase("50 ms + 0-20 ms jitter", 0.05, tdpa, jitter=0.02))
-        cases.append(TeleopCase("50 ms, 10 % loss", 0.05, tdpa, loss=0.1))
-        cases.append(TeleopCase("50 +- 20 ms varying", 0.05, tdpa, delay_variation=0.02))
+    for label, kw in (("50 ms + 0-20 ms jitter", {"jitter": 0.02}), ("50 ms, 10 % loss", {"loss": 0.1}),
+                      ("50 +- 20 ms varying", {"delay_variation": 0.02})):
+        for tdpa in (False, True):
+            cases.append(TeleopCase(label, 0.05, tdpa, **kw))
     return tuple(cases)
 
 
