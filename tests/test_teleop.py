@@ -115,3 +115,29 @@ def test_teleop_fmus_refuse_bad_parameters_naming_them(teleop_models, open_fmu):
         fmu = open_fmu(teleop_models / f"{name}.fmu")
         assert fmu.initialize({parameter: value}) != 0
         assert any(f"parameter {parameter} = {value!r}" in m for m in fmu.error_messages()), fmu.error_messages()
+
+
+def test_channel_and_slave_fmus_refuse_bad_input_and_restore_their_state(teleop_models, open_fmu):
+    for name, inputs, bad in (("DelayChannel", {"v": 0.1, "E_in_master": 1e-3, "f": 2.0, "E_in_slave": 0.0}, "f"),
+                              ("SlaveWall", {"v_cmd": 0.1}, "v_cmd")):
+        fmu = open_fmu(teleop_models / f"{name}.fmu")
+        assert fmu.initialize({"delay": 0.005, "loss": 0.3} if name == "DelayChannel" else {}) == 0
+        outputs = [v.name for v in fmu.md.modelVariables if v.causality == "output"]
+        for k in range(5):
+            fmu.set(inputs)
+            assert fmu.step(k * 1e-3, 1e-3) == 0
+        saved, before = fmu.fmu.getFMUstate(), fmu.get(outputs)
+        fmu.set({**inputs, bad: float("nan")})
+        assert fmu.step(5e-3, 1e-3) == 2  # fmi2Discard, naming the input
+        assert any(f"input {bad} = nan" in m for m in fmu.error_messages()) and fmu.get(outputs) == before
+        run = []
+        for _ in range(2):  # the same 10 steps twice from the saved state: the same numbers
+            fmu.fmu.setFMUstate(saved)
+            for k in range(5, 15):
+                fmu.set({key: value * (k % 3) for key, value in inputs.items()})
+                assert fmu.step(k * 1e-3, 1e-3) == 0
+            run.append(fmu.get(outputs))
+        assert run[0] == run[1] and run[0] != before
+        if name == "DelayChannel":  # a step other than dt is refused naming it
+            assert fmu.step(15e-3, 2e-3) == 2
+            assert any("input step_size = 0.002" in m for m in fmu.error_messages())

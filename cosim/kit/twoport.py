@@ -219,7 +219,10 @@ def is_two_port(fmu_path: Path | str) -> bool:
     """Whether the FMU has the variables of a two-port TDPA controller (:data:`TWO_PORT_VARIABLES`)."""
     from fmpy import read_model_description
 
-    names = {v.name for v in read_model_description(str(fmu_path)).modelVariables}
+    try:
+        names = {v.name for v in read_model_description(str(fmu_path)).modelVariables}
+    except Exception:  # noqa: BLE001 - not a readable FMU: the one-port kit says what is wrong with it
+        return False
     return all(n in names for group in TWO_PORT_VARIABLES.values() for n in group)
 
 
