@@ -56,10 +56,10 @@ BASE_START_VALUES = {
     "slave.x0": -GAP_M,
 }
 RECORD = ("master.x", "master.v", "master.f_applied", "master_pc.f_out", "master_pc.v_out", "master_pc.E_in",
-          "master_pc.E_out", "master_pc.E_peer", "master_pc.W", "master_pc.E_owed", "master_pc.pc_action",
+          "master_pc.E_out", "master_pc.E_peer", "master_pc.W", "master_pc.E_owed", "master_pc.f_pc",
           "master_pc.E_pc", "master_pc.E_undelivered", "master_pc.pc_active",
           "slave_pc.f_out", "slave_pc.v_out", "slave_pc.E_in", "slave_pc.E_out", "slave_pc.E_peer", "slave_pc.W",
-          "slave_pc.E_owed", "slave_pc.pc_action", "slave_pc.E_pc", "slave_pc.E_undelivered", "slave_pc.pc_active",
+          "slave_pc.E_owed", "slave_pc.v_pc", "slave_pc.E_pc", "slave_pc.E_undelivered", "slave_pc.pc_active",
           "channel.E_in_slave_at_master", "channel.E_in_master_at_slave", "channel.age_forward",
           "channel.age_backward", "channel.lost_forward", "channel.lost_backward",
           "slave.x", "slave.v", "slave.f", "slave.f_env", "slave.x_d", "slave.in_contact")
@@ -231,8 +231,8 @@ def figure(case_off: TeleopCase, off, case_on: TeleopCase, on, path_stem: Path |
         ax.axhline(0.0, color="k", lw=0.6, ls=":")
         ax.set_title("(c) observers after the PC [J] (< 0: the channel generated energy)", loc="left", fontsize=9)
         ax = axes[3, col]
-        ax.plot(t, r["master_pc.pc_action"], lw=0.8, label="master: force added [N]")
-        ax.plot(t, np.asarray(r["slave_pc.pc_action"]) * 1e3, lw=0.8, label="slave: velocity added [mm/s]")
+        ax.plot(t, r["master_pc.f_pc"], lw=0.8, label="master: force added [N]")
+        ax.plot(t, np.asarray(r["slave_pc.v_pc"]) * 1e3, lw=0.8, label="slave: velocity added [mm/s]")
         ax.set_title("(d) PC action", loc="left", fontsize=9)
         ax.set_xlabel("time [s]")
         for ax in axes[:, col]:

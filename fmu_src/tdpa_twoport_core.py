@@ -219,8 +219,10 @@ class TwoPortOutputs:
     E_peer: float  # J, the peer's input energy as held
     W: float  # J, observer of this sample before its PC
     E_owed: float  # J, max(0, E_out - E_peer): what the limits left unpaid, now
-    damping: float  # master: a [N.s/m]; slave: b [m/(N.s)]
-    pc_action: float  # master: force added [N]; slave: velocity added [m/s], after the limits
+    a: float  # N.s/m, master side: the PC damping (0 at the slave)
+    b: float  # m/(N.s), slave side: the PC admittance (0 at the master)
+    f_pc: float  # N, master side: the force the PC added, after the limits
+    v_pc: float  # m/s, slave side: the velocity the PC added, after the limits
     E_pc: float  # J, total dissipation delivered by the PC
     E_undelivered: float  # J, sum of per-sample shortfalls caused by the limits
     pc_active: bool  # the PC acted in this sample
@@ -238,8 +240,8 @@ def initial_state() -> TwoPortState:
 def initial_outputs(state: TwoPortState) -> TwoPortOutputs:
     """The outputs before the first sample: no signal yet, the sums the state holds."""
     return TwoPortOutputs(f_out=0.0, v_out=0.0, E_in=state.E_in, E_out=state.E_out, E_peer=state.E_peer,
-                          W=state.E_peer - state.E_out, E_owed=max(0.0, state.E_out - state.E_peer), damping=0.0,
-                          pc_action=0.0, E_pc=state.E_pc, E_undelivered=state.E_undelivered, pc_active=False)
+                          W=state.E_peer - state.E_out, E_owed=max(0.0, state.E_out - state.E_peer), a=0.0, b=0.0,
+                          f_pc=0.0, v_pc=0.0, E_pc=state.E_pc, E_undelivered=state.E_undelivered, pc_active=False)
 
 
 def _gain(deficit: float, dt: float, x: float, cap: float) -> float:
@@ -293,17 +295,17 @@ def twoport_step(params: TwoPortParams, state: TwoPortState, *, v: float, f: flo
     W = E_peer - state.E_out - out_raw
 
     # 4. PC: pay the deficit, at most this sample's own output
-    damping = 0.0
+    gain = 0.0  # a (master) or b (slave)
     f_new, v_new = f, v
     wanted = 0.0
     if params.pc_enabled and W < 0.0 and out_raw > 0.0:
         wanted = -W if -W < out_raw else out_raw
         if master:
-            damping = _gain(wanted, dt, v, params.a_max)
-            f_new = _clip(f + damping * v, params.f_max)
+            gain = _gain(wanted, dt, v, params.a_max)
+            f_new = _clip(f + gain * v, params.f_max)
         else:
-            damping = _gain(wanted, dt, f, params.b_max)
-            v_new = _clip(v - damping * f, params.v_max)
+            gain = _gain(wanted, dt, f, params.b_max)
+            v_new = _clip(v - gain * f, params.v_max)
     # 5. energies from the port's output after the PC
     P_new = port_power(side, f_new, v_new) * dt
     delivered = P_new + out_raw if wanted > 0.0 else 0.0  # raw power was -out_raw
@@ -315,9 +317,10 @@ def twoport_step(params: TwoPortParams, state: TwoPortState, *, v: float, f: flo
                              E_undelivered=state.E_undelivered + shortfall,
                              n_active=state.n_active + (1 if active else 0), n=state.n + 1)
     out = TwoPortOutputs(f_out=f_new, v_out=v_new, E_in=E_in, E_out=E_out, E_peer=E_peer, W=W,
-                         E_owed=E_out - E_peer if E_out > E_peer else 0.0, damping=damping,
-                         pc_action=(f_new - f) if master else (v_new - v), E_pc=new_state.E_pc,
+                         E_owed=E_out - E_peer if E_out > E_peer else 0.0,
+                         a=gain if master else 0.0, b=0.0 if master else gain, f_pc=f_new - f, v_pc=v_new - v,
+                         E_pc=new_state.E_pc,
                          E_undelivered=new_state.E_undelivered, pc_active=active)
-    _check_finite(E_in=E_in, E_out=E_out, W=W, damping=damping, f_out=f_new, v_out=v_new, E_pc=new_state.E_pc,
-                  E_undelivered=new_state.E_undelivered)
+    _check_finite(E_in=E_in, E_out=E_out, W=W, **{"a" if master else "b": gain}, f_out=f_new, v_out=v_new,
+                  E_pc=new_state.E_pc, E_undelivered=new_state.E_undelivered)
     return new_state, out

@@ -33,11 +33,11 @@ def test_pc_dissipates_exactly_the_deficit(side):
     assert o.W == pytest.approx(2e-4 - 5e-4, rel=1e-12)
     assert o.pc_active and o.E_out == pytest.approx(2e-4, rel=1e-12) and o.E_in == 0.0
     if side == tp.SIDE_MASTER:  # impedance type: f' = f + a v, a = deficit / (dT v^2)
-        assert o.damping == pytest.approx(3e-4 / (DT * v * v), rel=1e-12)
-        assert o.f_out == f + o.damping * v and o.v_out == v
+        assert o.a == pytest.approx(3e-4 / (DT * v * v), rel=1e-12) and o.b == 0.0
+        assert o.f_out == f + o.a * v and o.v_out == v and o.f_pc == o.f_out - f and o.v_pc == 0.0
     else:  # admittance type: v' = v - b f, b = deficit / (dT f^2)
-        assert o.damping == pytest.approx(3e-4 / (DT * f * f), rel=1e-12)
-        assert o.v_out == v - o.damping * f and o.f_out == f
+        assert o.b == pytest.approx(3e-4 / (DT * f * f), rel=1e-12) and o.a == 0.0
+        assert o.v_out == v - o.b * f and o.f_out == f and o.v_pc == o.v_out - v and o.f_pc == 0.0
     assert o.E_pc == pytest.approx(3e-4, rel=1e-12) and o.E_owed <= 1e-18
 
 
@@ -46,9 +46,9 @@ def test_pc_boundary_from_both_sides(side):
     sign = -1.0 if side == tp.SIDE_MASTER else 1.0
     out = 0.1 * 5.0 * DT  # the sample's output energy
     _, o = step(side, v=0.1, f=sign * 5.0, E_peer_recv=out)  # exactly enough arrived: no PC
-    assert not o.pc_active and o.damping == 0.0 and (o.f_out, o.v_out) == (sign * 5.0, 0.1)
+    assert not o.pc_active and o.a == o.b == 0.0 and (o.f_out, o.v_out) == (sign * 5.0, 0.1)
     _, o = step(side, v=0.1, f=sign * 5.0, E_peer_recv=math.nextafter(out, 0.0))  # one ulp short: PC
-    assert o.pc_active and o.damping > 0.0
+    assert o.pc_active and o.a + o.b > 0.0
 
 
 def test_energy_is_split_and_the_peer_energy_is_held():
@@ -77,9 +77,9 @@ def test_limits_keep_the_shortfall_owed(side, limits):
         assert o.E_owed == max(0.0, o.E_out - o.E_peer)
         owed_seen |= o.E_owed > 1e-9
         if side == tp.SIDE_MASTER:
-            assert abs(o.f_out) <= 3.0 and o.damping <= 20.0
+            assert abs(o.f_out) <= 3.0 and o.a <= 20.0
         else:
-            assert abs(o.v_out) <= 0.2 and o.damping <= 2e-3
+            assert abs(o.v_out) <= 0.2 and o.b <= 2e-3
     assert owed_seen and state.E_undelivered > 0.0
 
 

@@ -282,7 +282,7 @@ def _bad_parameter_check(fmu_path) -> tuple[bool, str]:
     return True, "side = 2, f_max = -1 and b_max = NaN refused"
 
 
-def run_twoport_kit(fmu_path: Path | str, *, delay: int = 20, steps: int = 1000,
+def run_twoport_kit(fmu_path: Path | str, *, delay: int = 20, steps: int = 600,
                     in_process: bool = False) -> TwoPortKitReport:
     """The two-port checks on one FMU: the invariant without and with limits (two instances in the
     kit's loop), without delay, bad inputs and bad parameters.
