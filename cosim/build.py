@@ -33,6 +33,7 @@ from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 from . import pyhost
 from .files import HASH_ENTRY, atomic_output, stored_hash
+from .native_model import fmi_ranges
 from .results import write_table
 from .system import TimeGrid
 
@@ -62,10 +63,10 @@ TELEOP_FMU_NAMES = ("TwoPortController", "DelayChannel", "SlaveWall")
 ALL_FMU_NAMES = FMU_NAMES + TELEOP_FMU_NAMES
 SRC_DIR = Path(fmu_src.__file__).resolve().parent
 # each FMU's core, and the cores it imports (bundled with it)
-_TWOPORT_FILES = ("tdpa_twoport_core.py", "tdpa_passivity_core.py", "tdpa_excalibur_core.py")
+_TWOPORT_FILES = ("tdpa_twoport_core.py", "tdpa_passivity_core.py")
 _CORE_FILES = {"PassivityController": ("tdpa_passivity_core.py",), "ExcaliburWall": ("tdpa_excalibur_core.py",),
                "TwoPortController": _TWOPORT_FILES, "DelayChannel": ("tdpa_channel_core.py", *_TWOPORT_FILES),
-               "SlaveWall": ("tdpa_slave_core.py", *_TWOPORT_FILES)}
+               "SlaveWall": ("tdpa_slave_core.py", *_TWOPORT_FILES, "tdpa_excalibur_core.py")}
 _GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
 
 # FMI 2.0 base-unit exponents of every unit the adapters use
@@ -172,28 +173,10 @@ def _load_adapter(name: str):
 
 
 def parameter_ranges(name: str) -> dict[str, tuple]:
-    """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the bounds its
-    core's ``validate()`` checks. FMI bounds are inclusive, so a Real that must be > 0 gets the
-    smallest positive double as its min. The controller's table is the native FMU's too."""
-    _check_name(name)
-    if name == "PassivityController":
-        from .native_build import PARAMETER_RANGES
-
-        return dict(PARAMETER_RANGES)
-    specs = plant_core.PARAMETER_SPECS
-    if name in TELEOP_FMU_NAMES:
-        from .teleop_models import parameter_specs
-
-        specs = parameter_specs(name)
-    ranges = {}
-    for spec in specs:
-        if spec.kind == "Boolean":
-            continue
-        lo = spec.minimum
-        if lo is not None and spec.strict_min:
-            lo = 5e-324 if spec.kind == "Real" else lo + 1
-        ranges[spec.name] = (lo, spec.maximum)
-    return ranges
+    """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the ranges of
+    its core's ``PARAMETER_SPECS`` (the core the adapter bundles; :func:`tdpa.native_model.fmi_ranges`;
+    the controller's are the native FMU's too)."""
+    return fmi_ranges(_load_adapter(name)._core.PARAMETER_SPECS)
 
 
 def _bound_text(kind: str, value) -> str:

@@ -75,9 +75,8 @@ def _sibling(file_name: str):
 
 
 _one_port = _sibling("tdpa_passivity_core.py")
-_plant = _sibling("tdpa_excalibur_core.py")
 
-ParamSpec = _plant.ParamSpec
+ParamSpec = _one_port.ParamSpec
 PassivityInputError = _one_port.PassivityInputError
 PassivityParameterError = _one_port.PassivityParameterError
 INPUT_LIMIT = _one_port.INPUT_LIMIT
@@ -116,25 +115,25 @@ NO_LIMIT = A_MAX_NO_CAP  # default of every limit: none (finite so it fits an FM
 
 
 def check_parameter(spec: ParamSpec, value, error=PassivityParameterError) -> None:
-    """Raise ``error(name, value, requirement)`` unless ``value`` fits ``spec`` (type,
-    finiteness, range); shared by the two-port, channel and slave-plant cores."""
-    name = spec.name
-    if spec.kind == "Boolean":
-        if not isinstance(value, (bool, int)) or value not in (0, 1):
-            raise error(name, value, "must be a Boolean")
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise error(name, value, f"must be a finite number [{spec.unit}]")
+    """Raise ``error(name, value, requirement)`` unless ``value`` fits ``spec``: the one-port
+    core's :meth:`ParamSpec.check` with its words (the native glue's too), for any error class
+    (the channel and slave cores have their own); an Integer must also be a whole number."""
+    try:
+        spec.check(value)
+    except PassivityParameterError:
+        if spec.kind == "Boolean":
+            requirement = "must be a Boolean (true or false)"
+        elif spec.choices:
+            requirement = spec.choices_requirement()
+        elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            requirement = spec.finite_requirement()
+        elif spec.minimum is not None and not (value > spec.minimum if spec.strict_min else value >= spec.minimum):
+            requirement = spec.min_requirement()
+        else:
+            requirement = spec.max_requirement()
+        raise error(spec.name, value, requirement) from None
     if spec.kind == "Integer" and int(value) != value:
-        raise error(name, value, "must be a whole number")
-    unit = "" if spec.unit == "1" else f" {spec.unit}"
-    if spec.minimum is not None:
-        if spec.strict_min and not value > spec.minimum:
-            raise error(name, value, f"must be > {spec.minimum:g}{unit}")
-        if not spec.strict_min and not value >= spec.minimum:
-            raise error(name, value, f"must be >= {spec.minimum:g}{unit}")
-    if spec.maximum is not None and not value <= spec.maximum:
-        raise error(name, value, f"must be <= {spec.maximum:g}{unit}")
+        raise error(spec.name, value, "must be a whole number")
 
 
 # The one place the controller's parameters are defined; TwoPortParams and the FMU's variables
@@ -143,7 +142,8 @@ PARAMETER_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("side", "1", SIDE_MASTER, "Integer",
               "Which port this controller guards: 0 master (impedance PC, modifies the displayed force), "
               "1 slave (admittance PC, modifies the velocity command)",
-              "Ryu & Preusche 2007: one PO/PC pair at each end of the channel", 0, False, 1),
+              "Ryu & Preusche 2007: one PO/PC pair at each end of the channel", SIDE_MASTER, False, SIDE_SLAVE,
+              ("master", "slave")),
     ParamSpec("pc_enabled", "1", True, "Boolean",
               "Enable the passivity controller (off: observe only)", "for the study without TDPA"),
     ParamSpec("f_max", "N", NO_LIMIT, "Real",
