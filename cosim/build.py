@@ -291,6 +291,11 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     write_teleop_readmes(out_dir, names=[n for n in names if n in TELEOP_FMU_NAMES])
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
+    if "TwoPortController" in names:  # and its native C twin (no C compiler: says so, skips it)
+        from .teleop_native import TWOPORT_NATIVE_NAME, build_twoport_native
+
+        write_teleop_readmes(out_dir, names=(TWOPORT_NATIVE_NAME,))
+        build_twoport_native(out_dir, force=force)
     if "PassivityController" in names:  # and the native C controller (no C compiler: says so, skips it)
         from .native_build import build_native
         build_native(out_dir, force=force)

@@ -53,9 +53,9 @@ def _ensure_built(models_dir: Path, force: bool = False, names=None) -> None:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    native = models_dir / "PassivityControllerNative.fmu"  # built alongside when there is a C compiler
-    if native.exists():
-        print(f"  {native.stem}: {native}")
+    for native in (models_dir / "PassivityControllerNative.fmu", models_dir / "TwoPortControllerNative.fmu"):
+        if native.exists():  # built alongside when there is a C compiler
+            print(f"  {native.stem}: {native}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
@@ -301,7 +301,12 @@ def cmd_teleop(args) -> int:
     print(f"building FMUs into {models_dir}/")
     _ensure_built(models_dir, names=(FMU_NAMES[1], *TELEOP_FMU_NAMES))
     print(f"running the teleoperation study into {out}/")
-    rows, written = study(models_dir, out, progress=lambda r: print(
+    from .teleop import teleop_files
+
+    path = models_dir / teleop_files(args.controller)["master_pc"]
+    if not path.exists():
+        raise ValueError(f"--controller {args.controller}: {path} was not built (tdpa build needs a C compiler for it)")
+    rows, written = study(models_dir, out, controller=args.controller, progress=lambda r: print(
         f"  {r['case']:>24}  TDPA {r['tdpa']:>3}: settles {r['settles']:>3}, peak {r['peak_force_N']:7.1f} N, "
         f"invariant {r['invariant']}", flush=True))
     print(format_table(rows), end="")
@@ -387,9 +392,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = add("teleop", help="bilateral teleoperation over a delayed channel: two-port TDPA on and off",
-            epilog="examples:\n  tdpa teleop\n  tdpa teleop --out /tmp/teleop",
+            epilog="examples:\n  tdpa teleop\n  tdpa teleop --out /tmp/teleop --controller native",
             formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="results/teleop", help="output folder (default: results/teleop)")
+    p.add_argument("--controller", choices=("python", "native"), default="python",
+                   help="two-port controller FMU: python (pythonfmu, default) or native (C, same numbers)")
     p.set_defaults(func=cmd_teleop)
 
     p = sub.add_parser("check", help="conformance kit: is a controller FMU correct and well behaved?",

@@ -22,9 +22,9 @@ import numpy as np
 
 from .master import FmuSpec, System, connect, simulate_system
 
-__all__ = ["FILES", "ORDER", "CONNECTIONS", "UNDELAYED_SLAVE_ENERGY", "TeleopCase", "STUDY_CASES",
-           "teleop_system", "run_case", "case_metrics", "port_signals", "study", "METRIC_COLUMNS",
-           "format_table"]
+__all__ = ["FILES", "CONTROLLER_FILES", "teleop_files", "ORDER", "CONNECTIONS", "UNDELAYED_SLAVE_ENERGY",
+           "TeleopCase", "STUDY_CASES", "teleop_system", "run_case", "case_metrics", "port_signals", "study",
+           "METRIC_COLUMNS", "format_table"]
 
 FILES = {"master": "ExcaliburWall.fmu", "master_pc": "TwoPortController.fmu", "channel": "DelayChannel.fmu",
          "slave_pc": "TwoPortController.fmu", "slave": "SlaveWall.fmu"}
@@ -104,21 +104,33 @@ def _cases() -> tuple[TeleopCase, ...]:
 STUDY_CASES = _cases()
 
 
+CONTROLLER_FILES = {"python": "TwoPortController.fmu", "native": "TwoPortControllerNative.fmu"}
+
+
+def teleop_files(controller: str = "python") -> dict[str, str]:
+    """:data:`FILES` with both two-port controllers the pythonfmu ("python") or the C ("native") FMU."""
+    if controller not in CONTROLLER_FILES:
+        raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLER_FILES)}")
+    return {**FILES, "master_pc": CONTROLLER_FILES[controller], "slave_pc": CONTROLLER_FILES[controller]}
+
+
 def teleop_system(models_dir: Path | str, start_values: Mapping[str, object] | None = None, *,
-                  connections: Sequence[str] = CONNECTIONS) -> System:
-    """The five-FMU teleoperator on the FMUs in ``models_dir`` with ``{"instance.var": value}`` start values."""
+                  connections: Sequence[str] = CONNECTIONS, controller: str = "python") -> System:
+    """The five-FMU teleoperator on the FMUs in ``models_dir`` with ``{"instance.var": value}`` start
+    values; ``controller`` chooses the two-port controller FMU (:func:`teleop_files`)."""
+    files = teleop_files(controller)
     per: dict[str, dict] = {name: {} for name in ORDER}
     for key, value in (start_values or {}).items():
         inst, var = key.split(".", 1)
         per[inst][var] = value
-    fmus = [FmuSpec(Path(models_dir) / FILES[name], name, per[name]) for name in ORDER]
+    fmus = [FmuSpec(Path(models_dir) / files[name], name, per[name]) for name in ORDER]
     return System(fmus=fmus, connections=[connect(c) for c in connections])
 
 
 def run_case(case: TeleopCase, models_dir: Path | str = "models", *, connections: Sequence[str] = CONNECTIONS,
-             step_size: float = 1e-3) -> np.ndarray:
+             step_size: float = 1e-3, controller: str = "python") -> np.ndarray:
     """One run through the master (Gauss-Seidel in :data:`ORDER`); the recorded columns."""
-    system = teleop_system(models_dir, case.start_values(), connections=connections)
+    system = teleop_system(models_dir, case.start_values(), connections=connections, controller=controller)
     return simulate_system(system, stop_time=case.stop_time, step_size=step_size, order=list(ORDER),
                            record=list(RECORD), debug_logging=True)
 
@@ -251,7 +263,7 @@ FIGURE_LABELS = ("10 ms", "50 ms", "200 ms", "50 ms, 10 % loss")
 
 
 def study(models_dir: Path | str, out_dir: Path | str, *, cases: Sequence[TeleopCase] = STUDY_CASES,
-          progress=None) -> tuple[list[dict], list[Path]]:
+          controller: str = "python", progress=None) -> tuple[list[dict], list[Path]]:
     """Run every case, write ``teleop.csv``, ``teleop.md`` and the figures into ``out_dir``.
 
     Returns ``(rows, written paths)``.
@@ -262,7 +274,7 @@ def study(models_dir: Path | str, out_dir: Path | str, *, cases: Sequence[Teleop
     out_dir.mkdir(parents=True, exist_ok=True)
     rows, results = [], {}
     for case in cases:
-        r = run_case(case, models_dir)
+        r = run_case(case, models_dir, controller=controller)
         results[(case.label, case.tdpa)] = (case, r)
         rows.append(case_metrics(case, r))
         if progress:

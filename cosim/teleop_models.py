@@ -45,6 +45,12 @@ _SUMMARY = {
         "The packets in flight sit in a ring buffer of `max delay / dt + 1` slots, bounded by",
         f"{channel_core.MAX_DELAY_SAMPLES} samples and {channel_core.MAX_DELAY} s.",
     ],
+    "TwoPortControllerNative": [
+        "The TwoPortController in C99 (`fmu_src/native/twoport/model.c`, a line-for-line mirror of",
+        "`tdpa_twoport_core.py`) on the project's model-independent native FMI 2.0 glue: the same",
+        "variables, the same parameters and messages, the same numbers bit for bit, no Python needed.",
+        "The FMU carries its sources (`sources/`, C99) and a linux64 binary.",
+    ],
     "SlaveWall": [
         "A 1-DOF slave robot with its local position-velocity controller, in contact with a stiff wall.",
         "The controller integrates the velocity command into a position command `x_d` and applies",
@@ -57,7 +63,7 @@ _SUMMARY = {
 
 def parameter_specs(name: str) -> tuple:
     """The ``PARAMETER_SPECS`` table of teleoperator FMU ``name``."""
-    return CORES[name].PARAMETER_SPECS
+    return CORES[name.removesuffix("Native")].PARAMETER_SPECS
 
 
 def _fmt(value) -> str:
@@ -71,7 +77,7 @@ def readme_text(name: str) -> str:
     from .build import _load_adapter
     from .readmes import _variable_table
 
-    adapter = _load_adapter(name)
+    adapter = _load_adapter(name.removesuffix("Native"))
     defaults = {s.name: s.default for s in parameter_specs(name)}
     rows = [(n, kind, causality, unit, description,
              _fmt(defaults[n]) if causality == "parameter" else ("0" if causality == "input" else ""))

@@ -39,9 +39,12 @@ def test_without_tdpa_contact_goes_unstable_beyond_a_delay_with_it_it_is_stable(
         assert on["channel_energy_J"] < 1e-15 and on["peak_force_N"] < 20.0
 
 
-def test_fmu_system_equals_its_cores_bit_for_bit(teleop_models):
+@pytest.mark.parametrize("controller", ["python", "native"])
+def test_fmu_system_equals_its_cores_bit_for_bit(teleop_models, controller):
+    if not (teleop_models / T.CONTROLLER_FILES[controller]).exists():
+        pytest.skip("no C compiler: the native two-port controller was not built")
     case = T.TeleopCase("jitter+loss", 0.05, True, jitter=0.02, loss=0.1, stop_time=0.6)
-    fmus, cores = T.run_case(case, teleop_models), simulate_cores(case)
+    fmus, cores = T.run_case(case, teleop_models, controller=controller), simulate_cores(case)
     assert fmus.shape[0] == 601
     for column in T.RECORD:
         assert np.array_equal(np.asarray(fmus[column], dtype=float), cores[column]), column

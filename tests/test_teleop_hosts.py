@@ -85,10 +85,12 @@ def hosts_setup(teleop_fmus, tmp_path_factory):
 
 @needs_fmucheck
 @needs_fmusim
-@pytest.mark.parametrize("name", build.TELEOP_FMU_NAMES)
+@pytest.mark.parametrize("name", [*build.TELEOP_FMU_NAMES, "TwoPortControllerNative"])
 def test_fmucheck_and_fmusim_from_a_clean_environment_equal_the_core(name, hosts_setup, tmp_path):
     models, input_files = hosts_setup
-    fmu, inputs = models / f"{name}.fmu", input_files[name]
+    fmu, inputs = models / f"{name}.fmu", input_files[name.removesuffix("Native")]
+    if not fmu.exists():
+        pytest.skip("no C compiler: the native two-port controller was not built")
     stop = STEPS * H
     (tmp_path / "unpacked").mkdir()
     done = run_clean([FMUCHECK, "-h", H, "-s", repr(stop), "-n", 0, "-l", 3, "-i", inputs,
@@ -97,6 +99,7 @@ def test_fmucheck_and_fmusim_from_a_clean_environment_equal_the_core(name, hosts
     assert done.returncode == 0, text[-3000:]
     assert re.search(r"Checker reported:\s+0 Warning\(s\)\s+0 Error\(s\)", text), text[-3000:]
     assert "0 warning(s) and error(s)" in text
+    name = name.removesuffix("Native")  # the native controller equals the same core
     defaults = core_rows(name, _inputs()[name], {})
     assert_equal_to_tol(read_csv(tmp_path / "check.csv"), defaults, _outputs(fmu), STEPS + 1, name)
     start = [a for n, v in START[name].items() for a in ("--start-value", n, str(v))]

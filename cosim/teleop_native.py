@@ -1,0 +1,45 @@
+"""The two-port controller in C: ``TwoPortControllerNative.fmu``, built by the native glue.
+
+One table for both controllers: the pythonfmu adapter's ``VARIABLES``, the two-port core's
+``PARAMETER_SPECS``, ``TwoPortState`` and ``TwoPortOutputs`` give the generated header and the
+model description (:class:`tdpa.native_model.NativeModel`); the equations are
+``fmu_src/native/twoport/model.c``, a line-for-line mirror of ``tdpa_twoport_core.py``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from .native_build import LOG_CATEGORIES, NATIVE_DIR, _fields, build_native_model
+from .native_model import NativeModel
+
+__all__ = ["TWOPORT_NATIVE_NAME", "twoport_model", "build_twoport_native"]
+
+TWOPORT_NATIVE_NAME = "TwoPortControllerNative"
+
+
+def twoport_model() -> NativeModel:
+    """The TwoPortController as a native model (its adapter's table, its bundled core's specs)."""
+    from .build import _load_adapter
+
+    adapter = _load_adapter("TwoPortController")
+    core = adapter._core
+    cls = adapter.TwoPortController
+    exp = cls.default_experiment
+    return NativeModel(
+        identifier=TWOPORT_NATIVE_NAME, identifier_fmi3="TwoPortControllerFMI3", state_magic="TDPA2PN",
+        description=cls.description + " (native C99 implementation)", author=cls.author,
+        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
+        variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
+        state_fields=_fields(core.TwoPortState, wide=("n",)), output_fields=_fields(core.TwoPortOutputs),
+        source_dir=NATIVE_DIR / "twoport", model_files=("model.c", "model.h"),
+        output_starts=dataclasses.asdict(core.initial_outputs(core.initial_state())),
+        unchanged="the PO state was left unchanged",
+        log_categories=tuple((n, d.replace("a communication step other than 1 ms, once", "none"))
+                             for n, d in LOG_CATEGORIES),
+    ).check()
+
+
+def build_twoport_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
+    """Build ``out_dir/TwoPortControllerNative.fmu`` unless up to date (None without a C compiler)."""
+    return build_native_model(twoport_model(), out_dir, force=force, say=say)
