@@ -220,9 +220,11 @@ def format_table(rows: Sequence[Mapping]) -> str:
 def figure(case_off: TeleopCase, off, case_on: TeleopCase, on, path_stem: Path | str,
            formats: Sequence[str] = ("png",)) -> list[Path]:
     """Both runs of one channel side by side: positions, forces, observers, PC action."""
-    from .plots import _pyplot
+    import matplotlib
 
-    plt = _pyplot()
+    matplotlib.use("Agg")  # files only
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(4, 2, sharex=True, figsize=(11, 9))
     fig.subplots_adjust(left=0.08, right=0.99, top=0.93, bottom=0.06, hspace=0.3, wspace=0.18)
     for col, (case, r) in enumerate(((case_off, off), (case_on, on))):

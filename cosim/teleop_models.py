@@ -75,14 +75,16 @@ def _fmt(value) -> str:
 def readme_text(name: str) -> str:
     """``models/<name>/readme.md``: what the FMU is and its variables (from the adapter)."""
     from .build import _load_adapter
-    from .readmes import _variable_table
 
     adapter = _load_adapter(name.removesuffix("Native"))
     defaults = {s.name: s.default for s in parameter_specs(name)}
     rows = [(n, kind, causality, unit, description,
              _fmt(defaults[n]) if causality == "parameter" else ("0" if causality == "input" else ""))
             for n, kind, causality, unit, description in adapter.VARIABLES]
-    return "\n".join([f"# {name}", "", *_SUMMARY[name], "", "## Variables", "", *_variable_table(rows), ""])
+    table = ["| Variable | Causality | Type | Unit | Start | Description |", "|---|---|---|---|---|---|"]
+    table += [f"| `{n}` | {causality} | {kind} | {unit if kind == 'Real' else ''} | {start} | "
+              f"{description.replace('|', chr(92) + '|')} |" for n, kind, causality, unit, description, start in rows]
+    return "\n".join([f"# {name}", "", *_SUMMARY[name], "", "## Variables", "", *table, ""])
 
 
 def write_teleop_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Path]:
