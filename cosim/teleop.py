@@ -141,8 +141,13 @@ def port_signals(result) -> dict:
     sides = {}
     for side, inst, recv in ((0, "master_pc", "channel.E_in_slave_at_master"),
                              (1, "slave_pc", "channel.E_in_master_at_slave")):
+        delivered = np.asarray(result[recv], dtype=float)
+        if ORDER.index(inst) < ORDER.index("channel"):
+            # it steps before the channel (Gauss-Seidel in ORDER): in sample n it has what the
+            # channel delivered in sample n - 1
+            delivered = np.concatenate(([0.0], delivered[:-1]))
         sides[inst] = dict(side=side, f=np.asarray(result[f"{inst}.f_out"]), v=np.asarray(result[f"{inst}.v_out"]),
-                           E_in=np.asarray(result[f"{inst}.E_in"]), E_recv=np.asarray(result[recv]),
+                           E_in=np.asarray(result[f"{inst}.E_in"]), E_recv=delivered,
                            E_undelivered=np.asarray(result[f"{inst}.E_undelivered"]))
     return sides
 
