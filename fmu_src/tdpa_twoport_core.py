@@ -46,6 +46,8 @@ using only this side's data and what the channel has delivered:
 The position-position architecture and position drift compensation are not included: see
 README ("Bilateral teleoperation over a delayed channel").
 
+``fmu_src/native/twoport/model.c`` mirrors this module line for line (the native FMU).
+
 A sample whose inputs are not finite or beyond ``INPUT_LIMIT``, or would make a stored value
 non-finite, is refused with the one-port core's :class:`PassivityInputError` naming the value;
 the caller keeps the state from before the sample.
