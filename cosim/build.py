@@ -265,7 +265,8 @@ _FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _postprocess, _build_
 
 def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:
     """Build the FMUs (the haptic loop's :data:`FMU_NAMES`, or ``names``, which may name any of
-    :data:`ALL_FMU_NAMES`) into ``out_dir``; returns ``{name: path}``.
+    :data:`ALL_FMU_NAMES`: :func:`tdpa.teleop_models.build_teleop_fmus` builds the teleoperator's with
+    their readmes and the native two-port controller) into ``out_dir``; returns ``{name: path}``.
 
     An FMU whose stored source hash matches is kept unless ``force``. The readmes in
     ``out_dir/<name>/readme.md`` are (re)written as well. When both FMUs are built, the closed
@@ -285,17 +286,9 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     for name in stale:
         _build_one(name, paths[name])
     from .readmes import write_readmes
-    from .teleop_models import write_teleop_readmes
-
     write_readmes(out_dir, names=[n for n in names if n in FMU_NAMES])
-    write_teleop_readmes(out_dir, names=[n for n in names if n in TELEOP_FMU_NAMES])
     if set(FMU_NAMES) <= set(names):
         build_loop_packages(out_dir, force=force)
-    if "TwoPortController" in names:  # and its native C twin (no C compiler: says so, skips it)
-        from .teleop_native import TWOPORT_NATIVE_NAME, build_twoport_native
-
-        write_teleop_readmes(out_dir, names=(TWOPORT_NATIVE_NAME,))
-        build_twoport_native(out_dir, force=force)
     if "PassivityController" in names:  # and the native C controller (no C compiler: says so, skips it)
         from .native_build import build_native
         build_native(out_dir, force=force)

@@ -44,18 +44,21 @@ def _writable_dir(option: str, path: Path | str) -> Path:
     return path
 
 
-def _ensure_built(models_dir: Path, force: bool = False, names=None) -> None:
+def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: bool = False) -> None:
     from .build import build_fmus
+    from .teleop_models import build_teleop_fmus
 
     try:
         built = build_fmus(models_dir, force=force, names=names)
+        if teleop:
+            built.update(build_teleop_fmus(models_dir, force=force))
     except OSError as err:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    for native in (models_dir / "PassivityControllerNative.fmu", models_dir / "TwoPortControllerNative.fmu"):
-        if native.exists():  # built alongside when there is a C compiler
-            print(f"  {native.stem}: {native}")
+    native = models_dir / "PassivityControllerNative.fmu"  # built alongside when there is a C compiler
+    if native.exists() and "PassivityController" in built:
+        print(f"  {native.stem}: {native}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
@@ -79,9 +82,7 @@ def _add_controller_option(p) -> None:
 
 def cmd_build(args) -> int:
     print(f"building FMUs into {args.models}/")
-    from .build import ALL_FMU_NAMES
-
-    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force, names=ALL_FMU_NAMES)
+    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force, teleop=True)
     return 0
 
 
@@ -293,16 +294,13 @@ def cmd_check(args) -> int:
 
 def cmd_teleop(args) -> int:
     """The teleoperation study: two-port TDPA over a delayed channel, with and without it."""
-    from .build import FMU_NAMES, TELEOP_FMU_NAMES
-    from .teleop import format_table, study
+    from .teleop import format_table, study, teleop_files
 
     models_dir = _writable_dir("--models", _models_dir(args))
     out = _writable_dir("--out", args.out)
     print(f"building FMUs into {models_dir}/")
-    _ensure_built(models_dir, names=(FMU_NAMES[1], *TELEOP_FMU_NAMES))
+    _ensure_built(models_dir, names=("ExcaliburWall",), teleop=True)
     print(f"running the teleoperation study into {out}/")
-    from .teleop import teleop_files
-
     path = models_dir / teleop_files(args.controller)["master_pc"]
     if not path.exists():
         raise ValueError(f"--controller {args.controller}: {path} was not built (tdpa build needs a C compiler for it)")

@@ -14,7 +14,7 @@ from tdpa.fmu_src import tdpa_channel_core as channel_core
 from tdpa.fmu_src import tdpa_slave_core as slave_core
 from tdpa.fmu_src import tdpa_twoport_core as twoport_core
 
-__all__ = ["CORES", "parameter_specs", "readme_text", "write_teleop_readmes"]
+__all__ = ["CORES", "parameter_specs", "readme_text", "write_teleop_readmes", "build_teleop_fmus"]
 
 CORES = {"TwoPortController": twoport_core, "DelayChannel": channel_core, "SlaveWall": slave_core}
 
@@ -99,3 +99,17 @@ def write_teleop_readmes(out_dir: Path | str = "models", *, names=None) -> dict[
             path.write_text(text)
         written[n] = path
     return written
+
+
+def build_teleop_fmus(out_dir: Path | str = "models", *, force: bool = False) -> dict[str, Path]:
+    """Build the teleoperator's pythonfmu FMUs, their readmes and the native two-port controller
+    (no C compiler: one line says so and it is skipped) into ``out_dir``; returns ``{name: path}``."""
+    from .build import TELEOP_FMU_NAMES, build_fmus
+    from .teleop_native import TWOPORT_NATIVE_NAME, build_twoport_native
+
+    built = build_fmus(out_dir, names=TELEOP_FMU_NAMES, force=force)
+    write_teleop_readmes(out_dir, names=(*TELEOP_FMU_NAMES, TWOPORT_NATIVE_NAME))
+    native = build_twoport_native(out_dir, force=force)
+    if native is not None:
+        built[TWOPORT_NATIVE_NAME] = native
+    return built

@@ -18,10 +18,10 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="session")
 def teleop_fmus(built_fmus) -> Path:
     """The session's build folder with the teleoperator's FMUs (two-port controller, channel, slave) added."""
-    from tdpa.build import TELEOP_FMU_NAMES
+    from tdpa.teleop_models import build_teleop_fmus
 
     models = built_fmus["ExcaliburWall"].parent
-    build_fmus(models, names=TELEOP_FMU_NAMES, force=True)
+    build_teleop_fmus(models, force=True)
     return models
 
 
