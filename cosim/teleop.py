@@ -91,7 +91,7 @@ class TeleopCase:
 
 def _cases() -> tuple[TeleopCase, ...]:
     cases = []
-    for delay in (0.0, 0.01, 0.05, 0.2):
+    for delay in (0.0, 0.01, 0.02, 0.05, 0.2):
         for tdpa in (False, True):
             cases.append(TeleopCase(f"{delay * 1e3:g} ms", delay, tdpa))
     for label, kw in (("50 ms + 0-20 ms jitter", {"jitter": 0.02}), ("50 ms, 10 % loss", {"loss": 0.1}),

@@ -29,10 +29,11 @@ def metrics(case, **kw):
 
 
 def test_without_tdpa_contact_goes_unstable_beyond_a_delay_with_it_it_is_stable():
-    off_10, off_50 = (metrics(T.TeleopCase(f"{d}", d, False, stop_time=2.5)) for d in (0.01, 0.05))
-    assert off_10["settles"] == "yes" and off_10["peak_force_N"] < 35.0
-    assert off_50["settles"] == "NO" and off_50["peak_force_N"] > 60.0 and off_50["channel_energy_J"] > 1.0
-    assert off_50["invariant"].startswith("violated")  # the check sees the channel generate energy
+    # the boundary from both sides: 15 ms settles, 20 ms does not
+    off_15, off_20 = (metrics(T.TeleopCase(f"{d}", d, False, stop_time=3.0)) for d in (0.015, 0.02))
+    assert off_15["settles"] == "yes" and off_15["force_swing_N"] < 0.5 and off_15["peak_force_N"] < 30.0
+    assert off_20["settles"] == "NO" and off_20["force_swing_N"] > 20.0 and off_20["channel_energy_J"] > 1.0
+    assert off_20["invariant"].startswith("violated")  # the check sees the channel generate energy
     for delay, stop in ((0.05, 2.5), (0.2, 4.0)):
         on = metrics(T.TeleopCase(f"{delay}", delay, True, stop_time=stop))
         assert on["settles"] == "yes" and on["contact"] == "yes" and on["invariant"] == "holds", on
