@@ -19,6 +19,7 @@ EPILOG = """examples:
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
   tdpa run fig4 --coupling jacobi --stop-time 5
   tdpa run fig6 --controller native     the same run with the native C controller FMU
+  tdpa run fig6 --controller fmi3       ... with the native C controller as an FMI 3.0 FMU
   tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
 """
 
@@ -45,8 +46,8 @@ def _writable_dir(option: str, path: Path | str) -> Path:
 
 
 def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: bool = False) -> None:
-    from .build import build_fmus
-    from .teleop_models import build_teleop_fmus
+    from tdpa.build import build_fmus
+    from tdpa.teleop_models import build_teleop_fmus
 
     try:
         built = build_fmus(models_dir, force=force, names=names)
@@ -56,9 +57,10 @@ def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: boo
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    native = models_dir / "PassivityControllerNative.fmu"  # built alongside when there is a C compiler
-    if native.exists() and "PassivityController" in built:
-        print(f"  {native.stem}: {native}")
+    if "PassivityController" in built:
+        for native in ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu"):  # with a C compiler
+            if (models_dir / native).exists():
+                print(f"  {native[:-4]}: {models_dir / native}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
@@ -66,7 +68,7 @@ def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: boo
 
 def _controller(args) -> str:
     """--controller, checked against the built FMUs (the native one needs a C compiler)."""
-    from .experiments import fmu_files
+    from tdpa.loop import fmu_files
 
     path = Path(args.models) / fmu_files(args.controller)["controller"]
     if not path.exists():
@@ -76,8 +78,9 @@ def _controller(args) -> str:
 
 
 def _add_controller_option(p) -> None:
-    p.add_argument("--controller", choices=("python", "native"), default="python",
-                   help="controller FMU: python (pythonfmu, default) or native (C, same numbers)")
+    p.add_argument("--controller", choices=("python", "native", "fmi3"), default="python",
+                   help="controller FMU: python (pythonfmu, default), native (C, FMI 2.0) or fmi3 (C, FMI 3.0); "
+                        "same numbers")
 
 
 def cmd_build(args) -> int:
@@ -87,7 +90,7 @@ def cmd_build(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from .scenarios import SCENARIOS
+    from tdpa.scenarios import SCENARIOS
 
     width = max(len(n) for n in SCENARIOS)
     for name, sc in SCENARIOS.items():
@@ -97,7 +100,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .paper import run_paper
+    from tdpa.paper import run_paper
 
     if args.update_readme is not None:
         if args.quick:
@@ -118,7 +121,7 @@ def cmd_paper(args) -> int:
     print(out["markdown"])
     print(f"wrote {len(out['paths'])} files into {args.out}/ in {time.perf_counter() - t0:.1f} s")
     if args.update_readme:
-        from .paper import update_readme
+        from tdpa.paper import update_readme
 
         written = update_readme(Path(args.out), Path(args.update_readme))
         print(f"pasted the tables into {args.update_readme} and copied {len(written) - 1} files "
@@ -143,9 +146,9 @@ def format_metric(key: str, value) -> str:
 
 
 def cmd_run(args) -> int:
-    from .experiments import run_scenario
-    from .plots import four_panel_figure
-    from .scenarios import check_start_values, get_scenario, parse_set
+    from tdpa.experiments import run_scenario
+    from tdpa.plots import four_panel_figure
+    from tdpa.scenarios import check_start_values, get_scenario, parse_set
 
     sc = get_scenario(args.scenario)
     overrides = parse_set(args.set)
@@ -182,8 +185,16 @@ starts over). Ctrl-C stops the sweep and keeps the finished rows.
 
 
 def cmd_sweep(args) -> int:
-    from .scenarios import check_start_values, get_scenario, parse_set
-    from .sweep import SweepDefinitionError, grid_points, heat_maps, parse_grid, parse_point, read_points_csv, run_sweep
+    from tdpa.scenarios import check_start_values, get_scenario, parse_set
+    from tdpa.sweep import (
+        SweepDefinitionError,
+        grid_points,
+        heat_maps,
+        parse_grid,
+        parse_point,
+        read_points_csv,
+        run_sweep,
+    )
 
     sc = get_scenario(args.scenario)
     modes = sum(bool(x) for x in (args.grid, args.list, args.point))
@@ -253,7 +264,7 @@ Exit status: 0 when no check failed, 1 when one did, 2 on a usage error.
 
 def _check_two_port(args) -> int:
     """The two-port kit (tdpa.kit.twoport) on one two-port TDPA controller FMU."""
-    from .kit.twoport import format_twoport_report, is_two_port, run_twoport_kit
+    from tdpa.kit.twoport import format_twoport_report, is_two_port, run_twoport_kit
 
     if not is_two_port(args.fmu):
         raise ValueError(f"--two-port: {args.fmu} lacks the two-port variables (inputs v, f, E_peer_recv; "
@@ -266,12 +277,12 @@ def _check_two_port(args) -> int:
 
 def cmd_check(args) -> int:
     """The conformance kit (tdpa.kit) on one controller FMU."""
-    from .kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
-    from .kit.report import format_result
+    from tdpa.kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
+    from tdpa.kit.report import format_result
 
     if not Path(args.fmu).is_file():
         raise ValueError(f"no FMU file at {args.fmu}")
-    from .kit.twoport import is_two_port
+    from tdpa.kit.twoport import is_two_port
 
     if args.two_port or is_two_port(args.fmu):
         return _check_two_port(args)
@@ -294,7 +305,7 @@ def cmd_check(args) -> int:
 
 def cmd_teleop(args) -> int:
     """The teleoperation study: two-port TDPA over a delayed channel, with and without it."""
-    from .teleop import format_table, study, teleop_files
+    from tdpa.teleop import format_table, study, teleop_files
 
     models_dir = _writable_dir("--models", _models_dir(args))
     out = _writable_dir("--out", args.out)
@@ -420,7 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from .master import CoSimulationError
+    from tdpa.master import CoSimulationError
 
     parser = build_parser()
     args = parser.parse_args(argv)

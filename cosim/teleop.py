@@ -19,8 +19,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
-
-from .master import FmuSpec, System, connect, simulate_system
+from tdpa.master import FmuSpec, System, connect, simulate_system
 
 __all__ = ["FILES", "CONTROLLER_FILES", "teleop_files", "ORDER", "CONNECTIONS", "UNDELAYED_SLAVE_ENERGY",
            "TeleopCase", "STUDY_CASES", "teleop_system", "run_case", "case_metrics", "port_signals", "study",
@@ -174,7 +173,7 @@ def case_metrics(case: TeleopCase, result, dt: float = 1e-3) -> dict:
     - ``invariant``: the two-port invariant held at every sample on both sides, or where it was
       first violated (without TDPA that is the channel generating energy).
     """
-    from .kit.twoport import invariant_report
+    from tdpa.kit.twoport import invariant_report
 
     t = np.asarray(result["time"])
     last = t >= t[-1] - 1.0 + 1e-9

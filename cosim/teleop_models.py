@@ -74,9 +74,9 @@ def _fmt(value) -> str:
 
 def readme_text(name: str) -> str:
     """``models/<name>/readme.md``: what the FMU is and its variables (from the adapter)."""
-    from .build import _load_adapter
+    from tdpa.build.common import load_adapter
 
-    adapter = _load_adapter(name.removesuffix("Native"))
+    adapter = load_adapter(name.removesuffix("Native"))
     defaults = {s.name: s.default for s in parameter_specs(name)}
     rows = [(n, kind, causality, unit, description,
              _fmt(defaults[n]) if causality == "parameter" else ("0" if causality == "input" else ""))
@@ -104,10 +104,11 @@ def write_teleop_readmes(out_dir: Path | str = "models", *, names=None) -> dict[
 def build_teleop_fmus(out_dir: Path | str = "models", *, force: bool = False) -> dict[str, Path]:
     """Build the teleoperator's pythonfmu FMUs, their readmes and the native two-port controller
     (no C compiler: one line says so and it is skipped) into ``out_dir``; returns ``{name: path}``."""
-    from .build import TELEOP_FMU_NAMES, build_fmus
-    from .teleop_native import TWOPORT_NATIVE_NAME, build_twoport_native
+    from tdpa.build.common import TELEOP_FMU_NAMES
+    from tdpa.build.fmus import build_pythonfmu
+    from tdpa.teleop_native import TWOPORT_NATIVE_NAME, build_twoport_native
 
-    built = build_fmus(out_dir, names=TELEOP_FMU_NAMES, force=force)
+    built = build_pythonfmu(out_dir, names=TELEOP_FMU_NAMES, force=force)
     write_teleop_readmes(out_dir, names=(*TELEOP_FMU_NAMES, TWOPORT_NATIVE_NAME))
     native = build_twoport_native(out_dir, force=force)
     if native is not None:

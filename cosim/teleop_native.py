@@ -2,7 +2,7 @@
 
 One table for both controllers: the pythonfmu adapter's ``VARIABLES``, the two-port core's
 ``PARAMETER_SPECS``, ``TwoPortState`` and ``TwoPortOutputs`` give the generated header and the
-model description (:class:`tdpa.native_model.NativeModel`); the equations are
+model description (:class:`tdpa.build.native_model.NativeModel`); the equations are
 ``fmu_src/native/twoport/model.c``, a line-for-line mirror of ``tdpa_twoport_core.py``.
 """
 from __future__ import annotations
@@ -10,20 +10,25 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from .native_build import LOG_CATEGORIES, NATIVE_DIR, _fields, build_native_model
-from .native_model import NativeModel
+from tdpa.build.common import load_adapter
+from tdpa.build.native import LOG_CATEGORIES, NATIVE_DIR, build_native_model
+from tdpa.build.native_model import Field, NativeModel
 
 __all__ = ["TWOPORT_NATIVE_NAME", "twoport_model", "build_twoport_native"]
 
 TWOPORT_NATIVE_NAME = "TwoPortControllerNative"
 
 
+def _c_fields(cls, wide=()) -> tuple[Field, ...]:
+    """A core dataclass's fields as C fields: float Real, bool Boolean, int Integer (Int64 for ``wide``)."""
+    kinds = {"float": "Real", "bool": "Boolean", "int": "Integer"}
+    return tuple(Field(f.name, "Int64" if f.name in wide else kinds[str(f.type)]) for f in dataclasses.fields(cls))
+
+
 def twoport_model() -> NativeModel:
     """The TwoPortController as a native model (its adapter's table, its bundled core's specs)."""
-    from .build import _load_adapter
-
-    adapter = _load_adapter("TwoPortController")
-    core = adapter._core
+    adapter = load_adapter("TwoPortController")
+    core = adapter.CORE
     cls = adapter.TwoPortController
     exp = cls.default_experiment
     return NativeModel(
@@ -31,7 +36,7 @@ def twoport_model() -> NativeModel:
         description=cls.description + " (native C99 implementation)", author=cls.author,
         default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
         variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
-        state_fields=_fields(core.TwoPortState, wide=("n",)), output_fields=_fields(core.TwoPortOutputs),
+        state_fields=_c_fields(core.TwoPortState, wide=("n",)), output_fields=_c_fields(core.TwoPortOutputs),
         source_dir=NATIVE_DIR / "twoport", model_files=("model.c", "model.h"),
         output_starts=dataclasses.asdict(core.initial_outputs(core.initial_state())),
         unchanged="the PO state was left unchanged",

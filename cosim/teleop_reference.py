@@ -11,8 +11,7 @@ from tdpa.fmu_src import tdpa_channel_core as channel_core
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 from tdpa.fmu_src import tdpa_slave_core as slave_core
 from tdpa.fmu_src import tdpa_twoport_core as twoport_core
-
-from .teleop import RECORD, TeleopCase
+from tdpa.teleop import RECORD, TeleopCase
 
 __all__ = ["simulate_cores"]
 

@@ -45,6 +45,7 @@ VARIABLES = (
     ("reset_active", "Boolean", "output", "1", "The reset rule fired in this sample"),
 ) + tuple((s.name, s.kind, "parameter", s.unit, s.description) for s in _core.PARAMETER_SPECS)
 UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIABLES)
+CORE = _core  # the bundled core: tdpa build reads its tables (parameter specs, state, outputs)
 
 
 class PassivityController(Fmi2Slave):

@@ -48,6 +48,7 @@ VARIABLES = tuple((n, k, "input", u, d) for n, k, u, d in INPUTS) \
     + tuple((n, k, "output", u, d) for n, k, u, d in OUTPUTS) \
     + tuple((n, k, "parameter", u, d) for n, k, u, d in PARAMETERS)
 UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIABLES)
+CORE = _core  # the bundled core: tdpa build reads its tables (parameter specs, state, outputs)
 
 
 class TwoPortController(Fmi2Slave):

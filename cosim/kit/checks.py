@@ -4,8 +4,9 @@ Every check drives fresh instances through :class:`tdpa.kit.driver.Instance` and
 sees against the reference core (:mod:`tdpa.kit.cases`), against the FMU's own undisturbed runs
 (bad input, state, lifecycle: so a wrong equation fails ``numbers`` alone) or against a fact of
 the FMI standard.
-``model_description`` reads the FMU's XML only; the others load the FMU and run, one check per
-process (:mod:`tdpa.kit.runner`), so an FMU that crashes fails that check and nothing else.
+``model_description`` (:mod:`tdpa.kit.interface`) reads the FMU's XML only; the others load the
+FMU and run, one check per process (:mod:`tdpa.kit.runner`), so an FMU that crashes fails that
+check and nothing else.
 """
 from __future__ import annotations
 
@@ -19,10 +20,10 @@ from fmpy.fmi2 import fmi2OK
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 from . import cases
-from .cases import CONFIGS, INTERFACE, PARAMETERS, REQUIRED, Config, Sample
+from .cases import PARAMETERS, Config, Sample
 from .driver import FmuFacts, Instance, status_name
 
-__all__ = ["CHECK_NAMES", "DESCRIPTIONS", "Result", "Options", "Kit", "model_description", "CHECKS"]
+__all__ = ["CHECK_NAMES", "DESCRIPTIONS", "PASS", "FAIL", "SKIP", "Result", "Options", "Kit", "CHECKS"]
 
 PASS, FAIL, SKIP = "pass", "fail", "skip"
 
@@ -34,7 +35,8 @@ DESCRIPTIONS = {
     "bad_parameters": "invalid parameters are refused at initialisation; the valid limits are accepted",
     "state": "get/set and serialise/deserialise FMU state reproduce the continuation bit for bit",
     "lifecycle": "fmi2Reset gives a fresh run, two instances do not interact, illegal calls give non-OK",
-    "step_sizes": "at dT = 1 ms and 2 ms the reset waits round(tau/dT) samples, and outputs equal the core",
+    "step_sizes": "at dT = 1 ms and 2 ms the reset waits round(tau/dT) samples, and outputs equal the core "
+                  "(FMI 3 with a fixedInternalStepSize: whole fixed steps with the inputs held)",
 }
 CHECK_NAMES = tuple(DESCRIPTIONS)
 
@@ -72,92 +74,6 @@ class _Failure(Exception):
         super().__init__(summary)
         self.summary = summary
         self.mismatch = mismatch
-
-
-# ---------------------------------------------------------------------------------------------
-# what the kit knows before loading the FMU
-
-
-def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict]:
-    """The ``model_description`` check; also returns ``{kit name: fmpy ModelVariable}`` of the
-    variables found (empty when the FMU cannot be read)."""
-    from fmpy import read_model_description
-
-    try:
-        md = md or read_model_description(fmu_path)
-    except Exception as err:  # a zip or XML error: the FMU is unusable, say why in one line
-        return Result("model_description", FAIL, f"cannot read the model description: {err}"), {}
-    unknown = sorted(set(names) - set(INTERFACE))
-    problems = []
-    if unknown:
-        problems.append(f"--map names no variable the kit knows: {', '.join(unknown)} "
-                        f"(known: {', '.join(INTERFACE)})")
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        problems.append(f"not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion!r}, "
-                        f"co-simulation {'yes' if md.coSimulation else 'no'})")
-    by_name = {v.name: v for v in md.modelVariables}
-    found, absent = {}, []
-    for kit_name, (causality, kind, unit) in INTERFACE.items():
-        fmu_name = names.get(kit_name, kit_name)
-        var = by_name.get(fmu_name)
-        label = kit_name if fmu_name == kit_name else f"{kit_name} (as {fmu_name})"
-        if var is None:
-            (problems if kit_name in REQUIRED else absent).append(
-                f"required variable {label} is missing" if kit_name in REQUIRED else kit_name)
-            continue
-        if var.causality != causality or var.type != kind:
-            # the kit cannot drive it as that variable: judged, then treated as absent
-            problems.append(f"{label}: {var.causality} {var.type}, expected {causality} {kind}")
-            continue
-        found[kit_name] = var
-        allowed = {"input": ("continuous", "discrete"), "parameter": ("fixed", "tunable"),
-                   "output": ("continuous", "discrete") if kind == "Real" else ("discrete",)}[causality]
-        if var.variability not in allowed:
-            problems.append(f"{label}: variability {var.variability}, expected {' or '.join(allowed)}")
-        got_unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
-        if unit is not None and got_unit != unit:
-            problems.append(f"{label}: unit {got_unit!r}, expected {unit!r}")
-    result_ok = not problems
-    summary = (f"{len(found)} of {len(INTERFACE)} kit variables found with the core's causality, "
-               f"variability, type and unit" + (f"; absent (their configurations are skipped): "
-                                                f"{', '.join(absent)}" if absent else ""))
-    if not result_ok:
-        return Result("model_description", FAIL, problems[0], details=problems[1:]), found
-    return Result("model_description", PASS, summary), found
-
-
-def covered_groups(found: set, asked) -> set:
-    """The configuration groups to cover: ``asked`` (``None`` or ``"auto"`` in it: every group
-    the FMU has the variables for, opt-in ones excepted), always with ``base``."""
-    groups = {"base"}
-    if asked is None or "auto" in asked:
-        groups |= {g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= found}
-    return groups | (set(asked or ()) - {"auto"})
-
-
-def select_configs(found: set, asked) -> tuple[list[Config], list[str]]:
-    """The configurations to run and the problems with ``asked`` (group names the FMU lacks
-    variables for)."""
-    problems = []
-    groups = covered_groups(found, asked)
-    if asked is not None:
-        for g in asked:
-            if g == "auto":
-                continue
-            if g not in cases.GROUPS:
-                problems.append(f"unknown configuration group {g!r} (known: {', '.join(cases.GROUPS)})")
-            else:
-                missing = [n for n in cases.GROUPS[g] if n not in found]
-                if missing:
-                    problems.append(f"configuration group {g} needs variable(s) {', '.join(missing)}, "
-                                    f"which the FMU lacks")
-    chosen = [c for c in CONFIGS if set(c.groups) <= groups
-              and set(c.overrides) <= found and (not c.noise or "f_reset_noise" in found)]
-    return chosen, problems
-
-
-# ---------------------------------------------------------------------------------------------
-# the context the checks run in
 
 
 def _fmt(x) -> str:
@@ -207,6 +123,11 @@ class Kit:
 
     def inputs(self, s: Sample) -> dict:
         return {k: v for k, v in s.inputs().items() if k in self.has}
+
+    def reference(self, params, samples) -> list:
+        """The core over ``samples`` as this FMU steps (:func:`tdpa.kit.cases.core_run`; an FMI 3
+        FMU with a fixedInternalStepSize takes whole fixed steps with the inputs held)."""
+        return cases.core_run(params, samples, fixed_step=self.facts.fixed_step)
 
     def start(self, config, label: str = "kit") -> Instance:
         inst = self.open(label)
@@ -307,7 +228,7 @@ def numbers(kit: Kit) -> Result:
                     f"{k} = {_fmt(got[k])}, core {_fmt(initial[k])}" for k in differs[:3]),
                     dict(config=cfg.describe(), sequence="outputs after fmi2ExitInitializationMode",
                          expected=_subset(initial, got), actual=got, differs=differs))
-            kit.compare(cases.core_run(params, samples), kit.run(inst, samples), samples,
+            kit.compare(kit.reference(params, samples), kit.run(inst, samples), samples,
                         config=cfg, sequence=seq.name, inst=inst)
             inst.free()
             total += len(samples)
@@ -399,7 +320,7 @@ def bad_input(kit: Kit) -> Result:
     tried = []
     for label, bad in _bad_input_probes(kit):
         bad_sample = dataclasses.replace(tail[0], **bad)
-        refused = cases.core_run(params, head + (bad_sample,))[-1]
+        refused = kit.reference(params, head + (bad_sample,))[-1]
         if not isinstance(refused, core.PassivityInputError):
             continue  # the core takes it: not a bad input
         probe(f"bad_input: {label}")
@@ -638,7 +559,8 @@ def step_sizes(kit: Kit) -> Result:
     judged = [n for n in ("reset_active", "reset_count") if n in kit.has]
     if not judged:
         return Result("step_sizes", SKIP, "the FMU publishes neither reset_active nor reset_count")
-    facts = []
+    facts, held, exact_at_fixed = [], [], set()
+    fixed = kit.facts.fixed_step
     for dt in (1e-3, 2e-3):
         for tau in (0.01, 0.006):
             params = core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau).validate()
@@ -655,7 +577,7 @@ def step_sizes(kit: Kit) -> Result:
             outs = kit.run(inst, samples)
             _all_ok(outs, inst, label)
             inst.free()
-            core_outs = cases.core_run(params, samples)
+            core_outs = kit.reference(params, samples)
             # the quiet sample at which the core's reset first fires (round(tau/dT) at a fixed dT)
             want = [bool(o["reset_active"]) for o in core_outs[15:40]].index(True) + 1
             fired = [bool(o["reset_active"]) if "reset_active" in o else None for o in outs[15:40]]
@@ -671,8 +593,23 @@ def step_sizes(kit: Kit) -> Result:
             kit.compare(expected, [{k: o[k] for k in judged} for o in outs], samples, config=config,
                         sequence=f"contact, quiet and random blocks at dT = {dt * 1e3:g} ms", inst=inst)
             facts.append(f"{label}: reset after {want} quiet samples")
+            # an FMU with a fixed internal step: a longer step is whole fixed steps with the inputs
+            # held, every output; judged only where the same sequence at the fixed step is exact,
+            # so that a wrong equation stays the numbers check's
+            if fixed is not None and dt == fixed:
+                try:
+                    kit.compare(core_outs, outs, samples, config=config, sequence="")
+                    exact_at_fixed.add(tau)
+                except _Failure:
+                    pass
+            elif fixed is not None and tau in exact_at_fixed:
+                kit.compare(core_outs, outs, samples, config=config, inst=inst,
+                            sequence=f"{round(dt / fixed)} fixed internal steps with the inputs held per step")
+                held.append(label)
     return Result("step_sizes", PASS, "; ".join(facts[::2]) + f" (and at tau = 6 ms); {', '.join(judged)} "
-                  f"equal the core's sample by sample at both steps")
+                  f"equal the core's sample by sample at both steps"
+                  + (f"; every output equals whole fixed steps of {fixed * 1e3:g} ms with the inputs held "
+                     f"({len(held)} runs)" if held else ""))
 
 
 CHECKS = {"numbers": numbers, "passivity": passivity, "bad_input": bad_input, "bad_parameters": bad_parameters,

@@ -127,8 +127,7 @@ class FmuSide:
 
     def __init__(self, fmu_path: Path | str, parameters: dict, dt: float, instance_name: str = "side"):
         from fmpy import extract, read_model_description
-
-        from .driver import instantiate_logged
+        from tdpa.kit.driver import instantiate_logged
 
         md = read_model_description(str(fmu_path))
         self.vars = {v.name: v for v in md.modelVariables}
