@@ -274,7 +274,7 @@ def study(models_dir: Path | str, out_dir: Path | str, *, cases: Sequence[Teleop
 
     Returns ``(rows, written paths)``.
     """
-    from .results import write_table
+    from tdpa.master.results import write_table
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

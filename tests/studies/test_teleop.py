@@ -146,3 +146,12 @@ def test_channel_and_slave_fmus_refuse_bad_input_and_restore_their_state(teleop_
         if name == "DelayChannel":  # a step other than dt is refused naming it
             assert fmu.step(15e-3, 2e-3) == 2
             assert any("input step_size = 0.002" in m for m in fmu.error_messages())
+
+
+def test_study_writes_its_table_and_figure(teleop_models, tmp_path):
+    cases = [T.TeleopCase("50 ms", 0.05, tdpa, stop_time=0.4) for tdpa in (False, True)]
+    rows, written = T.study(teleop_models, tmp_path, cases=cases)
+    assert [r["tdpa"] for r in rows] == ["off", "on"] and rows[1]["invariant"] == "holds"
+    assert {p.name for p in written} == {"teleop.csv", "teleop.md", "teleop-50ms.png"}
+    table = (tmp_path / "teleop.md").read_text().splitlines()
+    assert len(table) == 4 and table[3].startswith("| 50 ms | on |")
