@@ -13,6 +13,7 @@ EPILOG = """examples:
   tdpa paper --out /tmp/paper         the same into another folder
   tdpa paper --quick                  a smoke run: every table, small parameter maps
   tdpa paper --update-readme README.md   the main job, then README's generated tables and figures
+  tdpa teleop                         two-port TDPA teleoperation study (table and figures in results/teleop)
   tdpa list                           the named scenarios
   tdpa run fig6 --plot                one scenario, its metrics, CSV and four-panel figure
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
@@ -44,18 +45,22 @@ def _writable_dir(option: str, path: Path | str) -> Path:
     return path
 
 
-def _ensure_built(models_dir: Path, force: bool = False) -> None:
+def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: bool = False) -> None:
     from tdpa.build import build_fmus
+    from tdpa.teleop_models import build_teleop_fmus
 
     try:
-        built = build_fmus(models_dir, force=force)
+        built = build_fmus(models_dir, force=force, names=names)
+        if teleop:
+            built.update(build_teleop_fmus(models_dir, force=force))
     except OSError as err:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    for native in ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu"):  # with a C compiler
-        if (models_dir / native).exists():
-            print(f"  {native[:-4]}: {models_dir / native}")
+    if "PassivityController" in built:
+        for native in ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu"):  # with a C compiler
+            if (models_dir / native).exists():
+                print(f"  {native[:-4]}: {models_dir / native}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
@@ -80,7 +85,7 @@ def _add_controller_option(p) -> None:
 
 def cmd_build(args) -> int:
     print(f"building FMUs into {args.models}/")
-    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force)
+    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force, teleop=True)
     return 0
 
 
@@ -252,9 +257,23 @@ CHECK_EPILOG = """examples:
   tdpa check my_controller.fmu --configs pc,reset,clip --rtol 1e-12 --json > report.json
   tdpa check models/PassivityControllerNative.fmu --configs auto,time --checks numbers,lifecycle
   tdpa check variant.fmu --checks model_description,passivity,bad_input --assume reset_enabled=true
+  tdpa check --two-port models/TwoPortController.fmu
 
 Exit status: 0 when no check failed, 1 when one did, 2 on a usage error.
 """
+
+
+def _check_two_port(args) -> int:
+    """The two-port kit (tdpa.kit.twoport) on one two-port TDPA controller FMU."""
+    from tdpa.kit.twoport import format_twoport_report, is_two_port, run_twoport_kit
+
+    if not is_two_port(args.fmu):
+        raise ValueError(f"--two-port: {args.fmu} lacks the two-port variables (inputs v, f, E_peer_recv; "
+                         "parameters side, pc_enabled; outputs f_out, v_out, E_in, E_undelivered)")
+    print(f"tdpa check --two-port {args.fmu}", flush=True)
+    report = run_twoport_kit(args.fmu)
+    print(format_twoport_report(report))
+    return 0 if report.passed else 1
 
 
 def cmd_check(args) -> int:
@@ -263,6 +282,12 @@ def cmd_check(args) -> int:
     from tdpa.kit.report import format_result
     from tdpa.kit.runner import parse_assume
 
+    if not Path(args.fmu).is_file():
+        raise ValueError(f"no FMU file at {args.fmu}")
+    from tdpa.kit.twoport import is_two_port
+
+    if args.two_port or is_two_port(args.fmu):
+        return _check_two_port(args)
     names, groups = parse_map(args.map), parse_configs(args.configs)
     checks = tuple(c.strip() for c in args.checks.split(",") if c.strip()) if args.checks else None
     unknown = [c for c in checks or () if c not in CHECK_NAMES]
@@ -278,6 +303,28 @@ def cmd_check(args) -> int:
     report = run_kit(args.fmu, names=names, options=options, checks=checks, progress=progress)
     print(report_json(report) if args.json else format_report(report).splitlines()[-1])
     return 0 if report.passed else 1
+
+
+def cmd_teleop(args) -> int:
+    """The teleoperation study: two-port TDPA over a delayed channel, with and without it."""
+    from tdpa.teleop import format_table, study, teleop_files
+
+    models_dir = _writable_dir("--models", _models_dir(args))
+    out = _writable_dir("--out", args.out)
+    print(f"building FMUs into {models_dir}/")
+    _ensure_built(models_dir, names=("ExcaliburWall",), teleop=True)
+    print(f"running the teleoperation study into {out}/")
+    path = models_dir / teleop_files(args.controller)["master_pc"]
+    if not path.exists():
+        raise ValueError(f"--controller {args.controller}: {path} was not built (tdpa build needs a C compiler for it)")
+    rows, written = study(models_dir, out, controller=args.controller, progress=lambda r: print(
+        f"  {r['case']:>24}  TDPA {r['tdpa']:>3}: settles {r['settles']:>3}, peak {r['peak_force_N']:7.1f} N, "
+        f"invariant {r['invariant']}", flush=True))
+    print(format_table(rows), end="")
+    for path in written:
+        print(f"  wrote {path}")
+    # with TDPA the invariant must hold in every run (without it, its violation is the finding)
+    return 1 if any(r["invariant"] != "holds" and r["tdpa"] == "on" for r in rows) else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -355,6 +402,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_controller_option(p)
     p.set_defaults(func=cmd_sweep)
 
+    p = add("teleop", help="bilateral teleoperation over a delayed channel: two-port TDPA on and off",
+            epilog="examples:\n  tdpa teleop\n  tdpa teleop --out /tmp/teleop --controller native",
+            formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="results/teleop", help="output folder (default: results/teleop)")
+    p.add_argument("--controller", choices=("python", "native"), default="python",
+                   help="two-port controller FMU: python (pythonfmu, default) or native (C, same numbers)")
+    p.set_defaults(func=cmd_teleop)
+
     p = sub.add_parser("check", help="conformance kit: is a controller FMU correct and well behaved?",
                        epilog=CHECK_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("fmu", help="the controller FMU to check")
@@ -373,6 +428,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="parameters the FMU does not expose, with the values it has built in, "
                         "e.g. reset_enabled=true,pairing=0")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--two-port", action="store_true",
+                   help="the two-port TDPA kit (found by its variables without this option too)")
     p.add_argument("-v", "--verbose", action="store_true", help="also the details of the checks that pass")
     p.set_defaults(func=cmd_check)
     return parser

@@ -16,6 +16,16 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
     return build_fmus(tmp_path_factory.mktemp("fmus"), force=True)
 
 
+@pytest.fixture(scope="session")
+def teleop_fmus(built_fmus) -> Path:
+    """The session's build folder with the teleoperator's FMUs (two-port controller, channel, slave) added."""
+    from tdpa.teleop_models import build_teleop_fmus
+
+    models = built_fmus["ExcaliburWall"].parent
+    build_teleop_fmus(models, force=True)
+    return models
+
+
 class FmuInstance:
     """One co-simulation instance driven through ``fmpy.fmi2.FMU2Slave`` (FMI 3.0:
     :class:`tdpa.master.fmi3.Fmi3Slave`, the same calls), variables by name.

@@ -22,12 +22,15 @@ from typing import Iterator
 
 from tdpa import fmu_src
 
-__all__ = ["FMU_NAMES", "SRC_DIR", "UNIT_DEFINITIONS", "FmuBuildError", "check_name", "load_adapter",
-           "isolated_imports", "adapter_module_names", "find_compiler", "fmi_include_dir", "atomic_output",
-           "HASH_ENTRY", "ZIP_DATE", "stored_hash", "xml_literal"]
+__all__ = ["FMU_NAMES", "TELEOP_FMU_NAMES", "ALL_FMU_NAMES", "SRC_DIR", "UNIT_DEFINITIONS", "FmuBuildError",
+           "check_name", "load_adapter", "isolated_imports", "adapter_module_names", "find_compiler", "fmi_include_dir",
+           "atomic_output", "HASH_ENTRY", "ZIP_DATE", "stored_hash", "xml_literal"]
 
 # the pythonfmu FMUs: fmu_src/<name>.py is the adapter of each
 FMU_NAMES = ("PassivityController", "ExcaliburWall")
+# the teleoperator's (two-port controller, channel, slave): tdpa.teleop_models.build_teleop_fmus builds them
+TELEOP_FMU_NAMES = ("TwoPortController", "DelayChannel", "SlaveWall")
+ALL_FMU_NAMES = FMU_NAMES + TELEOP_FMU_NAMES
 SRC_DIR = Path(fmu_src.__file__).resolve().parent
 
 # FMI 2.0 base-unit exponents of every unit the adapters use
@@ -37,6 +40,7 @@ UNIT_DEFINITIONS = {
     "m/s": {"m": 1, "s": -1},
     "N.s/m": {"kg": 1, "s": -1},
     "N/m": {"kg": 1, "s": -2},
+    "m/(N.s)": {"kg": -1, "s": 1},
     "J": {"kg": 1, "m": 2, "s": -2},
     "s": {"s": 1},
     "kg": {"kg": 1},
@@ -49,9 +53,9 @@ class FmuBuildError(RuntimeError):
 
 
 def check_name(name: str) -> None:
-    """A ``ValueError`` unless ``name`` is one of :data:`FMU_NAMES`."""
-    if name not in FMU_NAMES:
-        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
+    """A ``ValueError`` unless ``name`` is one of :data:`ALL_FMU_NAMES`."""
+    if name not in ALL_FMU_NAMES:
+        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(ALL_FMU_NAMES)}")
 
 
 @contextmanager

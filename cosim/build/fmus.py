@@ -23,6 +23,7 @@ from xml.etree import ElementTree as ET
 
 from tdpa.build import pyhost
 from tdpa.build.common import (
+    ALL_FMU_NAMES,
     FMU_NAMES,
     HASH_ENTRY,
     SRC_DIR,
@@ -42,7 +43,11 @@ from tdpa.build.readmes import documentation_html
 
 __all__ = ["fmu_paths", "source_hash", "is_stale", "parameter_ranges", "build_pythonfmu", "SHIPPED_PLATFORMS"]
 
-_CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
+# each FMU's core, and the cores it imports (bundled with it)
+_TWOPORT_FILES = ("tdpa_twoport_core.py", "tdpa_passivity_core.py")
+_CORE_FILES = {"PassivityController": ("tdpa_passivity_core.py",), "ExcaliburWall": ("tdpa_excalibur_core.py",),
+               "TwoPortController": _TWOPORT_FILES, "DelayChannel": ("tdpa_channel_core.py", *_TWOPORT_FILES),
+               "SlaveWall": ("tdpa_slave_core.py", *_TWOPORT_FILES, "tdpa_excalibur_core.py")}
 _GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
 
 _BUILD_OPTIONS = dict(
@@ -56,12 +61,12 @@ _BUILD_OPTIONS = dict(
 
 def fmu_paths(out_dir: Path | str = "models") -> dict[str, Path]:
     """Where each FMU lives (or will) in ``out_dir``."""
-    return {name: Path(out_dir) / f"{name}.fmu" for name in FMU_NAMES}
+    return {name: Path(out_dir) / f"{name}.fmu" for name in ALL_FMU_NAMES}
 
 
 def _source_files(name: str) -> list[Path]:
     """Adapter, core and glue: the script and the project files of the FMU."""
-    return [SRC_DIR / f"{name}.py", SRC_DIR / _CORE_FILES[name], SRC_DIR / _GLUE_FILE]
+    return [SRC_DIR / f"{name}.py", *(SRC_DIR / f for f in _CORE_FILES[name]), SRC_DIR / _GLUE_FILE]
 
 
 def source_hash(name: str) -> str:
@@ -211,9 +216,10 @@ _FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _declare, _not_shippe
 
 
 def build_pythonfmu(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:
-    """Build the pythonfmu FMUs (all of :data:`FMU_NAMES`, or ``names``) into ``out_dir`` when
-    stale or ``force``; returns ``{name: path}``. Says in one line (stderr) when C hosts will not
-    load them (no shared libpython, no C compiler for the loader)."""
+    """Build the pythonfmu FMUs (the haptic loop's :data:`FMU_NAMES`, or ``names`` of
+    :data:`ALL_FMU_NAMES`) into ``out_dir`` when stale or ``force``; returns ``{name: path}``.
+    Says in one line (stderr) when C hosts will not load them (no shared libpython, no C compiler
+    for the loader)."""
     out_dir = Path(out_dir)
     names = FMU_NAMES if names is None else tuple(names)
     for name in names:
