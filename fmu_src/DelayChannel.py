@@ -45,24 +45,36 @@ UNITS, INPUT_NAMES, PARAMETER_NAMES, OUTPUT_NAMES = _glue.interface_tables(VARIA
 CORE = _core  # the bundled core: tdpa build reads its tables (parameter specs, state, outputs)
 
 
+def default_parameters() -> dict:
+    """``{name: start value}`` of every parameter (the defaults of the core's PARAMETER_SPECS)."""
+    return {s.name: s.default for s in _core.PARAMETER_SPECS}
+
+
+def make_params(values: dict) -> "_core.ChannelParams":
+    """The core's validated parameters for ``{name: value}`` (``ValueError`` naming a bad one)."""
+    return _core.ChannelParams(**values).validate()
+
+
+def initial(params) -> tuple:
+    """``(state, outputs)`` right after initialisation for ``params``."""
+    state = _core.initial_state(params)
+    return state, _core.initial_outputs(params, state)
+
+
 class DelayChannel(Fmi2Slave):
 
     author = "tdpa-fmu"
     description = ("Communication channel of a teleoperator: delay, time-varying delay, jitter and packet loss "
                    "in both directions, seeded")
-    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=0.001)
+    # 0.5 s at 1 ms: 500 communication points, so fmpy (which doubles the step until at most 1000
+    # remain) and fmuCheck (500 output points) run it at the 1 ms it samples at
+    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=0.5, step_size=0.001)
     VARIABLES = VARIABLES
     STEP_WARNING = None
 
-    def _default_parameters(self):
-        return {s.name: s.default for s in _core.PARAMETER_SPECS}
-
-    def _make_params(self, values):
-        return _core.ChannelParams(**values).validate()
-
-    def _initial(self, params):
-        state = _core.initial_state(params)
-        return state, _core.initial_outputs(params, state)
+    _default_parameters = staticmethod(default_parameters)
+    _make_params = staticmethod(make_params)
+    _initial = staticmethod(initial)
 
     def _core_step(self, params, state, inputs, step_size):
         return _core.channel_step(params, state, h=step_size, **inputs)

@@ -5,9 +5,10 @@ rebuilds an FMU (the FMU build hash covers what goes into the FMUs only).
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
-from tdpa.build.common import FMU_NAMES, load_adapter
+from tdpa.build.common import FMU_NAMES, TELEOP_FMU_NAMES, load_adapter
 from tdpa.build.fmu_docs import markdown_html
 from tdpa.build.native_facts import (
     BUILD_DESCRIPTION_OPTIONS,
@@ -21,6 +22,7 @@ from tdpa.build.native_facts import (
 from tdpa.build.native_model import fmi_ranges
 from tdpa.build.reference_results import controller_reference_case, plant_reference_case
 from tdpa.build.targets import target_flags
+from tdpa.build.teleop_readmes import readme_text as teleop_readme_text
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 
 __all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes", "documentation_html"]
@@ -391,7 +393,8 @@ def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Pa
 def documentation_html(name: str) -> bytes:
     """``documentation/index.html`` of the FMU ``name``: its readme as an HTML page, UTF-8."""
     makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text,
-              NATIVE_NAME: native_readme_text}
+              NATIVE_NAME: native_readme_text,
+              **{n: functools.partial(teleop_readme_text, n) for n in TELEOP_FMU_NAMES}}
     if name not in makers:
         raise ValueError(f"no readme for {name!r}; known: {', '.join(makers)}")
     return markdown_html(makers[name](), f"{name}: model documentation").encode("utf-8")

@@ -14,7 +14,7 @@ from xml.etree import ElementTree as ET
 import pytest
 import test_kit
 import test_oracle
-from tdpa.build import common
+from tdpa.build import common, pyhost
 from tdpa.build import fmus as build
 from tdpa.kit import Options, run_kit
 from tdpa.kit.runner import parse_assume
@@ -96,6 +96,7 @@ def build_port_only(dest_dir: Path, edits=()) -> Path:
     with common.isolated_imports(*common.adapter_module_names(model)):
         raw = FmuBuilder.build_FMU(src / f"{model}.py", dest=dest_dir / "raw", project_files=[core_file, glue],
                                    **build._BUILD_OPTIONS)
+    pyhost.add_loader(raw, model)  # as the project's build does: FMI status codes, errors always logged
     dest = dest_dir / f"{model}.fmu"
     build._postprocess(Path(raw), dest, {r[0]: r[3] for r in rows if r[1] == "Real"}, "port-only")
     return dest
