@@ -84,7 +84,8 @@ def build_port_only(dest_dir: Path, edits=()) -> Path:
     model = "PassivityPort"
     adapter = (common.SRC_DIR / f"{NAME}.py").read_text()
     rows = tuple(r for r in common.load_adapter(NAME).VARIABLES if r[0] in PORT_ONLY)
-    start, end = adapter.index("VARIABLES = (\n"), adapter.index("\n)\n", adapter.index("VARIABLES = (\n")) + 3
+    start = adapter.index("VARIABLES = (\n")
+    end = adapter.index("\nUNITS, INPUT_NAMES", start) + 1
     adapter = adapter[:start] + f"VARIABLES = {rows!r}\n" + adapter[end:]
     built_in = ", ".join(f"{k}={v!r}" for k, v in BUILT_IN.items())
     adapter = adapter.replace("_core.PassivityParams(**values)", f"_core.PassivityParams({built_in}, **values)")
