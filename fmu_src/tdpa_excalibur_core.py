@@ -45,6 +45,7 @@ __all__ = [
     "MAX_SUBSTEPS",
     "MAX_NOISE_SEED",
     "validate_parameter",
+    "validate_spec",
     "RK4_STABLE_RADIUS",
     "max_step_size",
     "DelayLine",
@@ -249,6 +250,13 @@ def validate_parameter(name: str, value) -> None:
     s = SPEC_BY_NAME.get(name)
     if s is None:
         raise PlantParameterError(name, value, "is not a plant parameter")
+    validate_spec(s, value)
+
+
+def validate_spec(s: ParamSpec, value) -> None:
+    """Raise :class:`PlantParameterError` unless ``value`` has the type, finiteness and range
+    that the spec ``s`` requires."""
+    name = s.name
     if s.kind == "Boolean":
         if not isinstance(value, (bool, int)) or value not in (0, 1):
             raise PlantParameterError(name, value, "must be a Boolean")

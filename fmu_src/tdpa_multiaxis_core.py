@@ -207,6 +207,19 @@ class MultiAxisOutputs:
     reset_active: bool  # the reset fired in this sample (per_axis: on any axis)
     E_undelivered: float  # J, sum of the PC shortfalls caused by the actuator limits
 
+    def as_fmu_outputs(self, axes=("x", "y", "z")) -> dict:
+        """``{FMU output name: value}``: a per-axis field ``f_out`` as ``f_out_x, f_out_y, ...``
+        (``E_obs_axis`` as ``E_obs_x, ...``), the others under their own name."""
+        d = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, tuple):
+                stem = "E_obs" if f.name == "E_obs_axis" else f.name
+                d.update({f"{stem}_{a}": x for a, x in zip(axes, value, strict=True)})
+            else:
+                d[f.name] = value
+        return d
+
 
 def _check_axes(n_axes) -> int:
     if isinstance(n_axes, bool) or not isinstance(n_axes, int) or not 1 <= n_axes <= MAX_AXES:
