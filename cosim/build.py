@@ -38,6 +38,8 @@ from .system import TimeGrid
 
 __all__ = [
     "FMU_NAMES",
+    "MULTIAXIS_FMU_NAMES",
+    "ALL_FMU_NAMES",
     "FmuBuildError",
     "fmu_paths",
     "source_hash",
@@ -55,8 +57,14 @@ __all__ = [
 ]
 
 FMU_NAMES = ("PassivityController", "ExcaliburWall")
+# the 3-axis loop (tdpa.multiaxis): built alongside, not part of the one-axis loop's packages
+MULTIAXIS_FMU_NAMES = ("PassivityController3", "ExcaliburBlocks")
+ALL_FMU_NAMES = FMU_NAMES + MULTIAXIS_FMU_NAMES
 SRC_DIR = Path(fmu_src.__file__).resolve().parent
-_CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
+# the cores each adapter bundles (a multi-axis core builds on the one-axis core it names second)
+_CORE_FILES = {"PassivityController": ("tdpa_passivity_core.py",), "ExcaliburWall": ("tdpa_excalibur_core.py",),
+               "PassivityController3": ("tdpa_multiaxis_core.py", "tdpa_passivity_core.py"),
+               "ExcaliburBlocks": ("tdpa_excalibur3_core.py", "tdpa_excalibur_core.py")}
 _GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
 
 # FMI 2.0 base-unit exponents of every unit the adapters use
@@ -86,18 +94,18 @@ class FmuBuildError(RuntimeError):
 
 
 def _check_name(name: str) -> None:
-    if name not in FMU_NAMES:
-        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
+    if name not in ALL_FMU_NAMES:
+        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(ALL_FMU_NAMES)}")
 
 
 def fmu_paths(out_dir: Path | str = "models") -> dict[str, Path]:
     """Where each FMU lives (or will) in ``out_dir``."""
-    return {name: Path(out_dir) / f"{name}.fmu" for name in FMU_NAMES}
+    return {name: Path(out_dir) / f"{name}.fmu" for name in ALL_FMU_NAMES}
 
 
 def _source_files(name: str) -> list[Path]:
     """Adapter, core and glue: the script and the project files of the FMU."""
-    return [SRC_DIR / f"{name}.py", SRC_DIR / _CORE_FILES[name], SRC_DIR / _GLUE_FILE]
+    return [SRC_DIR / f"{name}.py", *(SRC_DIR / core for core in _CORE_FILES[name]), SRC_DIR / _GLUE_FILE]
 
 
 def source_hash(name: str) -> str:
@@ -146,7 +154,8 @@ def _isolated_imports(*module_names: str):
 
 
 def _adapter_names(name: str) -> tuple[str, ...]:
-    return (name, f"_{name}_core", f"_{name}_glue", f"_tdpa_build_{name}")
+    # _core_base: the one-axis core a multi-axis core loads next to itself
+    return (name, f"_{name}_core", f"_{name}_core_base", f"_{name}_glue", f"_tdpa_build_{name}")
 
 
 def _load_adapter(name: str):
@@ -170,8 +179,14 @@ def parameter_ranges(name: str) -> dict[str, tuple]:
         from .native_build import PARAMETER_RANGES
 
         return dict(PARAMETER_RANGES)
+    if name == "PassivityController3":
+        from .native_build import PARAMETER_RANGES
+
+        return {**{k: v for k, v in PARAMETER_RANGES.items() if k in _load_adapter(name).PARAMETER_NAMES},
+                "po_mode": (0, 1)}
+    specs = _load_adapter(name)._core.PARAMETER_SPECS if name == "ExcaliburBlocks" else plant_core.PARAMETER_SPECS
     ranges = {}
-    for spec in plant_core.PARAMETER_SPECS:
+    for spec in specs:
         if spec.kind == "Boolean":
             continue
         lo = spec.minimum
@@ -275,7 +290,7 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     when missing, built from other FMU files, or ``force``.
     """
     out_dir = Path(out_dir)
-    names = FMU_NAMES if names is None else tuple(names)
+    names = ALL_FMU_NAMES if names is None else tuple(names)
     for name in names:
         _check_name(name)
     paths = fmu_paths(out_dir)

@@ -119,7 +119,7 @@ def system(models_dir: Path | str = "models", start_values: Mapping[str, object]
                   connections=[connect(c) for c in CONNECTIONS])
 
 
-def split_start_values(start_values: Mapping[str, object] | None):
+def split_start_values(start_values: Mapping[str, object] | None) -> tuple:
     """``(plant params, controller params)``, validated, from ``{"instance.variable": value}``."""
     per = _per_instance(start_values)
     p = plant3.Excalibur3Params.from_fmu_values(per["plant"]).validate()

@@ -315,5 +315,8 @@ def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Pa
     name ``PassivityControllerNative``: :func:`tdpa.native_build.build_native` writes that one)."""
     makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text,
               "PassivityControllerNative": native_readme_text}
+    from .readmes_multiaxis import READMES
+
+    makers.update(READMES)
     names = FMU_NAMES if names is None else tuple(names)
     return {n: _write_if_changed(Path(out_dir) / n / "readme.md", makers[n]()) for n in names}

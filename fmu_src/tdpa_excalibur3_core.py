@@ -45,7 +45,7 @@ from pathlib import Path
 try:  # part of the tdpa package
     from . import tdpa_excalibur_core as one_axis
 except ImportError:  # bundled in an FMU: the one-axis plant is the file next to this one
-    _name = f"{__name__}_one_axis"
+    _name = f"{__name__}_base"
     one_axis = sys.modules.get(_name)
     if one_axis is None:
         _spec = importlib.util.spec_from_file_location(_name, Path(__file__).with_name("tdpa_excalibur_core.py"))

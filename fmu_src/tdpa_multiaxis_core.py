@@ -49,7 +49,7 @@ from pathlib import Path
 try:  # part of the tdpa package
     from . import tdpa_passivity_core as one_port
 except ImportError:  # bundled in an FMU: the one-port core is the file next to this one
-    _name = f"{__name__}_one_port"
+    _name = f"{__name__}_base"
     one_port = sys.modules.get(_name)
     if one_port is None:
         _spec = importlib.util.spec_from_file_location(_name, Path(__file__).with_name("tdpa_passivity_core.py"))

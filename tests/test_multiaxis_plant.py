@@ -106,9 +106,9 @@ def test_bad_command_is_named_by_axis_and_changes_nothing():
     assert [line.fifo() for line in (st.f_pending for st in ahead.axes)] == [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]
 
 
-@pytest.mark.parametrize("values, name", [({"block1_y_max": -0.02}, "block1_y_max"), ({"k_wall": -1.0}, "k_wall"),
-                                          ({"m_device_z": 0.0}, "m_device_z"), ({"delay_samples": 1.5}, "delay_samples"),
-                                          ({"x0_q": 0.0}, "x0_q")])
+@pytest.mark.parametrize("values, name", [
+    ({"block1_y_max": -0.02}, "block1_y_max"), ({"k_wall": -1.0}, "k_wall"), ({"m_device_z": 0.0}, "m_device_z"),
+    ({"delay_samples": 1.5}, "delay_samples"), ({"x0_q": 0.0}, "x0_q")])
 def test_bad_parameter_is_named(values, name):
     with pytest.raises(p3.PlantParameterError, match=f"parameter {name} = "):
         p3.Excalibur3Params.from_fmu_values(values).validate()
