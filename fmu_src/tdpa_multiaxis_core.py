@@ -36,7 +36,7 @@ The sums run over the axes in order and are formed as in the one-port core (``dT
 sample gives the one-port core's numbers bit for bit.
 
 A sample with a bad input is refused with the one-port core's :class:`PassivityInputError`, naming
-the axis (``v[1]``); the caller keeps the state from before the sample.
+the axis (``v_y``; ``v[3]`` beyond three axes); the caller keeps the state from before the sample.
 """
 from __future__ import annotations
 
@@ -74,6 +74,7 @@ __all__ = [
 
 PO_SUMMED = 0  # one PO over the sum of the ports, the PC along the velocity vector (Eq. 2)
 PO_PER_AXIS = 1  # one one-port PO/PC per axis
+AXIS_NAMES = ("x", "y", "z")  # how the components of up to 3 axes are named
 MAX_AXES = 64  # far beyond any device; bounds the state a caller can make us hold
 _PO_MODE_NAMES = {PO_SUMMED: "summed", PO_PER_AXIS: "per_axis"}
 
@@ -262,7 +263,13 @@ def _vector(name: str, values, m: int) -> list:
         raise PassivityInputError(name, values, f"is not a sequence of {m} numbers") from None
     if n != m:
         raise PassivityInputError(name, values, f"has {n} components, not one per axis ({m})")
-    return [one_port._input(f"{name}[{i}]", x) for i, x in enumerate(values)]
+    return [one_port._input(_component(name, i, m), x) for i, x in enumerate(values)]
+
+
+def _component(name: str, i: int, m: int) -> str:
+    """The name of component ``i``: ``v_x``, ``v_y``, ``v_z`` for up to 3 axes (the FMU's
+    variables), ``v[i]`` beyond."""
+    return f"{name}_{AXIS_NAMES[i]}" if m <= len(AXIS_NAMES) else f"{name}[{i}]"
 
 
 def multiaxis_step(params: MultiAxisParams, state: MultiAxisState, *, v, f_ve, f_hc=None, dt: float,
@@ -309,7 +316,7 @@ def _per_axis_step(p1, state, v, f_ve, f_hc, noise, dt):
             steps.append(one_port.passivity_step(p1, state._one_port_state(i), v=v[i], f_ve=f_ve[i], f_hc=f_hc[i],
                                                  dt=dt, f_reset_noise=noise[i]))
         except PassivityInputError as err:  # a non-finite result on this axis: name the axis
-            raise PassivityInputError(f"{err.name}[{i}]", err.value, "would result from these inputs",
+            raise PassivityInputError(_component(err.name, i, state.n_axes), err.value, "would result from these inputs",
                                       what="result") from None
     states = [s for s, _ in steps]
     outs = [o for _, o in steps]
@@ -371,7 +378,7 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
     one_port._check_finite(E_obs=E, alpha=a, D_prev=delivered, E_pc=E_pc, E_undelivered=E_undelivered,
                            quiet_time=quiet_time)
     for i in range(m):
-        one_port._check_finite(**{f"f_out[{i}]": f_out[i], f"f_pc[{i}]": f_pc[i]})
+        one_port._check_finite(**{_component("f_out", i, m): f_out[i], _component("f_pc", i, m): f_pc[i]})
     new_state = MultiAxisState(E_obs=[E], D_prev=[delivered], quiet_time=[quiet_time], reset_active=[int(fire)],
                                reset_count=[reset_count], E_pc=[E_pc], E_undelivered=[E_undelivered],
                                f_out_prev=f_out, n=state.n + 1)

@@ -128,9 +128,9 @@ def test_summed_reset_tests_the_norm_of_the_force_vector(component, resets):
 
 
 @pytest.mark.parametrize("kw, name", [
-    ({"v": [0.0, math.nan, 0.0]}, "v[1]"),
-    ({"f_ve": [0.0, 0.0, math.inf]}, "f_ve[2]"),
-    ({"f_hc": [1e101, 0.0, 0.0]}, "f_hc[0]"),
+    ({"v": [0.0, math.nan, 0.0]}, "v_y"),
+    ({"f_ve": [0.0, 0.0, math.inf]}, "f_ve_z"),
+    ({"f_hc": [1e101, 0.0, 0.0]}, "f_hc_x"),
     ({"v": [0.0, 0.0]}, "v"),
     ({"f_ve": 3.0}, "f_ve"),
     ({"dt": 0.0}, "dt"),

@@ -1,0 +1,154 @@
+"""The 3-axis FMUs: through the generic master they are the cores' loop bit for bit; the FMU
+Compliance Checker passes them with 0 warnings and 0 errors and, like fmusim run from a clean
+environment, gives the cores' numbers; bad input on one axis is refused naming that axis's
+variable, and the instance goes on as if the sample never happened."""
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+from fmpy.fmi2 import fmi2Discard, fmi2OK
+from tdpa import build, multiaxis
+from tdpa.fmu_src import tdpa_excalibur3_core as p3
+from tdpa.fmu_src import tdpa_multiaxis_core as ma
+from tdpa.master import simulate_system
+from test_c_hosts import FMUCHECK, FMUSIM, H, needs_fmucheck, needs_fmusim, read_csv, run_clean, write_inputs
+
+AXES = ("x", "y", "z")
+CASE = build.controller_reference_case()
+N = len(CASE["v"])
+
+
+@pytest.fixture(scope="module")
+def models(built_fmus):
+    return built_fmus["PassivityController3"].parent
+
+
+def controller_inputs() -> dict[str, list[float]]:
+    """Three different axis signals: the one-port reference case, reversed, and scaled."""
+    seqs = {"x": (CASE["v"], CASE["f_ve"], CASE["f_hc"]),
+            "y": (CASE["v"][::-1], CASE["f_ve"][::-1], CASE["f_hc"][::-1]),
+            "z": ([0.5 * x for x in CASE["v"]], [0.5 * x for x in CASE["f_ve"]], CASE["f_hc"])}
+    return {f"{n}_{a}": seqs[a][j] for a in AXES for j, n in enumerate(("v", "f_ve", "f_hc"))}
+
+
+def controller_core_rows(parameters: dict) -> dict[str, np.ndarray]:
+    params = ma.MultiAxisParams(**parameters).validate()
+    state = ma.initial_state(params, 3)
+    rows = [ma.initial_outputs(state).as_fmu_outputs()]
+    cols = controller_inputs()
+    for n in range(N):
+        state, out = ma.multiaxis_step(params, state, dt=H, **{k: [cols[f"{k}_{a}"][n] for a in AXES]
+                                                               for k in ("v", "f_ve", "f_hc")})
+        rows.append(out.as_fmu_outputs())
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+PLANT_F_CMD = {a: [s * 30.0 * math.sin(2.0 * math.pi * 8.0 * k * H) for k in range(300)]
+               for a, s in zip(AXES, (1.0, -0.5, 7.0), strict=True)}  # z beyond f_max
+
+
+def plant_core_rows(parameters: dict) -> dict[str, np.ndarray]:
+    p = p3.Excalibur3Params(**parameters).validate()
+    s = p3.initial_state(p, H)
+    rows = [p3.outputs_of(p, s).as_fmu_outputs()]
+    for k in range(300):
+        s, out = p3.plant3_step(p, s, f_cmd=[PLANT_F_CMD[a][k] for a in AXES], h=H)
+        rows.append(out.as_fmu_outputs())
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def assert_host_equals(host: dict, core: dict) -> None:
+    """Equal to 1e-9 of each column's scale: a host interpolates the input file, which moves an
+    input in its last bits, and the PO's sums cancel (a PO near 0 has few significant digits)."""
+    assert len(host["time"]) == len(next(iter(core.values())))
+    for name, values in core.items():
+        scale = max(1.0, float(np.max(np.abs(values))))
+        assert np.max(np.abs(host[name] - values)) <= 1e-9 * scale, name
+
+
+@pytest.mark.parametrize("scenario", ["corner/per-axis-reset", "slide/summed-reset"])
+def test_the_master_runs_the_fmus_as_the_cores_bit_for_bit(models, scenario):
+    sc = multiaxis.get_scenario(scenario)
+    result = simulate_system(multiaxis.system(models, sc.start_values), stop_time=0.4)
+    ref = multiaxis.run_reference(sc.start_values, stop_time=0.4)
+    assert set(result.dtype.names) == set(ref.dtype.names)
+    for name in ref.dtype.names:
+        assert np.array_equal(result[name], ref[name]), name
+    assert np.count_nonzero(ref["controller.f_pc_y"]) > 0 or scenario.startswith("slide")
+
+
+@needs_fmucheck
+@pytest.mark.parametrize("name", build.MULTIAXIS_FMU_NAMES)
+def test_fmucheck_passes_and_gives_the_cores_numbers(models, name, tmp_path):
+    if name == "PassivityController3":
+        inputs, core, steps = controller_inputs(), controller_core_rows({}), N
+    else:
+        inputs, core, steps = {f"f_cmd_{a}": PLANT_F_CMD[a] for a in AXES}, plant_core_rows({}), 300
+    csv_in = write_inputs(tmp_path / "in.csv", inputs)
+    (tmp_path / "unpacked").mkdir()
+    done = run_clean([FMUCHECK, "-h", H, "-s", repr(steps * H), "-n", 0, "-l", 3, "-i", csv_in,
+                      "-o", tmp_path / "check.csv", "-t", tmp_path / "unpacked", models / f"{name}.fmu"], cwd=tmp_path)
+    text = done.stdout + done.stderr
+    assert done.returncode == 0, text[-3000:]
+    assert re.search(r"Checker reported:\s+0 Warning\(s\)\s+0 Error\(s\)", text), text[-3000:]
+    assert_host_equals(read_csv(tmp_path / "check.csv"), core)
+
+
+@needs_fmusim
+@pytest.mark.parametrize("name, start", [("PassivityController3", {"po_mode": 1, "reset_enabled": True}),
+                                         ("ExcaliburBlocks", {"k_wall": 70e3, "x0_z": 0.001})])
+def test_fmusim_from_a_clean_environment_gives_the_cores_numbers(models, name, start, tmp_path):
+    if name == "PassivityController3":
+        inputs, core, steps = controller_inputs(), controller_core_rows(start), N
+    else:
+        inputs, core, steps = {f"f_cmd_{a}": PLANT_F_CMD[a] for a in AXES}, plant_core_rows(start), 300
+    csv_in = write_inputs(tmp_path / "in.csv", inputs)
+    values = [x for k, v in start.items() for x in ("--start-value", k, str(v).lower())]
+    done = run_clean([FMUSIM, "--interface-type", "cs", "--output-interval", H, "--stop-time", repr(steps * H),
+                      "--log-level", "warning", "--input-file", csv_in, *values, "--output-file", tmp_path / "sim.csv",
+                      models / f"{name}.fmu"], cwd=tmp_path)
+    assert done.returncode == 0 and not done.stderr.strip(), done.stdout + done.stderr
+    host = read_csv(tmp_path / "sim.csv")
+    assert_host_equals(host, core)
+    defaults = controller_core_rows({}) if name == "PassivityController3" else plant_core_rows({})
+    assert any(not np.array_equal(core[k], defaults[k]) for k in core)  # the start values reached the FMU
+
+
+@pytest.mark.parametrize("axis", AXES)
+def test_bad_input_on_one_axis_is_refused_naming_it(models, open_fmu, axis):
+    inst = open_fmu(models / "PassivityController3.fmu")
+    assert inst.initialize({"reset_enabled": True}) == fmi2OK
+    cols = controller_inputs()
+    outputs = [v.name for v in inst.md.modelVariables if v.causality == "output"]
+    for n in range(40):
+        inst.set({k: cols[k][n] for k in cols})
+        assert inst.step(n * H, H) == fmi2OK
+    before = inst.get(outputs)
+    inst.set({k: cols[k][40] for k in cols} | {f"v_{axis}": math.nan})
+    assert inst.step(40 * H, H) == fmi2Discard
+    errors = inst.error_messages()
+    assert len(errors) == 1 and f"input v_{axis} = nan" in errors[0], inst.messages
+    assert inst.get(outputs) == before
+    core = controller_core_rows({"reset_enabled": True})
+    for n in range(40, 60):  # retried with good inputs: as if the bad sample never happened
+        inst.set({k: cols[k][n] for k in cols})
+        assert inst.step(n * H, H) == fmi2OK
+        got = inst.get(outputs)
+        assert all(float(got[k]) == core[k][n + 1] for k in outputs)
+
+
+def test_bad_plant_command_on_one_axis_is_refused_naming_it(models, open_fmu):
+    inst = open_fmu(models / "ExcaliburBlocks.fmu")
+    assert inst.initialize({"delay_samples": 1}) == fmi2OK
+    inst.set({"f_cmd_x": 1.0, "f_cmd_y": 2.0, "f_cmd_z": 3.0})
+    assert inst.step(0.0, H) == fmi2OK
+    inst.set({"f_cmd_z": math.inf})
+    assert inst.step(H, H) == fmi2Discard
+    assert "input f_cmd_z = inf" in inst.error_messages()[0]
+    inst.set({"f_cmd_z": 0.0})
+    assert inst.step(H, H) == fmi2OK
+    assert inst.get(["f_applied_x", "f_applied_y", "f_applied_z"]) == {"f_applied_x": 1.0, "f_applied_y": 2.0,
+                                                                      "f_applied_z": 3.0}
