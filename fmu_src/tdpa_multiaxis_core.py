@@ -316,8 +316,8 @@ def _per_axis_step(p1, state, v, f_ve, f_hc, noise, dt):
             steps.append(one_port.passivity_step(p1, state._one_port_state(i), v=v[i], f_ve=f_ve[i], f_hc=f_hc[i],
                                                  dt=dt, f_reset_noise=noise[i]))
         except PassivityInputError as err:  # a non-finite result on this axis: name the axis
-            raise PassivityInputError(_component(err.name, i, state.n_axes), err.value, "would result from these inputs",
-                                      what="result") from None
+            raise PassivityInputError(_component(err.name, i, state.n_axes), err.value,
+                                      "would result from these inputs", what="result") from None
     states = [s for s, _ in steps]
     outs = [o for _, o in steps]
     new_state = MultiAxisState(
