@@ -18,6 +18,7 @@ EPILOG = """examples:
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
   tdpa run fig4 --coupling jacobi --stop-time 5
   tdpa run fig6 --controller native     the same run with the native C controller FMU
+  tdpa multiaxis                      the multi-axis study (3-axis Excalibur, blocks): results/multiaxis/
   tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
 """
 
@@ -119,6 +120,42 @@ def cmd_paper(args) -> int:
         written = update_readme(Path(args.out), Path(args.update_readme))
         print(f"pasted the tables into {args.update_readme} and copied {len(written) - 1} files "
               "into docs/figures/")
+    return 0
+
+
+MULTIAXIS_EPILOG = """examples:
+  tdpa multiaxis                       every geometry x PO variant, 3 s each: table and figures in results/multiaxis/
+  tdpa multiaxis --geometries face,edge --stop-time 1
+  tdpa multiaxis --update-readme README.md   the full study, then README's multi-axis table and figures
+"""
+
+
+def cmd_multiaxis(args) -> int:
+    from .multiaxis import GEOMETRIES
+    from .multiaxis_study import run_study, update_readme
+
+    geometries = tuple(GEOMETRIES) if args.geometries is None else tuple(
+        g.strip() for g in args.geometries.split(",") if g.strip())
+    unknown = [g for g in geometries if g not in GEOMETRIES]
+    if unknown or not geometries:
+        raise ValueError(f"--geometries {args.geometries!r}: unknown geometry {unknown[0] if unknown else '(none)'!r}"
+                         f" (known: {', '.join(GEOMETRIES)})")
+    if not (args.stop_time > 0 and args.stop_time <= 60):
+        raise ValueError(f"--stop-time {args.stop_time!r}: must be > 0 and <= 60 s")
+    if args.update_readme is not None:
+        if not Path(args.update_readme).is_file():
+            raise ValueError(f"--update-readme: no such file {args.update_readme!r}")
+        if geometries != tuple(GEOMETRIES) or args.stop_time != 3.0:
+            raise ValueError("--update-readme needs the full study: drop --geometries and --stop-time")
+    t0 = time.perf_counter()
+    out = _writable_dir("--out", args.out)
+    _ensure_built(_models_dir(args))
+    rows = run_study(_models_dir(args), out, stop_time=args.stop_time, geometries=geometries, progress=print)
+    print(f"wrote {len(rows)} rows to {out}/multiaxis_table.csv and .md, {len(geometries)} figures, "
+          f"in {time.perf_counter() - t0:.1f} s")
+    if args.update_readme:
+        written = update_readme(out, Path(args.update_readme))
+        print(f"pasted the table into {args.update_readme} and copied {len(written) - 1} figures into docs/figures/")
     return 0
 
 
@@ -342,6 +379,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_controller_option(p)
     p.set_defaults(func=cmd_sweep)
+
+    p = add("multiaxis", help="the multi-axis study: the M-port PO on the 3-axis Excalibur and its blocks",
+            epilog=MULTIAXIS_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="results/multiaxis", help="output folder (default: results/multiaxis)")
+    p.add_argument("--geometries", default=None, metavar="NAME,...",
+                   help="face, oblique, edge, corner, slide (default: all)")
+    p.add_argument("--stop-time", type=float, default=3.0, help="run length in s (default 3)")
+    p.add_argument("--update-readme", metavar="README", default=None,
+                   help="then paste the table into README's multi-axis block and copy the figures into docs/figures/")
+    p.set_defaults(func=cmd_multiaxis)
 
     p = sub.add_parser("check", help="conformance kit: is a controller FMU correct and well behaved?",
                        epilog=CHECK_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
