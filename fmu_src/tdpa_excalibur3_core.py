@@ -308,13 +308,18 @@ class Plant3Outputs:
         """``{FMU output name: value}``: a per-axis field ``x`` as ``x_x, x_y, x_z``, the others
         under their own name."""
         d = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, tuple):
-                d.update({f"{f.name}_{a}": x for a, x in zip(AXES, value, strict=True)})
+        for name, keys in _OUTPUT_KEYS:
+            value = getattr(self, name)
+            if keys is None:
+                d[name] = value
             else:
-                d[f.name] = value
+                d[keys[0]], d[keys[1]], d[keys[2]] = value
         return d
+
+
+# (field, FMU names of its components or None for a scalar), computed once: a step publishes them
+_OUTPUT_KEYS = tuple((f.name, tuple(f"{f.name}_{a}" for a in AXES) if f.type == "tuple" else None)
+                     for f in fields(Plant3Outputs))
 
 
 def initial_state(p, h: float = 1e-3) -> Plant3State:

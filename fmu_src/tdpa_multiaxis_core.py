@@ -211,15 +211,23 @@ class MultiAxisOutputs:
     def as_fmu_outputs(self, axes=("x", "y", "z")) -> dict:
         """``{FMU output name: value}``: a per-axis field ``f_out`` as ``f_out_x, f_out_y, ...``
         (``E_obs_axis`` as ``E_obs_x, ...``), the others under their own name."""
+        keys = _OUTPUT_KEYS.get(axes)
+        if keys is None:  # computed once per naming of the axes: a step publishes them
+            keys = _OUTPUT_KEYS[axes] = tuple(
+                (f.name, None if f.type != "tuple" else
+                 tuple(f"{'E_obs' if f.name == 'E_obs_axis' else f.name}_{a}" for a in axes))
+                for f in fields(self))
         d = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, tuple):
-                stem = "E_obs" if f.name == "E_obs_axis" else f.name
-                d.update({f"{stem}_{a}": x for a, x in zip(axes, value, strict=True)})
+        for name, names in keys:
+            value = getattr(self, name)
+            if names is None:
+                d[name] = value
             else:
-                d[f.name] = value
+                d.update(zip(names, value, strict=True))
         return d
+
+
+_OUTPUT_KEYS: dict = {}
 
 
 def _check_axes(n_axes) -> int:

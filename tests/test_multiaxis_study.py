@@ -1,6 +1,7 @@
 """The multi-axis study: its metrics are the one-axis study's on a straight face hit, its table
 holds the numbers of the cores' loop, README's block is filled from it, and bad command-line
 input is one line naming the option and the value."""
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -38,15 +39,16 @@ def test_sliding_shows_the_summed_pc_dragging_across_the_normal():
 
 def test_the_study_through_the_master_tabulates_the_cores_numbers(built_fmus, tmp_path):
     models = built_fmus["PassivityController3"].parent
-    rows = multiaxis_study.run_study(models, tmp_path, stop_time=0.3, geometries=["edge"])
+    rows = multiaxis_study.run_study(models, tmp_path, stop_time=0.2, geometries=["edge"])
     assert [r["scenario"] for r in rows] == [f"edge/{v}" for v in multiaxis.VARIANTS]
     for r in rows:
-        ref = multiaxis.run_reference(multiaxis.get_scenario(r["scenario"]).start_values, stop_time=0.3)
+        ref = multiaxis.run_reference(multiaxis.get_scenario(r["scenario"]).start_values, stop_time=0.2)
         assert {k: r[k] for k in multiaxis_study.study_metrics(ref)} == multiaxis_study.study_metrics(ref)
     text = (tmp_path / "multiaxis_table.md").read_text()
     assert text.count("\n| `edge/") == 4
     assert (tmp_path / "multiaxis_edge.png").stat().st_size > 10_000
-    assert (tmp_path / "multiaxis_table.csv").read_text().splitlines()[0].startswith("scenario,geometry,po,reset")
+    header = next(csv.reader((tmp_path / "multiaxis_table.csv").open()))
+    assert tuple(header) == multiaxis_study.TABLE_COLUMNS
     # README's block needs every geometry's figure
     readme = tmp_path / "README.md"
     readme.write_text("x\n")

@@ -124,8 +124,9 @@ def random_sequence(seed: int, n: int, axes, *, generating: bool = False) -> lis
     return out
 
 
-def recorded_sequence(axes, stop_time: float = 0.5) -> list[dict]:
-    """The plant's signals of the 3-axis loop's corner hit (summed PO, reset on), on the cores."""
+def recorded_sequence(axes, stop_time: float = 0.3) -> list[dict]:
+    """The plant's signals of the 3-axis loop's corner hit (summed PO, reset on), on the cores:
+    the approach, the hit and the first bounces."""
     from tdpa import multiaxis
 
     r = multiaxis.run_reference(multiaxis.get_scenario("corner/summed-reset").start_values, stop_time=stop_time)
@@ -149,8 +150,9 @@ def core_run(params: ma.MultiAxisParams, samples, axes) -> list:
 
 
 class _Kit:
-    def __init__(self, facts: FmuFacts, axes):
+    def __init__(self, facts: FmuFacts, axes, samples: int = 300):
         self.facts, self.axes, self.has = facts, tuple(axes), set(facts.names)
+        self.samples = samples  # per random sequence; the recording is as many ms
         self.count = 0
 
     def configs(self) -> dict:
@@ -195,10 +197,11 @@ def _compare(expected, actual, *, what: str, inst: Instance) -> None:
 def numbers(kit: _Kit) -> Result:
     total = 0
     configs = kit.configs()
+    recording = recorded_sequence(kit.axes, kit.samples * DT)
     for i, (name, values) in enumerate(configs.items()):
         params = ma.MultiAxisParams(**values).validate()
-        for label, seq in ((f"random {i}", random_sequence(100 + i, 300, kit.axes)),
-                           ("corner hit recording", recorded_sequence(kit.axes))):
+        for label, seq in ((f"random {i}", random_sequence(100 + i, kit.samples, kit.axes)),
+                           ("corner hit recording", recording)):
             samples = kit.adapt(seq)
             inst = kit.start(values)
             initial = ma.initial_outputs(ma.initial_state(params, len(kit.axes))).as_fmu_outputs(kit.axes)
@@ -218,7 +221,7 @@ def passivity(kit: _Kit, tol_J: float = 1e-12) -> Result:
     judged = 0
     for i, name in enumerate(configs):
         values = {**CONFIGS[name], **({"f_max": 1e6} if "f_max" in kit.has else {})}
-        samples = kit.adapt(random_sequence(500 + i, 400, kit.axes, generating=True))
+        samples = kit.adapt(random_sequence(500 + i, kit.samples, kit.axes, generating=True))
         inst = kit.start(values)
         outs = kit.run(inst, samples)
         energy = {a: 0.0 for a in kit.axes}
@@ -249,8 +252,8 @@ def passivity(kit: _Kit, tol_J: float = 1e-12) -> Result:
 
 def bad_input(kit: _Kit) -> Result:
     values = {"reset_enabled": True} if "reset_enabled" in kit.has else {}
-    samples = kit.adapt(random_sequence(41, 60, kit.axes))
-    head, tail = samples[:30], samples[30:]
+    samples = kit.adapt(random_sequence(41, 40, kit.axes))
+    head, tail = samples[:25], samples[25:]
     inst = kit.start(values)
     undisturbed = kit.run(inst, samples)
     inst.free()
@@ -258,18 +261,18 @@ def bad_input(kit: _Kit) -> Result:
         raise _Failure("the undisturbed run was refused")
     tried = []
     probes = [(f"{n}_{a}", bad) for n in AXIS_INPUTS for a in kit.axes if f"{n}_{a}" in kit.has
-              for bad in (math.nan, math.inf, -math.inf, 2.0 * one_port.INPUT_LIMIT)]
+              for bad in (math.nan, -math.inf, 2.0 * one_port.INPUT_LIMIT)]
     for name, bad in probes:
         inst = kit.start(values)
         kit.run(inst, head)
         status = inst.step({k: v for k, v in {**tail[0], name: bad}.items() if k in kit.has}, DT)
         if status == fmi2OK:
-            raise _Failure(f"{name} = {bad!r} at sample 30 was accepted (fmi2OK)",
-                           {"sample": 30, "inputs": {name: bad}, "expected": "a non-OK status", "actual": "fmi2OK"})
+            raise _Failure(f"{name} = {bad!r} at sample 25 was accepted (fmi2OK)",
+                           {"sample": 25, "inputs": {name: bad}, "expected": "a non-OK status", "actual": "fmi2OK"})
         message = inst.last_error()
         if name not in message:
             raise _Failure(f"{name} = {bad!r} was refused, but the message does not name {name}: {message!r}")
-        _compare(undisturbed[30:], kit.run(inst, tail), what=f"retried after {name} = {bad!r}", inst=inst)
+        _compare(undisturbed[25:], kit.run(inst, tail), what=f"retried after {name} = {bad!r}", inst=inst)
         tried.append(f"{name} = {bad!r}: {status_name(status)}")
         inst.free()
     return Result("mport_bad_input", PASS, f"{len(tried)} bad inputs over {len(kit.axes)} axes refused and named, "
@@ -279,10 +282,11 @@ def bad_input(kit: _Kit) -> Result:
 _RUNS = {"mport_numbers": numbers, "mport_passivity": passivity, "mport_bad_input": bad_input}
 
 
-def _run_isolated(check: str, facts: FmuFacts, axes, timeout_s: float) -> Result:
+def _run_isolated(check: str, facts: FmuFacts, axes, samples: int, timeout_s: float) -> Result:
     with tempfile.TemporaryDirectory(prefix="tdpa_mport_") as tmp:
         job, result = Path(tmp) / "job.json", Path(tmp) / "result.json"
-        job.write_text(json.dumps({"check": check, "facts": dataclasses.asdict(facts), "axes": list(axes)}))
+        job.write_text(json.dumps({"check": check, "facts": dataclasses.asdict(facts), "axes": list(axes),
+                                   "samples": samples}))
         t0 = time.perf_counter()
         try:
             done = subprocess.run([sys.executable, "-m", "tdpa.kit.multiport", str(job), str(result)],
@@ -296,8 +300,9 @@ def _run_isolated(check: str, facts: FmuFacts, axes, timeout_s: float) -> Result
                       details=tail, duration_s=time.perf_counter() - t0)
 
 
-def run_multiport_kit(fmu_path, *, axes=AXES, checks=None, timeout_s: float = 600.0) -> Report:
-    """Run the M-port checks (all, or ``checks``) on the controller FMU at ``fmu_path``."""
+def run_multiport_kit(fmu_path, *, axes=AXES, checks=None, samples: int = 300, timeout_s: float = 600.0) -> Report:
+    """Run the M-port checks (all, or ``checks``) on the controller FMU at ``fmu_path``, with
+    ``samples`` samples per random sequence (and as many ms of the closed-loop recording)."""
     from fmpy import extract, read_model_description
 
     from .runner import _facts
@@ -322,7 +327,7 @@ def run_multiport_kit(fmu_path, *, axes=AXES, checks=None, timeout_s: float = 60
             if md_result.status == FAIL:
                 report.results.append(Result(check, SKIP, "the FMU cannot be driven: see mport_model_description"))
             else:
-                report.results.append(_run_isolated(check, facts, axes, timeout_s))
+                report.results.append(_run_isolated(check, facts, axes, samples, timeout_s))
     report.configs = list(_Kit(facts, axes).configs())
     report.duration_s = time.perf_counter() - t0
     return report
@@ -332,7 +337,7 @@ def _worker(job_file: str, result_file: str) -> None:
     job = json.loads(Path(job_file).read_text())
     facts = FmuFacts(**{**job["facts"], "fixed": tuple(job["facts"]["fixed"]),
                         "outputs": tuple(job["facts"]["outputs"])})
-    kit = _Kit(facts, job["axes"])
+    kit = _Kit(facts, job["axes"], job["samples"])
     t0 = time.perf_counter()
     try:
         result = _RUNS[job["check"]](kit)

@@ -1,0 +1,73 @@
+"""Benchmark of the 3-axis closed loop: prints one table, not a test.
+
+    python benchmarks/bench_multiaxis.py            # 3 s runs, 7 repetitions each
+    python benchmarks/bench_multiaxis.py --quick    # 1 s runs, 3 repetitions
+
+Side by side in one process, alternating run by run so a slow phase of a shared machine hits
+both alike: the one-axis loop (ExcaliburWall + PassivityController, fig6) and the 3-axis loop
+(ExcaliburBlocks + PassivityController3, the corner hit with the summed PO and the reset)
+through our master (:func:`tdpa.master.simulate_system`, Gauss-Seidel, recording one position
+column), and both loops on the pure-Python cores (no FMI). Target: the 3-axis loop through the
+master at no less than half the one-axis loop's steps/s.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--models", default=str(REPO / "models"), help="folder of the built FMUs (built if stale)")
+    parser.add_argument("--quick", action="store_true", help="1 s runs, 3 repetitions")
+    args = parser.parse_args(argv)
+
+    from tdpa import multiaxis, reference
+    from tdpa.build import build_fmus
+    from tdpa.experiments import closed_loop_system
+    from tdpa.master import simulate_system
+    from tdpa.scenarios import ORDER, get_scenario
+
+    models = Path(args.models)
+    build_fmus(models)
+    stop, reps = (1.0, 3) if args.quick else (3.0, 7)
+    steps = int(round(stop / 1e-3))
+    one = get_scenario("fig6").start_values
+    three = multiaxis.get_scenario("corner/summed-reset").start_values
+    runs = {
+        "one-axis loop, our master": lambda: simulate_system(
+            closed_loop_system(models, one), stop_time=stop, order=list(ORDER), record=["plant.x"]),
+        "3-axis loop, our master": lambda: simulate_system(
+            multiaxis.system(models, three), stop_time=stop, order=list(multiaxis.ORDER), record=["plant.x_x"]),
+        "one-axis loop, cores (no FMI)": lambda: reference.run_reference(one, stop_time=stop),
+        "3-axis loop, cores (no FMI)": lambda: multiaxis.run_reference(three, stop_time=stop),
+    }
+    times = {name: [] for name in runs}
+    for _ in range(reps):
+        for name, run in runs.items():
+            t0 = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - t0)
+    print(f"{'':<34}{'steps/s':>10}{'s/run':>9}   (median of {reps} runs of {steps} steps)")
+    rate = {}
+    for name, ts in times.items():
+        med = statistics.median(ts)
+        rate[name] = steps / med
+        print(f"{name:<34}{rate[name]:>10,.0f}{med:>9.3f}")
+    ratio = rate["3-axis loop, our master"] / rate["one-axis loop, our master"]
+    core_ratio = rate["3-axis loop, cores (no FMI)"] / rate["one-axis loop, cores (no FMI)"]
+    print(f"3-axis / one-axis through the master: {ratio:.2f} (cores alone: {core_ratio:.2f})")
+    print(f"target: the 3-axis loop at no less than half the one-axis loop's steps/s: "
+          f"{'met' if ratio >= 0.5 else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
