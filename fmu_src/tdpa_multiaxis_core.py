@@ -271,6 +271,12 @@ def _vector(name: str, values, m: int) -> list:
         raise PassivityInputError(name, values, f"is not a sequence of {m} numbers") from None
     if n != m:
         raise PassivityInputError(name, values, f"has {n} components, not one per axis ({m})")
+    try:  # the common case, every component a finite number in range, without naming each
+        out = [float(x) for x in values]
+        if all(abs(x) <= one_port.INPUT_LIMIT for x in out):  # False for NaN
+            return out
+    except (TypeError, ValueError):
+        pass
     return [one_port._input(_component(name, i, m), x) for i, x in enumerate(values)]
 
 

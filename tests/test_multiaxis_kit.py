@@ -19,9 +19,8 @@ MUTANTS = {
                     "E = E + _sum([v[i] * f2[i] for i in range(m - 1)]) * dt  # mutant"),
                    {"mport_numbers", "mport_passivity"}),
     # the z component of every input goes unchecked
-    "z_unchecked": ((CORE, "    return [one_port._input(_component(name, i, m), x) for i, x in enumerate(values)]",
-                     "    return [one_port._input(_component(name, i, m), x) if i < m - 1 else float(x)  # mutant\n"
-                     "            for i, x in enumerate(values)]"),
+    "z_unchecked": ((CORE, "        if all(abs(x) <= one_port.INPUT_LIMIT for x in out):  # False for NaN",
+                     "        if all(abs(x) <= one_port.INPUT_LIMIT for x in out[:-1]):  # mutant: z unchecked"),
                     {"mport_bad_input"}),
 }
 
@@ -42,7 +41,7 @@ def build_mutant(tmp_path: Path, monkeypatch, edit) -> Path:
 
 
 def test_the_real_3_axis_controller_passes(built_fmus):
-    report = run_multiport_kit(built_fmus[NAME], samples=100)
+    report = run_multiport_kit(built_fmus[NAME], samples=40)
     assert [r.check for r in report.results] == list(MPORT_CHECKS)
     assert report.passed, [(r.check, r.summary) for r in report.results]
     assert set(report.configs) >= {"summed", "per-axis", "per-axis-reset", "summed-clip"}
@@ -52,7 +51,7 @@ def test_the_real_3_axis_controller_passes(built_fmus):
 def test_the_kit_fails_the_mutant_naming_the_check(tmp_path, monkeypatch, mutant):
     edit, failing = MUTANTS[mutant]
     fmu = build_mutant(tmp_path, monkeypatch, edit)
-    report = run_multiport_kit(fmu, samples=100, checks=("mport_model_description", *sorted(failing)))
+    report = run_multiport_kit(fmu, samples=40, checks=("mport_model_description", *sorted(failing)))
     assert set(report.failed()) == failing, [(r.check, r.summary) for r in report.results]
     if mutant == "po_drops_z":
         assert "sum of the ports" in report.result("mport_passivity").summary

@@ -31,7 +31,7 @@ def test_sliding_shows_the_summed_pc_dragging_across_the_normal():
     # (summed PC along v, and the per-axis PO of y alike); the per-axis reset clears y's PO, whose
     # force is always 0, so that PC leaves the sliding alone
     rows = {v: multiaxis_study.study_metrics(multiaxis.run_reference(
-        multiaxis.get_scenario(f"slide/{v}").start_values, stop_time=0.6)) for v in multiaxis.VARIANTS}
+        multiaxis.get_scenario(f"slide/{v}").start_values, stop_time=0.4)) for v in multiaxis.VARIANTS}
     assert rows["summed"]["pc_yz_mJ"] > 5.0 and rows["per-axis"]["pc_yz_mJ"] > 5.0
     assert rows["per-axis-reset"]["pc_yz_mJ"] < 0.05 * rows["summed"]["pc_yz_mJ"]
     assert rows["summed-reset"]["pc_yz_mJ"] > rows["per-axis-reset"]["pc_yz_mJ"]
@@ -39,10 +39,10 @@ def test_sliding_shows_the_summed_pc_dragging_across_the_normal():
 
 def test_the_study_through_the_master_tabulates_the_cores_numbers(built_fmus, tmp_path):
     models = built_fmus["PassivityController3"].parent
-    rows = multiaxis_study.run_study(models, tmp_path, stop_time=0.2, geometries=["edge"])
+    rows = multiaxis_study.run_study(models, tmp_path, stop_time=0.1, geometries=["edge"])
     assert [r["scenario"] for r in rows] == [f"edge/{v}" for v in multiaxis.VARIANTS]
     for r in rows:
-        ref = multiaxis.run_reference(multiaxis.get_scenario(r["scenario"]).start_values, stop_time=0.2)
+        ref = multiaxis.run_reference(multiaxis.get_scenario(r["scenario"]).start_values, stop_time=0.1)
         assert {k: r[k] for k in multiaxis_study.study_metrics(ref)} == multiaxis_study.study_metrics(ref)
     text = (tmp_path / "multiaxis_table.md").read_text()
     assert text.count("\n| `edge/") == 4

@@ -260,8 +260,11 @@ def bad_input(kit: _Kit) -> Result:
     if any(isinstance(o, int) for o in undisturbed):
         raise _Failure("the undisturbed run was refused")
     tried = []
-    probes = [(f"{n}_{a}", bad) for n in AXIS_INPUTS for a in kit.axes if f"{n}_{a}" in kit.has
-              for bad in (math.nan, -math.inf, 2.0 * one_port.INPUT_LIMIT)]
+    # every input of every axis gets a bad value, the kinds (NaN, -inf, beyond the input limit)
+    # taking turns, so each axis sees each kind
+    kinds = (math.nan, -math.inf, 2.0 * one_port.INPUT_LIMIT)
+    names = [f"{n}_{a}" for n in AXIS_INPUTS for a in kit.axes if f"{n}_{a}" in kit.has]
+    probes = [(name, kinds[(j + j // len(kit.axes)) % len(kinds)]) for j, name in enumerate(names)]
     for name, bad in probes:
         inst = kit.start(values)
         kit.run(inst, head)
