@@ -311,7 +311,7 @@ def test_ssd_schema_check_finds_an_invalid_document(loop_dir):
 
 def test_loop_packages_are_rebuilt_only_when_an_fmu_changed(loop_dir, tmp_path):
     stamps = {p: p.stat().st_mtime_ns for p in (loop_dir / ssp.SSP_NAME, loop_dir / container.CONTAINER_NAME)}
-    assert build.build_fmus(loop_dir) == {n: loop_dir / f"{n}.fmu" for n in build.FMU_NAMES}
+    assert build.build_fmus(loop_dir) == {n: loop_dir / f"{n}.fmu" for n in build.ALL_FMU_NAMES}
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     assert not ssp.is_stale(loop_dir / ssp.SSP_NAME, models_dir=loop_dir)
     assert not container.is_stale(loop_dir / container.CONTAINER_NAME, models_dir=loop_dir)
