@@ -179,12 +179,7 @@ def parameter_ranges(name: str) -> dict[str, tuple]:
         from .native_build import PARAMETER_RANGES
 
         return dict(PARAMETER_RANGES)
-    if name == "PassivityController3":
-        from .native_build import PARAMETER_RANGES
-
-        return {**{k: v for k, v in PARAMETER_RANGES.items() if k in _load_adapter(name).PARAMETER_NAMES},
-                "po_mode": (0, 1)}
-    specs = _load_adapter(name)._core.PARAMETER_SPECS if name == "ExcaliburBlocks" else plant_core.PARAMETER_SPECS
+    specs = _load_adapter(name)._core.PARAMETER_SPECS if name in MULTIAXIS_FMU_NAMES else plant_core.PARAMETER_SPECS
     ranges = {}
     for spec in specs:
         if spec.kind == "Boolean":

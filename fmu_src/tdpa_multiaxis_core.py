@@ -85,38 +85,48 @@ PassivityInputError = one_port.PassivityInputError
 @dataclass(frozen=True)
 class ParamSpec:
     """One controller parameter: name (the FMU variable and the params field), FMI type, unit,
-    default and meaning. The valid ranges are those the one-port core checks."""
+    default, meaning and the valid range the one-port core's ``validate()`` enforces (the tests
+    hold the two equal from both sides of every bound)."""
 
     name: str
     kind: str  # "Real", "Integer" or "Boolean"
     unit: str
     default: float
     description: str
+    minimum: float | None = None  # inclusive lower bound, None: any finite value
+    strict_min: bool = False  # lower bound is exclusive
+    maximum: float | None = None  # inclusive upper bound, None: any finite value
 
 
 _ONE_PORT_DEFAULTS = one_port.PassivityParams()
 # the one-port parameters keep their meaning, per axis or over the sum; their defaults are the
-# one-port core's
+# one-port core's: (name, kind, unit, description, minimum, strict_min, maximum)
 _ONE_PORT_ROWS = (
-    ("pc_enabled", "Boolean", "1", "Enable the passivity controller (off: observe only)"),
-    ("reset_enabled", "Boolean", "1", "Enable the Kim & Hannaford reset rule"),
-    ("eps", "Real", "N", "Reset rule force threshold on the norm of the force vector (per axis: its component)"),
-    ("tau", "Real", "s", "Reset rule duration (N = round(tau/dT) samples)"),
-    ("pairing", "Integer", "1", "PO force/velocity pairing: 0 paper (f(n) v(n)), 1 held (f_out(n-1) v(n))"),
-    ("reset_mode", "Integer", "1", "Reset mode: 0 zero (E = 0, the paper), 1 credit_only (E = min(E, 0))"),
-    ("f_max", "Real", "N", "Actuator force limit of each axis, the output components are clipped to"),
-    ("v_min", "Real", "m/s", "The PC is off for |v| <= v_min (per axis: |v_i|)"),
-    ("a_max", "Real", "N.s/m", "Cap on the PC damping (default: no cap)"),
-    ("reset_signal", "Integer", "1", "Force the reset rule tests: 0 f_ve (the paper), 1 f_ve + f_hc"),
-    ("reset_order", "Integer", "1", "When the reset applies: 0 after the PO update (the paper), 1 before it"),
+    ("pc_enabled", "Boolean", "1", "Enable the passivity controller (off: observe only)", None, False, None),
+    ("reset_enabled", "Boolean", "1", "Enable the Kim & Hannaford reset rule", None, False, None),
+    ("eps", "Real", "N", "Reset rule force threshold on the norm of the force vector (per axis: its component)",
+     0.0, False, None),
+    ("tau", "Real", "s", "Reset rule duration (N = round(tau/dT) samples)", 0.0, False, None),
+    ("pairing", "Integer", "1", "PO force/velocity pairing: 0 paper (f(n) v(n)), 1 held (f_out(n-1) v(n))",
+     0, False, 1),
+    ("reset_mode", "Integer", "1", "Reset mode: 0 zero (E = 0, the paper), 1 credit_only (E = min(E, 0))",
+     0, False, 1),
+    ("f_max", "Real", "N", "Actuator force limit of each axis, the output components are clipped to",
+     0.0, True, None),
+    ("v_min", "Real", "m/s", "The PC is off for |v| <= v_min (per axis: |v_i|)", 0.0, False, None),
+    ("a_max", "Real", "N.s/m", "Cap on the PC damping (default: no cap)", 0.0, False, None),
+    ("reset_signal", "Integer", "1", "Force the reset rule tests: 0 f_ve (the paper), 1 f_ve + f_hc", 0, False, 1),
+    ("reset_order", "Integer", "1", "When the reset applies: 0 after the PO update (the paper), 1 before it",
+     0, False, 1),
 )
 # The one place the M-port controller's parameters are named, typed and given a default.
 PARAMETER_SPECS: tuple[ParamSpec, ...] = tuple(
-    ParamSpec(name, kind, unit, getattr(_ONE_PORT_DEFAULTS, name), description)
-    for name, kind, unit, description in _ONE_PORT_ROWS
+    ParamSpec(name, kind, unit, getattr(_ONE_PORT_DEFAULTS, name), description, lo, strict, hi)
+    for name, kind, unit, description, lo, strict, hi in _ONE_PORT_ROWS
 ) + (
     ParamSpec("po_mode", "Integer", "1", PO_SUMMED,
-              "0 summed: one PO over all axes, PC along the velocity vector (Eq. 2); 1 per_axis: one PO/PC per axis"),
+              "0 summed: one PO over all axes, PC along the velocity vector (Eq. 2); 1 per_axis: one PO/PC per axis",
+              0, False, 1),
 )
 _ONE_PORT_NAMES = tuple(name for name, *_ in _ONE_PORT_ROWS)
 

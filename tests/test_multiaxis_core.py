@@ -161,3 +161,26 @@ def test_parameter_table_is_the_params_fields_with_the_one_port_defaults():
     assert all(getattr(defaults, s.name) == s.default for s in ma.PARAMETER_SPECS)
     one = pc.PassivityParams()
     assert all(getattr(one, f.name) == getattr(defaults, f.name) for f in dataclasses.fields(pc.PassivityParams))
+
+
+@pytest.mark.parametrize("spec", [s for s in ma.PARAMETER_SPECS if s.kind != "Boolean"], ids=lambda s: s.name)
+def test_each_declared_bound_is_the_one_the_core_enforces_from_both_sides(spec):
+    def valid(value):
+        try:
+            ma.MultiAxisParams(**{spec.name: value}).validate()
+        except ma.PassivityParameterError:
+            return False
+        return True
+
+    if spec.minimum is not None:
+        assert valid(spec.minimum) is not spec.strict_min
+        below = spec.minimum - 1 if spec.kind == "Integer" else math.nextafter(spec.minimum, -math.inf)
+        assert not valid(below)
+        if spec.strict_min:
+            assert valid(spec.minimum + 1 if spec.kind == "Integer" else math.nextafter(spec.minimum, math.inf))
+    else:
+        assert valid(-1e300)
+    if spec.maximum is not None:
+        assert valid(spec.maximum) and not valid(spec.maximum + 1)
+    else:
+        assert valid(1e300)

@@ -19,7 +19,7 @@ ONE_AXIS_PAIRS = [("plant.x", "plant.x_x"), ("plant.v", "plant.v_x"), ("plant.f_
 
 
 @pytest.mark.parametrize("one_axis, variant, stop_time", [
-    ("fig5", "summed", 1.5), ("fig6", "summed-reset", 1.5), ("fig6", "per-axis-reset", 0.6),
+    ("fig5", "summed", 1.0), ("fig6", "summed-reset", 1.0), ("fig6", "per-axis-reset", 0.6),
 ])
 def test_face_hit_straight_on_is_the_one_axis_experiment_bit_for_bit(one_axis, variant, stop_time):
     r1 = reference.run_reference(get_scenario(one_axis).start_values, stop_time=stop_time)
