@@ -45,10 +45,11 @@ def _writable_dir(option: str, path: Path | str) -> Path:
 
 
 def _ensure_built(models_dir: Path, force: bool = False) -> None:
-    from .build import build_fmus
+    from tdpa.build import build_fmus
+    from tdpa.build.multiaxis import build_multiaxis_fmus
 
     try:
-        built = build_fmus(models_dir, force=force)
+        built = {**build_fmus(models_dir, force=force), **build_multiaxis_fmus(models_dir, force=force)}
     except OSError as err:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
@@ -63,7 +64,7 @@ def _ensure_built(models_dir: Path, force: bool = False) -> None:
 
 def _controller(args) -> str:
     """--controller, checked against the built FMUs (the native one needs a C compiler)."""
-    from .experiments import fmu_files
+    from tdpa.loop import fmu_files
 
     path = Path(args.models) / fmu_files(args.controller)["controller"]
     if not path.exists():
@@ -84,7 +85,7 @@ def cmd_build(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from .scenarios import SCENARIOS
+    from tdpa.scenarios import SCENARIOS
 
     width = max(len(n) for n in SCENARIOS)
     for name, sc in SCENARIOS.items():
@@ -94,7 +95,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_paper(args) -> int:
-    from .paper import run_paper
+    from tdpa.paper import run_paper
 
     if args.update_readme is not None:
         if args.quick:
@@ -115,7 +116,7 @@ def cmd_paper(args) -> int:
     print(out["markdown"])
     print(f"wrote {len(out['paths'])} files into {args.out}/ in {time.perf_counter() - t0:.1f} s")
     if args.update_readme:
-        from .paper import update_readme
+        from tdpa.paper import update_readme
 
         written = update_readme(Path(args.out), Path(args.update_readme))
         print(f"pasted the tables into {args.update_readme} and copied {len(written) - 1} files "
@@ -131,8 +132,8 @@ MULTIAXIS_EPILOG = """examples:
 
 
 def cmd_multiaxis(args) -> int:
-    from .multiaxis import GEOMETRIES
-    from .multiaxis_study import run_study, update_readme
+    from tdpa.multiaxis import GEOMETRIES
+    from tdpa.multiaxis_study import run_study, update_readme
 
     geometries = tuple(GEOMETRIES) if args.geometries is None else tuple(
         g.strip() for g in args.geometries.split(",") if g.strip())
@@ -176,9 +177,9 @@ def format_metric(key: str, value) -> str:
 
 
 def cmd_run(args) -> int:
-    from .experiments import run_scenario
-    from .plots import four_panel_figure
-    from .scenarios import check_start_values, get_scenario, parse_set
+    from tdpa.experiments import run_scenario
+    from tdpa.plots import four_panel_figure
+    from tdpa.scenarios import check_start_values, get_scenario, parse_set
 
     sc = get_scenario(args.scenario)
     overrides = parse_set(args.set)
@@ -215,8 +216,16 @@ starts over). Ctrl-C stops the sweep and keeps the finished rows.
 
 
 def cmd_sweep(args) -> int:
-    from .scenarios import check_start_values, get_scenario, parse_set
-    from .sweep import SweepDefinitionError, grid_points, heat_maps, parse_grid, parse_point, read_points_csv, run_sweep
+    from tdpa.scenarios import check_start_values, get_scenario, parse_set
+    from tdpa.sweep import (
+        SweepDefinitionError,
+        grid_points,
+        heat_maps,
+        parse_grid,
+        parse_point,
+        read_points_csv,
+        run_sweep,
+    )
 
     sc = get_scenario(args.scenario)
     modes = sum(bool(x) for x in (args.grid, args.list, args.point))
@@ -285,8 +294,8 @@ Exit status: 0 when no check failed, 1 when one did, 2 on a usage error.
 
 def cmd_check(args) -> int:
     """The conformance kit (tdpa.kit) on one controller FMU."""
-    from .kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
-    from .kit.report import format_result
+    from tdpa.kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
+    from tdpa.kit.report import format_result
 
     names, groups = parse_map(args.map), parse_configs(args.configs)
     checks = tuple(c.strip() for c in args.checks.split(",") if c.strip()) if args.checks else None
@@ -411,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from .master import CoSimulationError
+    from tdpa.master import CoSimulationError
 
     parser = build_parser()
     args = parser.parse_args(argv)

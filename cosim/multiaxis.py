@@ -15,10 +15,10 @@ from typing import Mapping
 import numpy as np
 from tdpa.fmu_src import tdpa_excalibur3_core as plant3
 from tdpa.fmu_src import tdpa_multiaxis_core as ma
-
-from .master import FmuSpec, System, connect
-from .scenarios import PAPER_RESET, Scenario
-from .system import TimeGrid, split_name
+from tdpa.master import FmuSpec, System, connect
+from tdpa.master.system import TimeGrid
+from tdpa.scenarios import PAPER_RESET, Scenario
+from tdpa.variables import split_name
 
 __all__ = [
     "AXES",

@@ -15,12 +15,10 @@ from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
 import numpy as np
-
-from . import metrics
-from .master import simulate_system
-from .multiaxis import AXES, GEOMETRIES, ORDER, VARIANTS, get_scenario, system
-from .plots import _pyplot
-from .results import write_table
+from tdpa import metrics
+from tdpa.master import simulate_system
+from tdpa.master.results import write_table
+from tdpa.multiaxis import AXES, GEOMETRIES, ORDER, VARIANTS, get_scenario, system
 
 __all__ = ["TABLE_COLUMNS", "study_metrics", "run_study", "markdown_table", "update_readme", "README_BLOCK"]
 
@@ -93,7 +91,11 @@ def markdown_table(rows: Iterable[Mapping]) -> str:
 def _figure(geometry: str, results: Mapping[str, np.ndarray], path: Path) -> Path:
     """Four panels over time for the variants of one geometry: (a) depth below the x_min face and
     the y position, (b) |f_applied|, (c) the PO, (d) |f_pc|."""
-    plt = _pyplot()
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
     for (variant, r), colour in zip(results.items(), ("C0", "C1", "C2", "C3"), strict=False):
         t = r["time"]

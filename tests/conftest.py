@@ -106,3 +106,11 @@ def open_fmu():
     yield _open
     for inst in instances:
         inst.free()
+
+
+@pytest.fixture(scope="session")
+def built_multiaxis_fmus(built_fmus) -> dict[str, Path]:
+    """``{name: path}`` of the two 3-axis FMUs, freshly built into the session's build folder."""
+    from tdpa.build.multiaxis import build_multiaxis_fmus
+
+    return build_multiaxis_fmus(next(iter(built_fmus.values())).parent, force=True)

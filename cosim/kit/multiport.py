@@ -39,9 +39,18 @@ from fmpy.fmi2 import fmi2OK
 from tdpa.fmu_src import tdpa_multiaxis_core as ma
 from tdpa.fmu_src import tdpa_passivity_core as one_port
 
-from .checks import FAIL, PASS, SKIP, Result, _Failure
+from .checks import FAIL, PASS, SKIP, Result
 from .driver import FmuFacts, Instance, status_name
 from .runner import Report
+
+
+class CheckFailed(Exception):
+    """Ends a check with a failure (``summary``, ``mismatch``: the first failing sample)."""
+
+    def __init__(self, summary: str, mismatch: dict | None = None):
+        super().__init__(summary)
+        self.summary = summary
+        self.mismatch = mismatch
 
 __all__ = ["MPORT_CHECKS", "AXES", "run_multiport_kit"]
 
@@ -164,7 +173,7 @@ class _Kit:
         params = ma.MultiAxisParams(**values)
         status, stage = inst.initialize({n: getattr(params, n) for n in PARAMETERS if n in self.has})
         if status != fmi2OK:
-            raise _Failure(f"{stage} gave {status_name(status)} for valid parameters {values}: {inst.last_error()}")
+            raise CheckFailed(f"{stage} gave {status_name(status)} for valid parameters {values}: {inst.last_error()}")
         return inst
 
     def run(self, inst: Instance, samples) -> list:
@@ -184,14 +193,15 @@ def _compare(expected, actual, *, what: str, inst: Instance) -> None:
         if isinstance(e, Exception):
             if isinstance(a, int):
                 continue
-            raise _Failure(f"{what}, sample {n}: the core refuses it ({e}) but the FMU accepted it")
+            raise CheckFailed(f"{what}, sample {n}: the core refuses it ({e}) but the FMU accepted it")
         if isinstance(a, int):
-            raise _Failure(f"{what}, sample {n}: fmi2DoStep gave {status_name(a)}: {inst.last_error()}")
+            raise CheckFailed(f"{what}, sample {n}: fmi2DoStep gave {status_name(a)}: {inst.last_error()}")
         differs = [k for k in a if e[k] != a[k]]
         if differs:
-            raise _Failure(f"{what}, sample {n}: " + ", ".join(f"{k} = {a[k]!r}, core {e[k]!r}" for k in differs[:3]),
-                           {"sequence": what, "sample": n, "differs": differs,
-                            "expected": {k: e[k] for k in differs}, "actual": {k: a[k] for k in differs}})
+            shown = ", ".join(f"{k} = {a[k]!r}, core {e[k]!r}" for k in differs[:3])
+            raise CheckFailed(f"{what}, sample {n}: {shown}",
+                              {"sequence": what, "sample": n, "differs": differs,
+                               "expected": {k: e[k] for k in differs}, "actual": {k: a[k] for k in differs}})
 
 
 def numbers(kit: _Kit) -> Result:
@@ -207,7 +217,7 @@ def numbers(kit: _Kit) -> Result:
             initial = ma.initial_outputs(ma.initial_state(params, len(kit.axes))).as_fmu_outputs(kit.axes)
             got = inst.outputs()
             if any(initial[k] != got[k] for k in got):
-                raise _Failure(f"{name}: outputs after initialisation differ from the core's: {got}")
+                raise CheckFailed(f"{name}: outputs after initialisation differ from the core's: {got}")
             _compare(core_run(params, samples, kit.axes), kit.run(inst, samples), what=f"{name} on {label}",
                      inst=inst)
             inst.free()
@@ -228,7 +238,7 @@ def passivity(kit: _Kit, tol_J: float = 1e-12) -> Result:
         scale = 0.0
         for n, (s, o) in enumerate(zip(samples, outs, strict=True)):
             if isinstance(o, int):
-                raise _Failure(f"{name}, sample {n}: fmi2DoStep gave {status_name(o)}: {inst.last_error()}")
+                raise CheckFailed(f"{name}, sample {n}: fmi2DoStep gave {status_name(o)}: {inst.last_error()}")
             for a in kit.axes:
                 term = o[f"f_out_{a}"] * s[f"v_{a}"] * DT
                 energy[a] += term
@@ -239,9 +249,10 @@ def passivity(kit: _Kit, tol_J: float = 1e-12) -> Result:
                 ports += [(f"axis {a}", energy[a]) for a in kit.axes]
             for what, e in ports:
                 if e < -tol:
-                    raise _Failure(f"{name}, sample {n}: energy into {what} sum_k f_out v dT = {e!r} J < -{tol:.3g} J",
-                                   {"sequence": f"{name}, environment generating on every axis", "sample": n,
-                                    "expected": f">= -{tol:.3g} J", "actual": {k: energy[k] for k in kit.axes}})
+                    raise CheckFailed(f"{name}, sample {n}: energy into {what} sum_k f_out v dT = {e!r} J "
+                                      f"< -{tol:.3g} J",
+                                      {"sequence": f"{name}, environment generating on every axis", "sample": n,
+                                       "expected": f">= -{tol:.3g} J", "actual": {k: energy[k] for k in kit.axes}})
             judged += 1
         inst.free()
     if not configs:
@@ -258,7 +269,7 @@ def bad_input(kit: _Kit) -> Result:
     undisturbed = kit.run(inst, samples)
     inst.free()
     if any(isinstance(o, int) for o in undisturbed):
-        raise _Failure("the undisturbed run was refused")
+        raise CheckFailed("the undisturbed run was refused")
     tried = []
     # every input of every axis gets a bad value, the kinds (NaN, -inf, beyond the input limit)
     # taking turns, so each axis sees each kind
@@ -270,11 +281,11 @@ def bad_input(kit: _Kit) -> Result:
         kit.run(inst, head)
         status = inst.step({k: v for k, v in {**tail[0], name: bad}.items() if k in kit.has}, DT)
         if status == fmi2OK:
-            raise _Failure(f"{name} = {bad!r} at sample 25 was accepted (fmi2OK)",
+            raise CheckFailed(f"{name} = {bad!r} at sample 25 was accepted (fmi2OK)",
                            {"sample": 25, "inputs": {name: bad}, "expected": "a non-OK status", "actual": "fmi2OK"})
         message = inst.last_error()
         if name not in message:
-            raise _Failure(f"{name} = {bad!r} was refused, but the message does not name {name}: {message!r}")
+            raise CheckFailed(f"{name} = {bad!r} was refused, but the message does not name {name}: {message!r}")
         _compare(undisturbed[25:], kit.run(inst, tail), what=f"retried after {name} = {bad!r}", inst=inst)
         tried.append(f"{name} = {bad!r}: {status_name(status)}")
         inst.free()
@@ -303,12 +314,22 @@ def _run_isolated(check: str, facts: FmuFacts, axes, samples: int, timeout_s: fl
                       details=tail, duration_s=time.perf_counter() - t0)
 
 
+def _facts(unzip_dir: str, md, found: dict, outputs: tuple) -> FmuFacts:
+    """What the driver needs of the FMU; the kit's names are the FMU's own."""
+    cs = md.coSimulation
+    return FmuFacts(
+        unzip_dir=unzip_dir, guid=md.guid, model_identifier=cs.modelIdentifier,
+        names={k: v.name for k, v in found.items()}, value_references={k: v.valueReference for k, v in found.items()},
+        types={k: v.type for k, v in found.items()},
+        can_get_set_state=bool(cs.canGetAndSetFMUstate), can_serialize_state=bool(cs.canSerializeFMUstate),
+        fixed=tuple(k for k, v in found.items() if v.causality == "parameter" and v.variability == "fixed"),
+        outputs=outputs)
+
+
 def run_multiport_kit(fmu_path, *, axes=AXES, checks=None, samples: int = 300, timeout_s: float = 600.0) -> Report:
     """Run the M-port checks (all, or ``checks``) on the controller FMU at ``fmu_path``, with
     ``samples`` samples per random sequence (and as many ms of the closed-loop recording)."""
     from fmpy import extract, read_model_description
-
-    from .runner import _facts
 
     checks = tuple(MPORT_CHECKS) if checks is None else tuple(checks)
     unknown = [c for c in checks if c not in MPORT_CHECKS]
@@ -322,8 +343,7 @@ def run_multiport_kit(fmu_path, *, axes=AXES, checks=None, samples: int = 300, t
         report.results.append(md_result)
     with tempfile.TemporaryDirectory(prefix="tdpa_mport_fmu_") as tmp:
         extract(str(fmu_path), unzipdir=tmp)
-        facts = dataclasses.replace(_facts(str(fmu_path), tmp, md, found),
-                                    outputs=tuple(n for n in _names(axes)[1] if n in found))
+        facts = _facts(tmp, md, found, tuple(n for n in _names(axes)[1] if n in found))
         for check in checks:
             if check == "mport_model_description":
                 continue
@@ -344,7 +364,7 @@ def _worker(job_file: str, result_file: str) -> None:
     t0 = time.perf_counter()
     try:
         result = _RUNS[job["check"]](kit)
-    except _Failure as err:
+    except CheckFailed as err:
         result = Result(job["check"], FAIL, err.summary, mismatch=err.mismatch)
     result.duration_s = time.perf_counter() - t0
     with open(result_file + ".part", "w") as f:

@@ -1,0 +1,149 @@
+"""The 3-axis FMUs: through the generic master they are the cores' loop bit for bit; bad input
+on one axis is refused naming that axis's variable, and the instance goes on as if the sample
+never happened; a serialised state restores the continuation; bad parameters are named."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fmpy.fmi2 import fmi2Discard, fmi2OK
+from tdpa import multiaxis
+from tdpa.build.reference_results import controller_reference_case
+from tdpa.fmu_src import tdpa_excalibur3_core as p3
+from tdpa.fmu_src import tdpa_multiaxis_core as ma
+from tdpa.master import simulate_system
+
+AXES = ("x", "y", "z")
+H = 1e-3
+CASE = controller_reference_case()
+N = len(CASE["v"])
+
+
+@pytest.fixture(scope="module")
+def models(built_multiaxis_fmus):
+    return built_multiaxis_fmus["PassivityController3"].parent
+
+
+def controller_inputs() -> dict[str, list[float]]:
+    """Three different axis signals: the one-port reference case, reversed, and scaled."""
+    seqs = {"x": (CASE["v"], CASE["f_ve"], CASE["f_hc"]),
+            "y": (CASE["v"][::-1], CASE["f_ve"][::-1], CASE["f_hc"][::-1]),
+            "z": ([0.5 * x for x in CASE["v"]], [0.5 * x for x in CASE["f_ve"]], CASE["f_hc"])}
+    return {f"{n}_{a}": seqs[a][j] for a in AXES for j, n in enumerate(("v", "f_ve", "f_hc"))}
+
+
+def controller_core_rows(parameters: dict) -> dict[str, np.ndarray]:
+    params = ma.MultiAxisParams(**parameters).validate()
+    state = ma.initial_state(params, 3)
+    rows = [ma.initial_outputs(state).as_fmu_outputs()]
+    cols = controller_inputs()
+    for n in range(N):
+        state, out = ma.multiaxis_step(params, state, dt=H, **{k: [cols[f"{k}_{a}"][n] for a in AXES]
+                                                               for k in ("v", "f_ve", "f_hc")})
+        rows.append(out.as_fmu_outputs())
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+PLANT_F_CMD = {a: [s * 30.0 * math.sin(2.0 * math.pi * 8.0 * k * H) for k in range(300)]
+               for a, s in zip(AXES, (1.0, -0.5, 7.0), strict=True)}  # z beyond f_max
+
+
+def plant_core_rows(parameters: dict) -> dict[str, np.ndarray]:
+    p = p3.Excalibur3Params(**parameters).validate()
+    s = p3.initial_state(p, H)
+    rows = [p3.outputs_of(p, s).as_fmu_outputs()]
+    for k in range(300):
+        s, out = p3.plant3_step(p, s, f_cmd=[PLANT_F_CMD[a][k] for a in AXES], h=H)
+        rows.append(out.as_fmu_outputs())
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+@pytest.mark.parametrize("scenario", ["corner/per-axis-reset", "slide/summed-reset"])
+def test_the_master_runs_the_fmus_as_the_cores_bit_for_bit(models, scenario):
+    sc = multiaxis.get_scenario(scenario)
+    result = simulate_system(multiaxis.system(models, sc.start_values), stop_time=0.4)
+    ref = multiaxis.run_reference(sc.start_values, stop_time=0.4)
+    assert set(result.dtype.names) == set(ref.dtype.names)
+    for name in ref.dtype.names:
+        assert np.array_equal(result[name], ref[name]), name
+    assert np.count_nonzero(ref["controller.f_pc_y"]) > 0 or scenario.startswith("slide")
+
+
+@pytest.mark.parametrize("axis", AXES)
+def test_bad_input_on_one_axis_is_refused_naming_it(models, open_fmu, axis):
+    inst = open_fmu(models / "PassivityController3.fmu")
+    assert inst.initialize({"reset_enabled": True}) == fmi2OK
+    cols = controller_inputs()
+    outputs = [v.name for v in inst.md.modelVariables if v.causality == "output"]
+    for n in range(40):
+        inst.set({k: cols[k][n] for k in cols})
+        assert inst.step(n * H, H) == fmi2OK
+    before = inst.get(outputs)
+    inst.set({k: cols[k][40] for k in cols} | {f"v_{axis}": math.nan})
+    assert inst.step(40 * H, H) == fmi2Discard
+    errors = inst.error_messages()
+    assert len(errors) == 1 and f"input v_{axis} = nan" in errors[0], inst.messages
+    assert inst.get(outputs) == before
+    core = controller_core_rows({"reset_enabled": True})
+    for n in range(40, 60):  # retried with good inputs: as if the bad sample never happened
+        inst.set({k: cols[k][n] for k in cols})
+        assert inst.step(n * H, H) == fmi2OK
+        got = inst.get(outputs)
+        assert all(float(got[k]) == core[k][n + 1] for k in outputs)
+
+
+def test_bad_plant_command_on_one_axis_is_refused_naming_it(models, open_fmu):
+    inst = open_fmu(models / "ExcaliburBlocks.fmu")
+    assert inst.initialize({"delay_samples": 1}) == fmi2OK
+    inst.set({"f_cmd_x": 1.0, "f_cmd_y": 2.0, "f_cmd_z": 3.0})
+    assert inst.step(0.0, H) == fmi2OK
+    inst.set({"f_cmd_z": math.inf})
+    assert inst.step(H, H) == fmi2Discard
+    assert "input f_cmd_z = inf" in inst.error_messages()[0]
+    inst.set({"f_cmd_z": 0.0})
+    assert inst.step(H, H) == fmi2OK
+    assert inst.get(["f_applied_x", "f_applied_y", "f_applied_z"]) == {"f_applied_x": 1.0, "f_applied_y": 2.0,
+                                                                      "f_applied_z": 3.0}
+
+
+@pytest.mark.parametrize("name, parameters", [("PassivityController3", {"po_mode": 1, "reset_enabled": True}),
+                                              ("ExcaliburBlocks", {"delay_samples": 2})])
+def test_serialised_state_restores_the_continuation_bit_for_bit(models, open_fmu, name, parameters):
+    cols = controller_inputs() if name == "PassivityController3" else \
+        {f"f_cmd_{a}": PLANT_F_CMD[a] for a in AXES}
+    inst = open_fmu(models / f"{name}.fmu")
+    assert inst.initialize(parameters) == fmi2OK
+    outputs = [v.name for v in inst.md.modelVariables if v.causality == "output"]
+
+    def run(instance, lo, hi):
+        got = []
+        for n in range(lo, hi):
+            instance.set({k: cols[k][n] for k in cols})
+            assert instance.step(n * H, H) == fmi2OK
+            got.append(instance.get(outputs))
+        return got
+
+    run(inst, 0, 60)
+    blob = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
+    first = run(inst, 60, 120)
+    other = open_fmu(models / f"{name}.fmu", "other")
+    assert other.initialize({}) == fmi2OK  # other parameters: the state brings its own
+    restored = other.fmu.deSerializeFMUstate(blob)
+    other.fmu.setFMUstate(restored)
+    other.fmu.freeFMUstate(restored)
+    assert run(other, 60, 120) == first
+
+
+@pytest.mark.parametrize("name, parameter, value, needle", [
+    ("ExcaliburBlocks", "block1_x_max", -0.01, "block1_x_max = -0.01"),
+    ("ExcaliburBlocks", "m_device_y", -1.0, "m_device_y = -1.0"),
+    ("PassivityController3", "po_mode", 3, "po_mode = 3"),
+    ("PassivityController3", "eps", -0.5, "eps = -0.5"),
+])
+def test_bad_parameter_is_refused_naming_it(models, open_fmu, name, parameter, value, needle):
+    inst = open_fmu(models / f"{name}.fmu")
+    assert inst.initialize({parameter: value}) != fmi2OK
+    # the FMU's one line, then pythonfmu 0.7.0's own "Fatal py exception" line for the raise
+    errors = inst.error_messages()
+    assert f"{name} refused its parameters: parameter {needle}" in errors[0], inst.messages
