@@ -14,6 +14,7 @@ import os
 import shutil
 import sys
 import tempfile
+import types
 import zipfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,7 +22,8 @@ from typing import Iterator
 
 from tdpa import fmu_src
 
-__all__ = ["FMU_NAMES", "MULTIAXIS_FMU_NAMES", "ALL_FMU_NAMES", "SRC_DIR", "UNIT_DEFINITIONS", "FmuBuildError", "check_name", "load_adapter",
+__all__ = ["FMU_NAMES", "MULTIAXIS_FMU_NAMES", "ALL_FMU_NAMES",
+           "SRC_DIR", "UNIT_DEFINITIONS", "FmuBuildError", "check_name", "load_adapter",
            "isolated_imports", "adapter_module_names", "find_compiler", "fmi_include_dir", "atomic_output",
            "HASH_ENTRY", "ZIP_DATE", "stored_hash", "xml_literal"]
 
@@ -57,7 +59,7 @@ def check_name(name: str) -> None:
 
 
 @contextmanager
-def isolated_imports(*module_names: str):
+def isolated_imports(*module_names: str) -> Iterator[None]:
     """Leave ``sys.path`` and the named ``sys.modules`` entries as they were.
 
     pythonfmu's builder inserts the script's folder into ``sys.path`` and imports the adapter by
@@ -83,7 +85,7 @@ def adapter_module_names(name: str) -> tuple[str, ...]:
     return (name, f"_{name}_core", f"_{name}_core_base", f"_{name}_glue", f"_tdpa_build_{name}")
 
 
-def load_adapter(name: str):
+def load_adapter(name: str) -> types.ModuleType:
     """The adapter module (for its UNITS and VARIABLES tables), without leaving it imported."""
     check_name(name)
     with isolated_imports(*adapter_module_names(name)):

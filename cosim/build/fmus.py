@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import math
 import sys
 import tempfile
 import zipfile
@@ -24,13 +23,13 @@ from tdpa.build import pyhost
 from tdpa.build.common import (
     ALL_FMU_NAMES,
     FMU_NAMES,
-    MULTIAXIS_FMU_NAMES,
     HASH_ENTRY,
+    MULTIAXIS_FMU_NAMES,
     SRC_DIR,
     UNIT_DEFINITIONS,
     FmuBuildError,
-    atomic_output,
     adapter_module_names,
+    atomic_output,
     check_name,
     isolated_imports,
     load_adapter,
