@@ -13,7 +13,7 @@ below; the FMI 2.0 headers come from fmpy's ``c-code`` folder at build time. Wit
 :func:`build_native` prints one line and returns None, so the rest of ``tdpa build`` goes on.
 
 The FMU's bytes depend only on :func:`hash_inputs` (fixed zip time stamps), whose hash it
-stores; its readme's prose lives in :mod:`tdpa.build.readmes`, outside the hash.
+stores, its readme (``documentation/index.html``) included.
 """
 from __future__ import annotations
 
@@ -35,15 +35,26 @@ from tdpa.build.common import (
     atomic_output,
     find_compiler,
     fmi_include_dir,
-    load_adapter,
     stored_hash,
 )
-from tdpa.fmu_src import tdpa_passivity_core as pc_core
+from tdpa.build.fmu_docs import DOC_ENTRY
+from tdpa.build.model_structure import PROJECT_VERSION
+from tdpa.build.native_facts import (
+    BUILD_DESCRIPTION_OPTIONS,
+    CFLAGS,
+    NATIVE_NAME,
+    PARAMETER_RANGES,
+    controller_adapter,
+    start_text,
+    start_values,
+)
+from tdpa.build.readmes import documentation_html
 
 __all__ = [
     "NATIVE_NAME",
     "CFLAGS",
     "PARAMETER_RANGES",
+    "BUILD_DESCRIPTION_OPTIONS",
     "NativeBuildError",
     "native_sources",
     "find_compiler",
@@ -56,28 +67,10 @@ __all__ = [
     "build_native",
 ]
 
-NATIVE_NAME = "PassivityControllerNative"
 NATIVE_DIR = Path(fmu_src.__file__).resolve().parent / "native"
 SOURCE_FILES = ("passivity_model.c", "fmi2_controller.c")
 HEADER_FILES = ("passivity_model.h",)
-# exact doubles: C99, no fast-math, no FMA contraction; every warning an error; only the FMI
-# functions exported; no undefined symbol left (the library needs nothing but libc)
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
-          "-fvisibility=hidden", "-Wl,-z,defs")
 
-# (min, max) of each parameter, from PassivityParams.validate(); None: no bound. FMI bounds are
-# inclusive, so f_max > 0 becomes min = the smallest positive double.
-PARAMETER_RANGES: dict[str, tuple[float | int | None, float | int | None]] = {
-    "eps": (0.0, None),
-    "tau": (0.0, None),
-    "f_max": (5e-324, None),
-    "v_min": (0.0, None),
-    "a_max": (0.0, None),
-    "pairing": (pc_core.PAIRING_PAPER, pc_core.PAIRING_HELD),
-    "reset_mode": (pc_core.RESET_ZERO, pc_core.RESET_CREDIT_ONLY),
-    "reset_signal": (pc_core.RESET_SIGNAL_F_VE, pc_core.RESET_SIGNAL_F_VE_PLUS_F_HC),
-    "reset_order": (pc_core.RESET_AFTER_UPDATE, pc_core.RESET_BEFORE_UPDATE),
-}
 LOG_CATEGORIES = (
     ("logStatusWarning", "Warnings (fmi2Warning): a communication step other than 1 ms, once."),
     ("logStatusDiscard", "Refused steps (fmi2Discard): an input or result not finite or beyond 1e100."),
@@ -92,11 +85,6 @@ class NativeBuildError(RuntimeError):
 def native_sources() -> list[Path]:
     """The C sources and headers shipped in the FMU's ``sources/``."""
     return [NATIVE_DIR / n for n in SOURCE_FILES + HEADER_FILES]
-
-
-def controller_adapter():
-    """The pythonfmu controller's adapter module: the native FMU has the same variables."""
-    return load_adapter("PassivityController")
 
 
 def model_guid() -> str:
@@ -125,25 +113,6 @@ def _check_c_table(variables) -> None:
         raise NativeBuildError(f"fmi2_controller.c's N_VARIABLES is not {len(want)}")
 
 
-def start_text(kind: str, value) -> str:
-    if kind == "Boolean":
-        return "true" if value else "false"
-    if kind == "Integer":
-        return str(int(value))
-    return repr(float(value))
-
-
-def start_values() -> dict[str, object]:
-    """Start values: parameters from PassivityParams, outputs from initial_outputs, inputs 0."""
-    import dataclasses
-
-    params = pc_core.PassivityParams()
-    outs = dataclasses.asdict(pc_core.initial_outputs(pc_core.initial_state()))
-    starts = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
-    starts.update(outs)
-    return starts
-
-
 def model_description_xml() -> bytes:
     """modelDescription.xml of the native FMU, from the adapter's table and the core's defaults."""
 
@@ -154,7 +123,7 @@ def model_description_xml() -> bytes:
     exp = cls.default_experiment
     starts = start_values()
     root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": NATIVE_NAME, "guid": model_guid(),
+        "fmiVersion": "2.0", "modelName": NATIVE_NAME, "guid": model_guid(), "version": PROJECT_VERSION,
         "description": cls.description + " (native C99 implementation)", "author": cls.author,
         "generationTool": "tdpa-fmu (tdpa.build.native)", "variableNamingConvention": "structured",
         "numberOfEventIndicators": "0"})
@@ -205,7 +174,7 @@ def model_description_xml() -> bytes:
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
     for index in outputs:
-        ET.SubElement(outs, "Unknown", index=str(index))
+        ET.SubElement(outs, "Unknown", index=str(index), dependencies="")  # computed in fmi2DoStep only
     return _xml(root)
 
 
@@ -216,10 +185,12 @@ def _xml(root: ET.Element) -> bytes:
 
 def build_description_xml() -> bytes:
     """sources/buildDescription.xml (the FMI 3.0 format, which tools also read for FMI 2.0 source
-    FMUs): the C files, C99."""
+    FMUs): the C files, C99, the compiler options of :data:`BUILD_DESCRIPTION_OPTIONS`."""
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
-    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=NATIVE_NAME)
-    sfs = ET.SubElement(bc, "SourceFileSet", language="C99")
+    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=NATIVE_NAME,
+                       description="Bit-exact with the Python core only as stated: C99, no FMA contraction")
+    sfs = ET.SubElement(bc, "SourceFileSet", language="C99", compiler="gcc",
+                        compilerOptions=" ".join(BUILD_DESCRIPTION_OPTIONS))
     for name in SOURCE_FILES:
         ET.SubElement(sfs, "SourceFile", name=name)
     return _xml(root)
@@ -237,8 +208,8 @@ def hash_inputs(cc: str | None = None) -> list[tuple[str, bytes]]:
     """``(name, bytes)`` of everything that determines the FMU, in hash order: compiler and
     flags, the C sources and headers, the generated XML (so the adapter's table, the core's
     defaults and the ranges), the FMI headers, the zip layout and the code that writes the FMU
-    (:data:`_FMU_SHAPING`). Not the readme (:func:`tdpa.build.readmes.native_readme_text`): editing
-    its prose rebuilds nothing."""
+    (:data:`_FMU_SHAPING`) and the readme, which the FMU carries as ``documentation/index.html``
+    (:func:`tdpa.build.readmes.native_readme_text`)."""
     cc = cc or find_compiler() or "none"
     parts = [("compiler", f"{_compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
              ("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
@@ -246,6 +217,7 @@ def hash_inputs(cc: str | None = None) -> list[tuple[str, bytes]]:
     parts += [("modelDescription.xml", model_description_xml()),
               ("buildDescription.xml", build_description_xml())]
     parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi2*.h"))]
+    parts += [(DOC_ENTRY, documentation_html(NATIVE_NAME))]
     parts += [(f.__name__, inspect.getsource(f).encode()) for f in _FMU_SHAPING]
     return parts
 
@@ -294,6 +266,7 @@ def _write_fmu(cc: str, dest: Path, digest: str) -> None:
                 for p in native_sources():
                     zf.writestr(_entry(f"sources/{p.name}"), p.read_bytes())
                 zf.writestr(_entry("sources/buildDescription.xml"), build_description_xml())
+                zf.writestr(_entry(DOC_ENTRY), documentation_html(NATIVE_NAME))
                 zf.writestr(_entry(HASH_ENTRY), digest + "\n")
             problems = validate_fmu(partial)
             if problems:

@@ -79,6 +79,9 @@ class _Failure(Exception):
         self.mismatch = mismatch
 
 
+CheckFailure = _Failure  # its public name, for the checks of other modules (tdpa.kit.strict)
+
+
 # ---------------------------------------------------------------------------------------------
 # what the kit knows before loading the FMU
 
@@ -666,10 +669,11 @@ CHECKS = {"numbers": numbers, "passivity": passivity, "bad_input": bad_input, "b
           "state": state, "lifecycle": lifecycle, "step_sizes": step_sizes}
 
 
-def run_check(name: str, kit: Kit) -> Result:
-    """Run one FMU-loading check; a :class:`_Failure` becomes a failed result."""
+def run_check(name: str, kit: Kit, table: dict | None = None) -> Result:
+    """Run one FMU-loading check of ``table`` (default :data:`CHECKS`; every check of the kit:
+    :data:`tdpa.kit.registry.CHECKS`); a :class:`_Failure` becomes a failed result."""
     try:
-        return CHECKS[name](kit)
+        return (CHECKS if table is None else table)[name](kit)
     except _Failure as fail:
         return Result(name, FAIL, fail.summary, mismatch=fail.mismatch)
     except Exception as err:  # fmpy or the FMU misbehaving in a way the check did not foresee

@@ -111,7 +111,8 @@ def pytest_collection_modifyitems(session, config, items) -> None:
     fmus = config.getoption("tdpa_fmu")
     if not fmus:
         return
-    from .checks import CHECK_NAMES, Options
+    from .checks import Options
+    from .registry import CHECK_NAMES
     from .runner import parse_assume, parse_configs, parse_map
 
     try:
