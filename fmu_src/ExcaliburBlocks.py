@@ -56,24 +56,36 @@ class _Outputs:
         self.__dict__.update(outputs.as_fmu_outputs())
 
 
+def default_parameters() -> dict:
+    """``{name: start value}`` of every parameter (the core's ``PARAMETER_SPECS``)."""
+    return {s.name: s.default for s in _core.PARAMETER_SPECS}
+
+
+def make_params(values: dict) -> "_core.Excalibur3Params":
+    """The core's validated parameters for ``{name: value}`` (``ValueError`` naming a bad one)."""
+    return _core.Excalibur3Params(**values).validate()
+
+
+def initial(params) -> tuple:
+    """``(state, outputs)`` right after initialisation: computed from the parameters (the start
+    position, the measured velocity over ``DEFAULT_STEP``, the blocks' forces there)."""
+    state = _core.initial_state(params, DEFAULT_STEP)
+    return state, _Outputs(_core.outputs_of(params, state))
+
+
 class ExcaliburBlocks(Fmi2Slave):
 
     author = "tdpa-fmu"
     description = ("The 3 axes of the Excalibur haptic device with a hand model, haptic controller and virtual "
                    "Lego-like blocks (Kim & Hannaford 2001, Sec. IV; nearest-face contact)")
-    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=DEFAULT_STEP)
+    # 0.5 s at 1 ms: fmpy and fmuCheck then communicate at the device's 1 kHz by default
+    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=0.5, step_size=DEFAULT_STEP)
     VARIABLES = VARIABLES
     STEP_WARNING = ("above", 0.01)
 
-    def _default_parameters(self):
-        return {s.name: s.default for s in _core.PARAMETER_SPECS}
-
-    def _make_params(self, values):
-        return _core.Excalibur3Params(**values).validate()
-
-    def _initial(self, params):
-        state = _core.initial_state(params, DEFAULT_STEP)
-        return state, _Outputs(_core.outputs_of(params, state))
+    _default_parameters = staticmethod(default_parameters)
+    _make_params = staticmethod(make_params)
+    _initial = staticmethod(initial)
 
     def _core_step(self, params, state, inputs, step_size):
         state, outputs = _core.plant3_step(params, state, f_cmd=[inputs[f"f_cmd_{a}"] for a in AXES], h=step_size)

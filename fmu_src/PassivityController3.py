@@ -56,24 +56,36 @@ class _Outputs:
         self.__dict__.update(outputs.as_fmu_outputs(AXES))
 
 
+def default_parameters() -> dict:
+    """``{name: start value}`` of every parameter (the core's ``PARAMETER_SPECS``)."""
+    return {s.name: s.default for s in _core.PARAMETER_SPECS}
+
+
+def make_params(values: dict) -> "_core.MultiAxisParams":
+    """The core's validated parameters for ``{name: value}`` (``ValueError`` naming a bad one)."""
+    return _core.MultiAxisParams(**values).validate()
+
+
+def initial(params) -> tuple:
+    """``(state, outputs)`` right after initialisation: no energy observed, no force held (the
+    number of POs follows ``po_mode``)."""
+    state = _core.initial_state(params, len(AXES))
+    return state, _Outputs(_core.initial_outputs(state))
+
+
 class PassivityController3(Fmi2Slave):
 
     author = "tdpa-fmu"
     description = ("M-port time domain passivity observer/controller over the 3 axes of a haptic device (Kim & "
                    "Hannaford 2001, Eqs. 1-2; series PC along the velocity vector or one PO/PC per axis)")
-    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=0.001)
+    # 0.5 s at 1 ms: fmpy and fmuCheck then run it at the 1 ms it samples at (as PassivityController)
+    default_experiment = _glue.DefaultExperiment(start_time=0.0, stop_time=0.5, step_size=0.001)
     VARIABLES = VARIABLES
     STEP_WARNING = ("differs", 0.001)
 
-    def _default_parameters(self):
-        return {s.name: s.default for s in _core.PARAMETER_SPECS}
-
-    def _make_params(self, values):
-        return _core.MultiAxisParams(**values).validate()
-
-    def _initial(self, params):
-        state = _core.initial_state(params, len(AXES))
-        return state, _Outputs(_core.initial_outputs(state))
+    _default_parameters = staticmethod(default_parameters)
+    _make_params = staticmethod(make_params)
+    _initial = staticmethod(initial)
 
     def _core_step(self, params, state, inputs, step_size):
         vectors = {n: [inputs[f"{n}_{a}"] for a in AXES] for n, *_ in AXIS_INPUTS}

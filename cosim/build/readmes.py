@@ -5,10 +5,12 @@ rebuilds an FMU (the FMU build hash covers what goes into the FMUs only).
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
-from tdpa.build.common import FMU_NAMES, load_adapter
+from tdpa.build.common import FMU_NAMES, MULTIAXIS_FMU_NAMES, load_adapter
 from tdpa.build.fmu_docs import markdown_html
+from tdpa.build.multiaxis_readmes import multiaxis_readme_text
 from tdpa.build.native_facts import (
     BUILD_DESCRIPTION_OPTIONS,
     CFLAGS,
@@ -359,7 +361,8 @@ def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Pa
 def documentation_html(name: str) -> bytes:
     """``documentation/index.html`` of the FMU ``name``: its readme as an HTML page, UTF-8."""
     makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text,
-              NATIVE_NAME: native_readme_text}
+              NATIVE_NAME: native_readme_text,
+              **{n: functools.partial(multiaxis_readme_text, n) for n in MULTIAXIS_FMU_NAMES}}
     if name not in makers:
         raise ValueError(f"no readme for {name!r}; known: {', '.join(makers)}")
     return markdown_html(makers[name](), f"{name}: model documentation").encode("utf-8")

@@ -7,8 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from tdpa import cli, multiaxis, multiaxis_study
-from tdpa.build import multiaxis as multiaxis_build
-from tdpa.build import reference
+from tdpa.build import multiaxis_readmes, reference
 from tdpa.metrics import run_metrics
 from tdpa.scenarios import get_scenario
 
@@ -84,7 +83,7 @@ def test_readme_has_the_study_block_and_its_figures():
 
 def test_the_committed_readmes_are_the_generated_ones():
     for name in ("PassivityController3", "ExcaliburBlocks"):
-        assert (REPO / "models" / name / "readme.md").read_text() == multiaxis_build.multiaxis_readme_text(name)
+        assert (REPO / "models" / name / "readme.md").read_text() == multiaxis_readmes.multiaxis_readme_text(name)
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -1,0 +1,42 @@
+"""The readmes of the 3-axis FMUs (``PassivityController3``, ``ExcaliburBlocks``),
+``models/<name>/readme.md`` and the FMUs' ``documentation/index.html``: the core's docstring (its
+equations and the contact model) and the variable table from the adapter, with the start values
+from the core's parameter table."""
+from __future__ import annotations
+
+import inspect
+
+from tdpa.build.common import load_adapter
+
+__all__ = ["multiaxis_readme_text"]
+
+_TITLES = {
+    "PassivityController3": ("M-port passivity observer/controller over the 3 axes of a haptic device, as an FMI "
+                             "2.0 co-simulation FMU (pythonfmu). Each `fmi2DoStep` takes one sample with "
+                             "`dT` = the communication step size."),
+    "ExcaliburBlocks": ("The 3 axes of the Excalibur haptic device with a hand, a haptic controller and virtual "
+                        "Lego-like blocks, as an FMI 2.0 co-simulation FMU (pythonfmu). Each `fmi2DoStep` "
+                        "integrates over the given communication step with `f_cmd_*` held."),
+}
+
+
+def _start(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def multiaxis_readme_text(name: str) -> str:
+    """The readme of the 3-axis FMU ``name``."""
+    adapter = load_adapter(name)
+    starts = {s.name: _start(s.default) for s in adapter._core.PARAMETER_SPECS}
+    lines = [f"# {name}", "", _TITLES[name], "", "## Model", "", "```", inspect.getdoc(adapter._core), "```", "",
+             "## Variables", "", "| Variable | Causality | Type | Unit | Start | Description |",
+             "|---|---|---|---|---|---|"]
+    for var, kind, causality, unit, description in adapter.VARIABLES:
+        start = starts[var] if causality == "parameter" else ("0" if causality == "input" else "")
+        lines.append(f"| `{var}` | {causality} | {kind} | {unit if kind == 'Real' else ''} | {start} "
+                     f"| {description.replace('|', chr(92) + '|')} |")
+    lines += ["", "The 3-axis loop, its scenarios and the study: `tdpa multiaxis` (README, section "
+              "\"Multi-axis: the M-port PO on the 3-axis Excalibur\").", ""]
+    return "\n".join(lines)
