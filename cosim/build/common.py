@@ -22,15 +22,18 @@ from typing import Iterator
 
 from tdpa import fmu_src
 
-__all__ = ["FMU_NAMES", "TELEOP_FMU_NAMES", "ALL_FMU_NAMES", "SRC_DIR", "UNIT_DEFINITIONS", "FmuBuildError",
-           "check_name", "load_adapter", "isolated_imports", "adapter_module_names", "find_compiler", "fmi_include_dir",
-           "atomic_output", "HASH_ENTRY", "ZIP_DATE", "stored_hash", "xml_literal"]
+__all__ = ["FMU_NAMES", "TELEOP_FMU_NAMES", "MULTIAXIS_FMU_NAMES", "ALL_FMU_NAMES", "SRC_DIR",
+           "UNIT_DEFINITIONS", "FmuBuildError", "check_name", "load_adapter", "isolated_imports",
+           "adapter_module_names", "find_compiler", "fmi_include_dir", "atomic_output", "HASH_ENTRY", "ZIP_DATE",
+           "stored_hash", "xml_literal"]
 
 # the pythonfmu FMUs: fmu_src/<name>.py is the adapter of each
 FMU_NAMES = ("PassivityController", "ExcaliburWall")
 # the teleoperator's (two-port controller, channel, slave): tdpa.teleop_models.build_teleop_fmus builds them
 TELEOP_FMU_NAMES = ("TwoPortController", "DelayChannel", "SlaveWall")
-ALL_FMU_NAMES = FMU_NAMES + TELEOP_FMU_NAMES
+# the 3-axis loop (tdpa.multiaxis): tdpa.build.multiaxis.build_multiaxis_fmus builds them
+MULTIAXIS_FMU_NAMES = ("PassivityController3", "ExcaliburBlocks")
+ALL_FMU_NAMES = FMU_NAMES + TELEOP_FMU_NAMES + MULTIAXIS_FMU_NAMES
 SRC_DIR = Path(fmu_src.__file__).resolve().parent
 
 # FMI 2.0 base-unit exponents of every unit the adapters use
@@ -80,8 +83,9 @@ def isolated_imports(*module_names: str) -> Iterator[None]:
 
 
 def adapter_module_names(name: str) -> tuple[str, ...]:
-    """The module names an adapter and its bundled core and glue load under."""
-    return (name, f"_{name}_core", f"_{name}_glue", f"_tdpa_build_{name}")
+    """The module names an adapter and its bundled core and glue load under (``_core_base``: the
+    one-axis core a multi-axis core loads next to itself)."""
+    return (name, f"_{name}_core", f"_{name}_core_base", f"_{name}_glue", f"_tdpa_build_{name}")
 
 
 def load_adapter(name: str) -> types.ModuleType:

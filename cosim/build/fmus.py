@@ -47,7 +47,10 @@ __all__ = ["fmu_paths", "source_hash", "is_stale", "parameter_ranges", "build_py
 _TWOPORT_FILES = ("tdpa_twoport_core.py", "tdpa_passivity_core.py")
 _CORE_FILES = {"PassivityController": ("tdpa_passivity_core.py",), "ExcaliburWall": ("tdpa_excalibur_core.py",),
                "TwoPortController": _TWOPORT_FILES, "DelayChannel": ("tdpa_channel_core.py", *_TWOPORT_FILES),
-               "SlaveWall": ("tdpa_slave_core.py", *_TWOPORT_FILES, "tdpa_excalibur_core.py")}
+               "SlaveWall": ("tdpa_slave_core.py", *_TWOPORT_FILES, "tdpa_excalibur_core.py"),
+               # a multi-axis core builds on the one-axis core it names second
+               "PassivityController3": ("tdpa_multiaxis_core.py", "tdpa_passivity_core.py"),
+               "ExcaliburBlocks": ("tdpa_excalibur3_core.py", "tdpa_excalibur_core.py")}
 _GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
 
 _BUILD_OPTIONS = dict(
