@@ -20,14 +20,13 @@ import numpy as np
 import pytest
 import pythonfmu
 from fmpy import read_model_description
-from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
+from fmpy.fmi2 import fmi2Error, fmi2OK
 from fmpy.util import read_csv
 from fmpy.validation import validate_fmu
 from tdpa.build import common, project, readmes, reference_results
 from tdpa.build import fmus as build
 from tdpa.build.model_structure import SMALLEST_POSITIVE
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
-from tdpa.fmu_src import tdpa_fmi_glue as glue
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NAME = "PassivityController"
@@ -129,7 +128,7 @@ def test_validation_is_clean(fmu):
     assert validate_fmu(str(fmu)) == []
 
 
-def test_interface_matches_the_issue(fmu):
+def test_interface_is_the_documented_one(fmu):
     md = read_model_description(str(fmu))
     got = {v.name: (v.causality, v.type, v.unit) for v in md.modelVariables}
     assert got == EXPECTED_INTERFACE
@@ -182,11 +181,16 @@ def test_fmu_runs_its_bundled_core(fmu, open_fmu):
 
 # --- equality with the core -----------------------------------------------------------------
 
-@pytest.mark.parametrize("variable_dt", [False, True], ids=["fixed_dt", "variable_dt"])
+# The FMI behaviours every controller FMU must have (outputs equal to the core at fixed steps,
+# state round trips, reset, two instances, bad inputs and parameters, call order, status codes)
+# are the conformance kit's: tests/fmus/test_kit.py runs it on every controller FMU. Here: what
+# only this FMU claims.
+
 @pytest.mark.parametrize("index", range(len(PARAMETER_SETS)))
-def test_fmu_equals_core_sample_by_sample(fmu, open_fmu, index, variable_dt):
+def test_fmu_equals_core_sample_by_sample_at_variable_steps(fmu, open_fmu, index):
+    """Each step is one sample with dT = the communication step, whatever it is."""
     parameters = PARAMETER_SETS[index]
-    seq = random_inputs(seed=100 + index, variable_dt=variable_dt)
+    seq = random_inputs(seed=100 + index, variable_dt=True)
     inst = open_fmu(fmu)
     assert inst.initialize(parameters) == fmi2OK
     assert inst.get(OUTPUTS) == dict(f_out=0.0, E_obs=0.0, alpha=0.0, f_pc=0.0, E_pc=0.0, E_undelivered=0.0,
@@ -194,98 +198,7 @@ def test_fmu_equals_core_sample_by_sample(fmu, open_fmu, index, variable_dt):
     assert_same(fmu_outputs(inst, seq), core_outputs(parameters, seq))
 
 
-# --- FMU state, reset, instances ------------------------------------------------------------
-
-def test_get_set_and_serialised_state_round_trip(fmu, open_fmu):
-    parameters = {"reset_enabled": True, "pairing": core.PAIRING_HELD, "f_max": 40.0}
-    seq = random_inputs(seed=7, n=120)
-    head, tail = seq[:60], seq[60:]
-    t_mid = sum(s[3] for s in head)
-    inst = open_fmu(fmu)
-    assert inst.initialize(parameters) == fmi2OK
-    fmu_outputs(inst, head)
-    at_snapshot = inst.get(OUTPUTS)
-    state = inst.fmu.getFMUstate()
-    first = fmu_outputs(inst, tail, t_mid)
-    inst.fmu.setFMUstate(state)
-    assert inst.get(OUTPUTS) == at_snapshot
-    second = fmu_outputs(inst, tail, t_mid)
-    assert_same(second, first)
-    assert_same(first, core_outputs(parameters, seq)[60:])
-
-    # serialised: JSON with the whole core state, restored into an instance with other parameters
-    blob = inst.fmu.serializeFMUstate(state)
-    inst.fmu.freeFMUstate(state)
-    assert set(glue.unpack_state(blob)["core"]) == {f.name for f in dataclasses.fields(core.PassivityState)}
-    other = open_fmu(fmu, "other")
-    assert other.initialize({"pc_enabled": False}) == fmi2OK
-    restored = other.fmu.deSerializeFMUstate(blob)
-    other.fmu.setFMUstate(restored)
-    other.fmu.freeFMUstate(restored)
-    assert other.get(list(parameters) + ["pc_enabled"]) == parameters | {"pc_enabled": True}
-    assert_same(fmu_outputs(other, tail, t_mid), first)
-
-
-def test_reset_then_reapplied_parameters_repeat_the_run(fmu, open_fmu):
-    parameters = {"reset_enabled": True, "eps": 0.3, "f_max": 60.0, "reset_mode": core.RESET_CREDIT_ONLY}
-    seq = random_inputs(seed=11, n=150)
-    inst = open_fmu(fmu)
-    assert inst.initialize(parameters) == fmi2OK
-    first = fmu_outputs(inst, seq)
-    assert inst.call(inst.fmu.reset) == fmi2OK
-    # fmi2Reset = back to the state after instantiation: parameters at their start values
-    defaults = core.PassivityParams()
-    assert inst.get(parameters) == {k: getattr(defaults, k) for k in parameters}
-    assert inst.get(OUTPUTS)["E_obs"] == 0.0
-    assert inst.initialize(parameters) == fmi2OK  # the host reapplies them
-    assert_same(fmu_outputs(inst, seq), first)
-    assert_same(first, core_outputs(parameters, seq))
-    # and without reapplying, the run is the default-parameter one
-    assert inst.call(inst.fmu.reset) == fmi2OK
-    assert inst.initialize() == fmi2OK
-    assert_same(fmu_outputs(inst, seq), core_outputs({}, seq))
-
-
-def test_two_instances_are_independent(fmu, open_fmu):
-    pa, pb = {"reset_enabled": True}, {"pairing": core.PAIRING_HELD, "f_max": 15.0}
-    sa, sb = random_inputs(seed=21, n=100), random_inputs(seed=22, n=100, variable_dt=True)
-    a, b = open_fmu(fmu, "a"), open_fmu(fmu, "b")
-    assert a.initialize(pa) == fmi2OK and b.initialize(pb) == fmi2OK
-    ta = tb = 0.0
-    oa, ob = [], []
-    for (va, fa, ha, da), (vb, fb, hb, db) in zip(sa, sb, strict=False):  # interleaved
-        a.set({"v": va, "f_ve": fa, "f_hc": ha})
-        b.set({"v": vb, "f_ve": fb, "f_hc": hb})
-        assert a.step(ta, da) == fmi2OK and b.step(tb, db) == fmi2OK
-        ta, tb = ta + da, tb + db
-        oa.append(a.get(OUTPUTS))
-        ob.append(b.get(OUTPUTS))
-    assert_same(oa, core_outputs(pa, sa))
-    assert_same(ob, core_outputs(pb, sb))
-
-
-# --- bad inputs and parameters --------------------------------------------------------------
-
-@pytest.mark.parametrize("name", INPUTS)
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
-def test_non_finite_input_is_refused_and_the_state_kept(fmu, open_fmu, name, bad):
-    parameters = {"reset_enabled": True}
-    seq = random_inputs(seed=31, n=80)
-    head, tail = seq[:40], seq[40:]
-    t = sum(s[3] for s in head)
-    inst = open_fmu(fmu)
-    assert inst.initialize(parameters) == fmi2OK
-    fmu_outputs(inst, head)
-    before = inst.get(OUTPUTS)
-    good = dict(zip(INPUTS, tail[0][:3], strict=False))
-    inst.set(good | {name: bad})
-    assert inst.step(t, tail[0][3]) == fmi2Discard
-    errors = inst.error_messages()
-    assert len(errors) == 1 and f"input {name} = {bad!r}" in errors[0], inst.messages
-    assert inst.get(OUTPUTS) == before
-    # the host retries the same step with good inputs: as if the bad sample never happened
-    assert_same(fmu_outputs(inst, tail, t), core_outputs(parameters, seq)[40:])
-
+# --- refusals ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name, value", [
     ("eps", -0.1), ("tau", -0.001), ("f_max", 0.0), ("f_max", -5.0), ("pairing", 7),

@@ -341,42 +341,8 @@ def test_variable_step_warns_once_and_follows_the_step(native, open_fmu):
 
 # --- FMU state, reset, instances -------------------------------------------------------------
 
-def test_get_set_free_state_reproduces_the_continuation(native, open_fmu):
-    config = CONFIGS[45]
-    head, tail = random_inputs(seed=1, n=150), random_inputs(seed=2, n=150)
-    drv = open_native(open_fmu, native, config)
-    state, _, _ = run_both(drv, config, head)
-    saved = drv.fmu.getFMUstate()
-    _, _, first = run_both(drv, config, tail, t0=150 * DT, state=state)
-    drv.fmu.setFMUstate(saved)
-    _, _, again = run_both(drv, config, tail, t0=150 * DT, state=state)
-    assert again == first
-    # fmi2GetFMUstate on a state it gave out overwrites that state in place
-    assert drv.raw("fmi2GetFMUstate", ctypes.byref(saved)) == fmi2OK
-    after = drv.outputs()
-    drv.fmu.setFMUstate(saved)
-    assert drv.outputs() == after == first[-1]
-    drv.fmu.freeFMUstate(saved)
-    assert saved.value is None  # fmi2FreeFMUstate sets the pointer to NULL
-
-
-def test_serialised_state_continues_in_a_fresh_instance(native, open_fmu):
-    config = CONFIGS[30]
-    head, tail = random_inputs(seed=11, n=120), random_inputs(seed=12, n=120)
-    a = open_native(open_fmu, native, config, start_time=2.0, name="a")
-    state, _, _ = run_both(a, config, head, t0=2.0)
-    st = a.fmu.getFMUstate()
-    blob = a.fmu.serializeFMUstate(st)
-    a.fmu.freeFMUstate(st)
-    _, _, first = run_both(a, config, tail, t0=2.0 + 120 * DT, state=state)
-    b = Driver(open_fmu(native, "b"))  # instantiated only: parameters, time and mode come with the state
-    st = b.fmu.deSerializeFMUstate(blob)
-    b.fmu.setFMUstate(st)
-    b.fmu.freeFMUstate(st)
-    _, _, again = run_both(b, config, tail, t0=2.0 + 120 * DT, state=state)
-    assert again == first
-    assert b.fmu.serializeFMUstate(b.fmu.getFMUstate()) == a.fmu.serializeFMUstate(a.fmu.getFMUstate())
-
+# The state round trip, reset and two instances of every controller FMU are the conformance
+# kit's (tests/fmus/test_kit.py); here: what only the native FMU's blob format and glue claim.
 
 def _fnv1a(data: bytes) -> int:
     h = 14695981039346656037
@@ -448,25 +414,6 @@ def test_set_state_refuses_a_pointer_that_is_not_a_state(native, open_fmu):
     assert "not a state of this FMU" in drv.last_message()
     ptr = ctypes.c_void_p(ctypes.addressof(junk))
     assert drv.raw("fmi2FreeFMUstate", ctypes.byref(ptr)) == fmi2Error
-
-
-def test_reset_gives_a_fresh_run(native, open_fmu):
-    config = CONFIGS[55]
-    seq = random_inputs(seed=31, n=150)
-    drv = open_native(open_fmu, native, config)
-    _, _, first = run_both(drv, config, seq[:70])
-    drv.fmu.reset()  # mid-run
-    defaults = core.PassivityParams()
-    for name in ("eps", "tau", "pairing", "reset_enabled", "f_max", "a_max", "reset_order"):
-        assert drv.inst.get([name])[name] == getattr(defaults, name)
-    assert drv.outputs() == dataclasses.asdict(core.initial_outputs(core.initial_state()))
-    assert drv.inst.initialize(config) == fmi2OK
-    _, _, again = run_both(drv, config, seq[:70])
-    assert again == first
-    drv.fmu.terminate()
-    drv.fmu.reset()  # after terminate
-    assert drv.inst.initialize(config) == fmi2OK
-    run_both(drv, config, seq)
 
 
 def test_time_mismatch_is_an_error_with_both_times(native, open_fmu):
