@@ -231,7 +231,10 @@ def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> d
     print(f"native C controller vs pythonfmu controller, fmi2DoStep through fmpy over {n['n']:,} "
           "closed-loop steps:")
     print(f"  {'':<30} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9}")
-    for name, s in (("pythonfmu controller [us]", py), ("native controller [us]", n)):
+    rows = [("pythonfmu controller [us]", py), ("native controller [us]", n)]
+    if (models / "PassivityControllerFMI3.fmu").exists():  # fmi3DoStep, the same loop (FMI 3 types)
+        rows.append(("native FMI 3 controller [us]", bench_latency(models, steps, "fmi3")["controller_ns"]))
+    for name, s in rows:
         print(f"  {name:<30} {s['p50']:>8.2f} {s['p99']:>8.2f} {s['p99.9']:>8.2f} {s['max']:>9.1f}")
     print(f"  ratio pythonfmu / native {'':<5} {py['p50'] / n['p50']:>7.0f}x {py['p99'] / n['p99']:>7.0f}x "
           f"{py['p99.9'] / n['p99.9']:>7.0f}x {py['max'] / n['max']:>8.0f}x")
@@ -243,19 +246,20 @@ def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> d
         steps_run = loop["steps"]
         print(f"closed loop through our master (fig6, {steps_run} steps, same ExcaliburWall plant, recording "
               f"plant.x; median of {reps}):")
-        for c in ("python", "native"):
+        for c in loop["times"]:
             t = statistics.median(loop["times"][c])
             print(f"  controller {c:<7} {steps_run / t:>10,.0f} steps/s  ({t:.3f} s/run)")
-        same = loop["x_end"]["python"] == loop["x_end"]["native"]
-        print(f"  check: both end at the same x(3 s): {same} ({loop['x_end']['native']!r} m)")
-    fs = bench_fmusim(models, reps=3)
-    if "error" in fs:
-        print(f"native controller alone in fmusim: missing: {fs['error']}")
-    else:
-        print(f"native controller alone in fmusim (clean environment, CSV row every 1 ms step): "
-              f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run "
-              f"{fs['t_short']:.2f} s, "
-              f"median of {fs['n']})")
+        same = len(set(loop["x_end"].values())) == 1
+        print(f"  check: all end at the same x(3 s): {same} ({loop['x_end']['native']!r} m)")
+    for name, label in (("PassivityControllerNative", "native controller"),
+                        ("PassivityControllerFMI3", "native FMI 3 controller")):
+        fs = bench_fmusim(models, reps=3, name=name)
+        if "error" in fs:
+            print(f"{label} alone in fmusim: missing: {fs['error']}")
+        else:
+            print(f"{label} alone in fmusim (clean environment, CSV row every 1 ms step): "
+                  f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run "
+                  f"{fs['t_short']:.2f} s, median of {fs['n']})")
     print("  " + load.report().replace("of this benchmark", "of these rows"))
     print(flush=True)
     return n
@@ -373,6 +377,9 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter everything (a smoke check)")
     ap.add_argument("--models", type=Path, default=REPO / "models", help="folder of the FMUs (built if missing)")
+    ap.add_argument("--controllers", action="store_true",
+                    help="only the controller rows: doStep latency of the pythonfmu, FMI 2 and FMI 3 native "
+                         "controllers side by side, the closed loop with each, fmusim")
     a = ap.parse_args(argv)
     quick = a.quick
     models = a.models.resolve()
@@ -381,6 +388,12 @@ def main(argv=None) -> int:
     build_fmus(models)
     rounds, reps = (2, 2) if quick else (6, 3)  # in-process reps per round; 1 per round for ssp/libcosim
     lat_steps = 20_000 if quick else 100_000
+    if a.controllers:
+        for line in machine_info():
+            print(line)
+        bench_native(models, lat_steps, bench_latency(models, lat_steps)["controller_ns"], reps=3 if quick else 6)
+        print(f"command: python benchmarks/bench.py --controllers{' --quick' if quick else ''}")
+        return 0
     mem_steps = 200_000 if quick else 3_600_000
     sweep_axes = ([0.02, 0.2], [0.001, 0.01, 0.1, 0.05]) if quick else \
         ([2e-4, 2e-3, 0.02, 0.2, 2, 20], [0.001, 0.002, 0.005, 0.01, 0.02, 0.05])

@@ -33,9 +33,11 @@ ORDER: tuple[str, ...] = ("plant", "controller")
 # instance name -> FMU file in the models folder
 FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}
 
-# --controller: the pythonfmu controller (default) or the native C one (same variables, same numbers)
+# --controller: the pythonfmu controller (default), the native C one as FMI 2.0 or as FMI 3.0
+# (same variables, same numbers)
 CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu",
-                                    "native": "PassivityControllerNative.fmu"}
+                                    "native": "PassivityControllerNative.fmu",
+                                    "fmi3": "PassivityControllerFMI3.fmu"}
 
 # what tdpa.metrics.run_metrics reads; recording only these keeps a sweep run cheap (the metrics
 # are the same)

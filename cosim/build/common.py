@@ -22,12 +22,18 @@ from typing import Iterator
 
 from tdpa import fmu_src
 
-__all__ = ["FMU_NAMES", "SRC_DIR", "UNIT_DEFINITIONS", "FmuBuildError", "check_name", "load_adapter",
-           "isolated_imports", "adapter_module_names", "find_compiler", "fmi_include_dir", "atomic_output",
-           "HASH_ENTRY", "ZIP_DATE", "stored_hash", "xml_literal"]
+__all__ = ["FMU_NAMES", "TELEOP_FMU_NAMES", "MULTIAXIS_FMU_NAMES", "ALL_FMU_NAMES", "SRC_DIR",
+           "UNIT_DEFINITIONS", "FmuBuildError", "check_name", "load_adapter", "isolated_imports",
+           "adapter_module_names", "find_compiler", "fmi_include_dir", "atomic_output", "HASH_ENTRY", "ZIP_DATE",
+           "stored_hash", "xml_literal"]
 
 # the pythonfmu FMUs: fmu_src/<name>.py is the adapter of each
 FMU_NAMES = ("PassivityController", "ExcaliburWall")
+# the teleoperator's (two-port controller, channel, slave): tdpa.teleop_models.build_teleop_fmus builds them
+TELEOP_FMU_NAMES = ("TwoPortController", "DelayChannel", "SlaveWall")
+# the 3-axis loop (tdpa.multiaxis): tdpa.build.multiaxis.build_multiaxis_fmus builds them
+MULTIAXIS_FMU_NAMES = ("PassivityController3", "ExcaliburBlocks")
+ALL_FMU_NAMES = FMU_NAMES + TELEOP_FMU_NAMES + MULTIAXIS_FMU_NAMES
 SRC_DIR = Path(fmu_src.__file__).resolve().parent
 
 # FMI 2.0 base-unit exponents of every unit the adapters use
@@ -37,6 +43,7 @@ UNIT_DEFINITIONS = {
     "m/s": {"m": 1, "s": -1},
     "N.s/m": {"kg": 1, "s": -1},
     "N/m": {"kg": 1, "s": -2},
+    "m/(N.s)": {"kg": -1, "s": 1},
     "J": {"kg": 1, "m": 2, "s": -2},
     "s": {"s": 1},
     "kg": {"kg": 1},
@@ -49,9 +56,9 @@ class FmuBuildError(RuntimeError):
 
 
 def check_name(name: str) -> None:
-    """A ``ValueError`` unless ``name`` is one of :data:`FMU_NAMES`."""
-    if name not in FMU_NAMES:
-        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(FMU_NAMES)}")
+    """A ``ValueError`` unless ``name`` is one of :data:`ALL_FMU_NAMES`."""
+    if name not in ALL_FMU_NAMES:
+        raise ValueError(f"unknown FMU {name!r}; known: {', '.join(ALL_FMU_NAMES)}")
 
 
 @contextmanager
@@ -76,8 +83,9 @@ def isolated_imports(*module_names: str) -> Iterator[None]:
 
 
 def adapter_module_names(name: str) -> tuple[str, ...]:
-    """The module names an adapter and its bundled core and glue load under."""
-    return (name, f"_{name}_core", f"_{name}_glue", f"_tdpa_build_{name}")
+    """The module names an adapter and its bundled core and glue load under (``_core_base``: the
+    one-axis core a multi-axis core loads next to itself)."""
+    return (name, f"_{name}_core", f"_{name}_core_base", f"_{name}_glue", f"_tdpa_build_{name}")
 
 
 def load_adapter(name: str) -> types.ModuleType:

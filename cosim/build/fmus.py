@@ -23,6 +23,7 @@ from xml.etree import ElementTree as ET
 
 from tdpa.build import pyhost
 from tdpa.build.common import (
+    ALL_FMU_NAMES,
     FMU_NAMES,
     HASH_ENTRY,
     SRC_DIR,
@@ -36,13 +37,20 @@ from tdpa.build.common import (
     stored_hash,
 )
 from tdpa.build.fmu_docs import DOC_ENTRY
-from tdpa.build.model_structure import PROJECT_VERSION, SMALLEST_POSITIVE, declare_structure, initial_dependencies
+from tdpa.build.model_structure import PROJECT_VERSION, declare_structure, initial_dependencies
+from tdpa.build.native_model import fmi_ranges
 from tdpa.build.readmes import documentation_html
-from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 
 __all__ = ["fmu_paths", "source_hash", "is_stale", "parameter_ranges", "build_pythonfmu", "SHIPPED_PLATFORMS"]
 
-_CORE_FILES = {"PassivityController": "tdpa_passivity_core.py", "ExcaliburWall": "tdpa_excalibur_core.py"}
+# each FMU's core, and the cores it imports (bundled with it)
+_TWOPORT_FILES = ("tdpa_twoport_core.py", "tdpa_passivity_core.py")
+_CORE_FILES = {"PassivityController": ("tdpa_passivity_core.py",), "ExcaliburWall": ("tdpa_excalibur_core.py",),
+               "TwoPortController": _TWOPORT_FILES, "DelayChannel": ("tdpa_channel_core.py", *_TWOPORT_FILES),
+               "SlaveWall": ("tdpa_slave_core.py", *_TWOPORT_FILES, "tdpa_excalibur_core.py"),
+               # a multi-axis core builds on the one-axis core it names second
+               "PassivityController3": ("tdpa_multiaxis_core.py", "tdpa_passivity_core.py"),
+               "ExcaliburBlocks": ("tdpa_excalibur3_core.py", "tdpa_excalibur_core.py")}
 _GLUE_FILE = "tdpa_fmi_glue.py"  # bundled into every FMU
 
 _BUILD_OPTIONS = dict(
@@ -56,12 +64,12 @@ _BUILD_OPTIONS = dict(
 
 def fmu_paths(out_dir: Path | str = "models") -> dict[str, Path]:
     """Where each FMU lives (or will) in ``out_dir``."""
-    return {name: Path(out_dir) / f"{name}.fmu" for name in FMU_NAMES}
+    return {name: Path(out_dir) / f"{name}.fmu" for name in ALL_FMU_NAMES}
 
 
 def _source_files(name: str) -> list[Path]:
     """Adapter, core and glue: the script and the project files of the FMU."""
-    return [SRC_DIR / f"{name}.py", SRC_DIR / _CORE_FILES[name], SRC_DIR / _GLUE_FILE]
+    return [SRC_DIR / f"{name}.py", *(SRC_DIR / f for f in _CORE_FILES[name]), SRC_DIR / _GLUE_FILE]
 
 
 def source_hash(name: str) -> str:
@@ -90,24 +98,11 @@ def is_stale(out_dir: Path | str, name: str) -> bool:
 
 
 def parameter_ranges(name: str) -> dict[str, tuple]:
-    """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the bounds its
-    core's ``validate()`` checks. FMI bounds are inclusive, so a Real that must be > 0 gets the
-    smallest positive normal double as its min (:data:`tdpa.build.model_structure.SMALLEST_POSITIVE`).
-    The controller's table is the native FMU's too."""
-    check_name(name)
-    if name == "PassivityController":
-        from tdpa.build.native import PARAMETER_RANGES
-
-        return dict(PARAMETER_RANGES)
-    ranges = {}
-    for spec in plant_core.PARAMETER_SPECS:
-        if spec.kind == "Boolean":
-            continue
-        lo = spec.minimum
-        if lo is not None and spec.strict_min:
-            lo = SMALLEST_POSITIVE if spec.kind == "Real" else lo + 1
-        ranges[spec.name] = (lo, spec.maximum)
-    return ranges
+    """``{parameter: (min, max)}`` (None: no bound) that the FMU ``name`` declares: the ranges of
+    its core's ``PARAMETER_SPECS`` (the core the adapter bundles;
+    :func:`tdpa.build.native_model.fmi_ranges`: a Real that must be > 0 gets the smallest positive
+    normal double as its min); the controller's are the native FMU's too."""
+    return fmi_ranges(load_adapter(name).CORE.PARAMETER_SPECS)
 
 
 def _bound_text(kind: str, value) -> str:
@@ -224,9 +219,10 @@ _FMU_SHAPING = (parameter_ranges, _bound_text, _add_units, _declare, _not_shippe
 
 
 def build_pythonfmu(out_dir: Path | str = "models", *, names=None, force: bool = False) -> dict[str, Path]:
-    """Build the pythonfmu FMUs (all of :data:`FMU_NAMES`, or ``names``) into ``out_dir`` when
-    stale or ``force``; returns ``{name: path}``. Says in one line (stderr) when C hosts will not
-    load them (no shared libpython, no C compiler for the loader)."""
+    """Build the pythonfmu FMUs (the haptic loop's :data:`FMU_NAMES`, or ``names`` of
+    :data:`ALL_FMU_NAMES`) into ``out_dir`` when stale or ``force``; returns ``{name: path}``.
+    Says in one line (stderr) when C hosts will not load them (no shared libpython, no C compiler
+    for the loader)."""
     out_dir = Path(out_dir)
     names = FMU_NAMES if names is None else tuple(names)
     for name in names:

@@ -1,16 +1,21 @@
-"""Build ``PassivityControllerNative.fmu``: the C99 controller of ``fmu_src/native/`` as an FMI 2.0
-co-simulation FMU with its sources inside (a source FMU that also carries ``binaries/linux64``).
+"""Build native C models as FMI 2.0 co-simulation FMUs with their sources inside (source FMUs
+that also carry ``binaries/linux64`` and ``binaries/win64``): ``PassivityControllerNative.fmu``
+and any other
+:class:`tdpa.build.native_model.NativeModel`.
 
-One source for the interface: ``modelDescription.xml`` is generated from the pythonfmu adapter's
-``VARIABLES`` table (names, types, causality, units, descriptions, value references in table
-order), the core's ``PassivityParams`` defaults (start values), ``PARAMETER_RANGES`` (the bounds
-of ``PassivityParams.validate``) and the adapter's default experiment and description. The C
-glue's own variable table is checked against the same table before compiling, so a reordered or
-renamed variable fails the build instead of shipping a wrong value reference.
+One source for the interface: each model's table (for the controller: the pythonfmu adapter's
+``VARIABLES``, the core's ``PARAMETER_SPECS`` and its state and output dataclasses) gives the
+generated C header ``model_table.h`` (structs, value references, defaults, ranges, the core's
+messages; :func:`tdpa.build.native_model.header_text`) and ``modelDescription.xml`` (names, types,
+causality, units, descriptions, value references in table order, start, min and max). The glue
+of ``fmu_src/native/`` is the same for every model; the model brings ``model.c``.
 
-Compiled with the machine's C compiler (``$CC``, else ``gcc``, else ``cc``) with ``CFLAGS``
-below; the FMI 2.0 headers come from fmpy's ``c-code`` folder at build time. Without a compiler
-:func:`build_native` prints one line and returns None, so the rest of ``tdpa build`` goes on.
+Compiled by :func:`compile_library` for every FMI 2.0 platform of :data:`tdpa.build.targets.TARGETS`
+whose compiler is present (linux64: ``$CC``, else ``gcc``, else ``cc``; win64: MinGW-w64), all
+with the floating-point flags of :data:`tdpa.build.targets.FP_FLAGS`; the FMI headers come from
+fmpy's ``c-code`` folder at build time. Without a host compiler :func:`build_native` prints one
+line and returns None, so the rest of ``tdpa build`` goes on; a missing cross compiler costs that
+platform only, said in one line.
 
 The FMU's bytes depend only on :func:`hash_inputs` (fixed zip time stamps), whose hash it
 stores, its readme (``documentation/index.html``) included.
@@ -19,14 +24,12 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import shutil
-import subprocess
 import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from tdpa import fmu_src
+from tdpa.build import targets
 from tdpa.build.common import (
     HASH_ENTRY,
     UNIT_DEFINITIONS,
@@ -37,122 +40,146 @@ from tdpa.build.common import (
     fmi_include_dir,
     stored_hash,
 )
-from tdpa.build.fmu_docs import DOC_ENTRY
+from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
 from tdpa.build.model_structure import PROJECT_VERSION
 from tdpa.build.native_facts import (
     BUILD_DESCRIPTION_OPTIONS,
     CFLAGS,
+    FMI2_TARGETS,
+    LOG_CATEGORIES,
+    NATIVE_FMI3_NAME,
     NATIVE_NAME,
-    PARAMETER_RANGES,
+    NativeBuildError,
+    c_files,
     controller_adapter,
+    controller_model,
+    fmu_sources,
+    glue_files,
     start_text,
     start_values,
 )
+from tdpa.build.native_model import NativeModel, fmi_ranges, model_token
 from tdpa.build.readmes import documentation_html
+
+HOST_TARGET = targets.HOST.fmi2_platform  # the FMI 2 platform folder of the machine's compiler
 
 __all__ = [
     "NATIVE_NAME",
+    "NATIVE_FMI3_NAME",
     "CFLAGS",
-    "PARAMETER_RANGES",
     "BUILD_DESCRIPTION_OPTIONS",
+    "LOG_CATEGORIES",
+    "HOST_TARGET",
     "NativeBuildError",
-    "native_sources",
+    "controller_adapter",
+    "controller_model",
+    "glue_files",
+    "fmu_sources",
+    "c_files",
     "find_compiler",
     "fmi_include_dir",
-    "model_guid",
+    "compile_library",
+    "compilers_here",
+    "compiler_parts",
+    "skipped_platforms_line",
+    "start_text",
+    "start_values",
+    "unit_definitions",
+    "xml_bytes",
+    "zip_entry",
+    "model_token",
     "model_description_xml",
     "build_description_xml",
     "hash_inputs",
     "native_source_hash",
+    "build_native_model",
     "build_native",
 ]
 
-NATIVE_DIR = Path(fmu_src.__file__).resolve().parent / "native"
-SOURCE_FILES = ("passivity_model.c", "fmi2_controller.c")
-HEADER_FILES = ("passivity_model.h",)
-
-LOG_CATEGORIES = (
-    ("logStatusWarning", "Warnings (fmi2Warning): a communication step other than 1 ms, once."),
-    ("logStatusDiscard", "Refused steps (fmi2Discard): an input or result not finite or beyond 1e100."),
-    ("logStatusError", "Refused calls (fmi2Error): call sequence, value reference, time, parameters, state."),
-)
+def compilers_here(cc: str | None, platforms=FMI2_TARGETS) -> list[tuple[targets.Target, str]]:
+    """``(target, compiler)`` of each of ``platforms`` built here: the host's ``cc``, then each
+    cross target whose compiler is present."""
+    found, _ = targets.split_available(t for t in platforms if not t.host)
+    return ([(targets.HOST, cc)] if cc else []) + found
 
 
-class NativeBuildError(RuntimeError):
-    """The native FMU's sources are inconsistent with the interface table, or did not compile."""
+def compiler_parts(cc: str | None, platforms=FMI2_TARGETS) -> list[tuple[str, bytes]]:
+    """The build-hash entries of the compilers: version and flags of each platform built here."""
+    return [(f"compiler {t.name}", f"{targets.compiler_version(c)}\n{' '.join(targets.target_flags(t))}\n".encode())
+            for t, c in compilers_here(cc, platforms)]
 
 
-def native_sources() -> list[Path]:
-    """The C sources and headers shipped in the FMU's ``sources/``."""
-    return [NATIVE_DIR / n for n in SOURCE_FILES + HEADER_FILES]
+def skipped_platforms_line(names: str, platforms=FMI2_TARGETS) -> str:
+    """One line naming the ``platforms`` of the FMUs ``names`` this machine has no compiler for
+    ("" if none): an FMI 2.0 folder name with its FMI 3.0 platform tuple."""
+    missing = targets.split_available(t for t in platforms if not t.host)[1]
+    return targets.skipped_line(names, missing, lambda t: "/".join(filter(None, (t.fmi2_platform, t.name))))
 
 
-def model_guid() -> str:
-    """The GUID compiled into the C glue (``MODEL_GUID``); the XML gets the same."""
-    text = (NATIVE_DIR / "fmi2_controller.c").read_text()
-    for line in text.splitlines():
-        if line.startswith("#define MODEL_GUID "):
-            return line.split('"')[1]
-    raise NativeBuildError("fmi2_controller.c defines no MODEL_GUID")
+def compile_library(sources, include_dirs, out: Path, *, target: str = HOST_TARGET, cc: str | None = None) -> None:
+    """Compile the C files ``sources`` (with ``include_dirs`` and the FMI headers on the include
+    path) into the shared library ``out`` for ``target`` (an FMI 2.0 folder or FMI 3.0 platform
+    name of :data:`tdpa.build.targets.TARGETS`), with that target's flags
+    (:func:`tdpa.build.targets.target_flags`).
+
+    Raises:
+        NativeBuildError: an unknown target, no compiler for it, or the compiler failed.
+    """
+    try:
+        t = targets.target(target)
+        if t.host and cc is None:
+            cc = find_compiler()
+            if cc is None:
+                raise NativeBuildError("no C compiler found (set CC or install gcc)")
+        targets.compile(sources, [*include_dirs, fmi_include_dir()], t, out, cc=cc)
+    except (KeyError, targets.CompileError) as err:
+        raise NativeBuildError(str(err).strip('"')) from None
 
 
-def _check_c_table(variables) -> None:
-    """The C glue's VARIABLES table and ValueReference enum must list the adapter's table in order."""
-    import re
-
-    text = (NATIVE_DIR / "fmi2_controller.c").read_text()
-    rows = re.findall(r'\{"(\w+)", \'([RIB])\', \'([iop])\'\}', text)
-    enum = [(m[0], int(m[1])) for m in re.findall(r"^\s+VR_(\w+) = (\d+),", text, re.M)]
-    want = [(name, kind[0], causality[0]) for name, kind, causality, _, _ in variables]
-    if rows != want:
-        raise NativeBuildError(f"fmi2_controller.c's VARIABLES table {rows} differs from the adapter's "
-                               f"{want}")
-    if enum != [(name, i) for i, (name, _, _) in enumerate(want)]:
-        raise NativeBuildError(f"fmi2_controller.c's ValueReference enum {enum} is not the table order")
-    if f"N_VARIABLES = {len(want)}" not in text:
-        raise NativeBuildError(f"fmi2_controller.c's N_VARIABLES is not {len(want)}")
+def unit_definitions(root: ET.Element, model: NativeModel) -> None:
+    """Append ``UnitDefinitions`` of the model's Real units to ``root`` (none when it has none)."""
+    used = sorted({unit for _, kind, _, unit, _ in model.variables if kind == "Real" and unit != "1"})
+    unknown = [u for u in used if u not in UNIT_DEFINITIONS]
+    if unknown:
+        raise NativeBuildError(f"unit(s) {', '.join(unknown)} missing from tdpa.build.common.UNIT_DEFINITIONS")
+    if not used:
+        return
+    defs = ET.SubElement(root, "UnitDefinitions")
+    for unit in used:
+        ET.SubElement(ET.SubElement(defs, "Unit", name=unit), "BaseUnit",
+                      {k: str(v) for k, v in UNIT_DEFINITIONS[unit].items()})
 
 
-def model_description_xml() -> bytes:
-    """modelDescription.xml of the native FMU, from the adapter's table and the core's defaults."""
-
-    adapter = controller_adapter()
-    variables = adapter.VARIABLES
-    _check_c_table(variables)
-    cls = adapter.PassivityController
-    exp = cls.default_experiment
-    starts = start_values()
+def model_description_xml(model: NativeModel | None = None) -> bytes:
+    """FMI 2.0 modelDescription.xml of ``model`` (default: the controller), from its table."""
+    model = model or controller_model()
+    start, stop, step = model.default_experiment
+    starts = start_values(model)
+    ranges = fmi_ranges(model.parameters)
     root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": NATIVE_NAME, "guid": model_guid(), "version": PROJECT_VERSION,
-        "description": cls.description + " (native C99 implementation)", "author": cls.author,
+        "fmiVersion": "2.0", "modelName": model.identifier, "guid": model_token(model, 2), "version": PROJECT_VERSION,
+        "description": model.description, "author": model.author,
         "generationTool": "tdpa-fmu (tdpa.build.native)", "variableNamingConvention": "structured",
         "numberOfEventIndicators": "0"})
     cs = ET.SubElement(root, "CoSimulation", {
-        "modelIdentifier": NATIVE_NAME, "needsExecutionTool": "false",
+        "modelIdentifier": model.identifier, "needsExecutionTool": "false",
         "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
         "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
         "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "false",
         "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
         "providesDirectionalDerivative": "false"})
     files = ET.SubElement(cs, "SourceFiles")
-    for name in SOURCE_FILES:
+    for name in c_files(model, 2):
         ET.SubElement(files, "File", name=name)
-    used = sorted({unit for _, kind, _, unit, _ in variables if kind == "Real" and unit != "1"})
-    unknown = [u for u in used if u not in UNIT_DEFINITIONS]
-    if unknown:
-        raise NativeBuildError(f"unit(s) {', '.join(unknown)} missing from tdpa.build.common.UNIT_DEFINITIONS")
-    defs = ET.SubElement(root, "UnitDefinitions")
-    for unit in used:
-        ET.SubElement(ET.SubElement(defs, "Unit", name=unit), "BaseUnit",
-                      {k: str(v) for k, v in UNIT_DEFINITIONS[unit].items()})
+    unit_definitions(root, model)
     cats = ET.SubElement(root, "LogCategories")
-    for name, description in LOG_CATEGORIES:
+    for name, description in model.log_categories:
         ET.SubElement(cats, "Category", name=name, description=description)
-    ET.SubElement(root, "DefaultExperiment", startTime=repr(float(exp.start_time)),
-                  stopTime=repr(float(exp.stop_time)), stepSize=repr(float(exp.step_size)))
+    ET.SubElement(root, "DefaultExperiment", startTime=repr(float(start)), stopTime=repr(float(stop)),
+                  stepSize=repr(float(step)))
     mv = ET.SubElement(root, "ModelVariables")
     outputs = []
-    for vr, (name, kind, causality, unit, description) in enumerate(variables):
+    for vr, (name, kind, causality, unit, description) in enumerate(model.variables):
         attrs = {"name": name, "valueReference": str(vr), "description": description, "causality": causality}
         if causality == "parameter":
             attrs["variability"] = "fixed"
@@ -165,7 +192,7 @@ def model_description_xml() -> bytes:
         tattrs = {"start": start_text(kind, starts.get(name, 0.0))}
         if kind == "Real" and unit != "1":
             tattrs["unit"] = unit
-        lo, hi = PARAMETER_RANGES.get(name, (None, None)) if causality == "parameter" else (None, None)
+        lo, hi = ranges.get(name, (None, None)) if causality == "parameter" else (None, None)
         if lo is not None:
             tattrs["min"] = start_text(kind, lo)
         if hi is not None:
@@ -175,71 +202,65 @@ def model_description_xml() -> bytes:
     outs = ET.SubElement(ms, "Outputs")
     for index in outputs:
         ET.SubElement(outs, "Unknown", index=str(index), dependencies="")  # computed in fmi2DoStep only
-    return _xml(root)
+    return xml_bytes(root)
 
 
-def _xml(root: ET.Element) -> bytes:
+def xml_bytes(root: ET.Element) -> bytes:
+    """The indented XML document of ``root``."""
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode").encode() + b"\n"
 
 
-def build_description_xml() -> bytes:
+def build_description_xml(model: NativeModel | None = None, fmi_version: int = 2) -> bytes:
     """sources/buildDescription.xml (the FMI 3.0 format, which tools also read for FMI 2.0 source
     FMUs): the C files, C99, the compiler options of :data:`BUILD_DESCRIPTION_OPTIONS`."""
+    model = model or controller_model()
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
-    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=NATIVE_NAME,
+    identifier = model.identifier if fmi_version == 2 else model.identifier_fmi3
+    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=identifier,
                        description="Bit-exact with the Python core only as stated: C99, no FMA contraction")
     sfs = ET.SubElement(bc, "SourceFileSet", language="C99", compiler="gcc",
                         compilerOptions=" ".join(BUILD_DESCRIPTION_OPTIONS))
-    for name in SOURCE_FILES:
+    for name in c_files(model, fmi_version):
         ET.SubElement(sfs, "SourceFile", name=name)
-    return _xml(root)
+    return xml_bytes(root)
 
 
-def _compiler_version(cc: str) -> str:
-    try:
-        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=60).stdout
-    except (OSError, subprocess.SubprocessError):
-        return "?"
-    return out.splitlines()[0] if out else "?"
+def documentation(model: NativeModel) -> bytes:
+    """``documentation/index.html`` of the FMU: the model's readme (the controller's:
+    :func:`tdpa.build.readmes.documentation_html`; another model's: its description)."""
+    if model.identifier == NATIVE_NAME:
+        return documentation_html(NATIVE_NAME)
+    return markdown_html(f"# {model.identifier}\n\n{model.description}\n", model.identifier).encode()
 
 
-def hash_inputs(cc: str | None = None) -> list[tuple[str, bytes]]:
+def hash_inputs(cc: str | None = None, model: NativeModel | None = None) -> list[tuple[str, bytes]]:
     """``(name, bytes)`` of everything that determines the FMU, in hash order: compiler and
-    flags, the C sources and headers, the generated XML (so the adapter's table, the core's
-    defaults and the ranges), the FMI headers, the zip layout and the code that writes the FMU
-    (:data:`_FMU_SHAPING`) and the readme, which the FMU carries as ``documentation/index.html``
-    (:func:`tdpa.build.readmes.native_readme_text`)."""
+    flags, the C sources and headers (the generated header too, so the model's table), the
+    generated XML, the FMI headers, the documentation (the readme the FMU carries), the zip layout
+    and the code that writes the FMU (:data:`_FMU_SHAPING`)."""
+    model = model or controller_model()
     cc = cc or find_compiler() or "none"
-    parts = [("compiler", f"{_compiler_version(cc)}\n{' '.join(CFLAGS)}\n".encode()),
-             ("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
-    parts += [(p.name, p.read_bytes()) for p in native_sources()]
-    parts += [("modelDescription.xml", model_description_xml()),
-              ("buildDescription.xml", build_description_xml())]
+    parts = compiler_parts(cc)
+    parts += [("zip", f"{HASH_ENTRY} {ZIP_DATE!r}\n".encode())]
+    parts += fmu_sources(model, 2)
+    parts += [("modelDescription.xml", model_description_xml(model)),
+              ("buildDescription.xml", build_description_xml(model))]
     parts += [(p.name, p.read_bytes()) for p in sorted(fmi_include_dir().glob("fmi2*.h"))]
-    parts += [(DOC_ENTRY, documentation_html(NATIVE_NAME))]
+    parts += [(DOC_ENTRY, documentation(model))]
     parts += [(f.__name__, inspect.getsource(f).encode()) for f in _FMU_SHAPING]
     return parts
 
 
-def native_source_hash(cc: str | None = None) -> str:
+def native_source_hash(cc: str | None = None, model: NativeModel | None = None) -> str:
     """SHA-256 over :func:`hash_inputs`: what goes into the FMU, and only that."""
     h = hashlib.sha256()
-    for name, data in hash_inputs(cc):
+    for name, data in hash_inputs(cc, model):
         h.update(name.encode() + b"\0" + data + b"\0")
     return h.hexdigest()
 
 
-def compile_binary(cc: str, out: Path, sources_dir: Path) -> None:
-    """Compile the C sources in ``sources_dir`` into the shared library ``out``."""
-    cmd = [cc, *CFLAGS, "-I", str(fmi_include_dir()), "-I", str(sources_dir), "-o", str(out),
-           *(str(sources_dir / n) for n in SOURCE_FILES), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise NativeBuildError(f"compiling {NATIVE_NAME} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}")
-
-
-def _entry(name: str, mode: int = 0o644) -> zipfile.ZipInfo:
+def zip_entry(name: str, mode: int = 0o644) -> zipfile.ZipInfo:
     """A zip entry with the fixed time stamp and file mode: same inputs, same FMU bytes."""
     info = zipfile.ZipInfo(name, ZIP_DATE)
     info.external_attr = mode << 16
@@ -247,55 +268,75 @@ def _entry(name: str, mode: int = 0o644) -> zipfile.ZipInfo:
     return info
 
 
-def _write_fmu(cc: str, dest: Path, digest: str) -> None:
+def _write_fmu(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
     """Compile and zip the FMU into ``dest`` (atomically), then validate it with fmpy."""
     from fmpy.validation import validate_fmu
 
-
+    sources = fmu_sources(model, 2)
     with tempfile.TemporaryDirectory(prefix="tdpa_build_native_") as tmp:
         src = Path(tmp) / "sources"
         src.mkdir()
-        for p in native_sources():
-            shutil.copyfile(p, src / p.name)
-        binary = Path(tmp) / f"{NATIVE_NAME}.so"
-        compile_binary(cc, binary, src)
+        for name, data in sources:
+            (src / name).write_bytes(data)
+        binaries = {}
+        for target, compiler in compilers_here(cc):
+            binary = Path(tmp) / target.name / f"{model.identifier}{target.library_suffix}"
+            binary.parent.mkdir()
+            compile_library([src / n for n in c_files(model, 2)], [src], binary, target=target.name, cc=compiler)
+            binaries[f"binaries/{target.fmi2_platform}/{binary.name}"] = binary.read_bytes()
         with atomic_output(dest) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-                zf.writestr(_entry("modelDescription.xml"), model_description_xml())
-                zf.writestr(_entry(f"binaries/linux64/{NATIVE_NAME}.so", 0o755), binary.read_bytes())
-                for p in native_sources():
-                    zf.writestr(_entry(f"sources/{p.name}"), p.read_bytes())
-                zf.writestr(_entry("sources/buildDescription.xml"), build_description_xml())
-                zf.writestr(_entry(DOC_ENTRY), documentation_html(NATIVE_NAME))
-                zf.writestr(_entry(HASH_ENTRY), digest + "\n")
+                zf.writestr(zip_entry("modelDescription.xml"), model_description_xml(model))
+                for name, data in binaries.items():
+                    zf.writestr(zip_entry(name, 0o755), data)
+                for name, data in sources:
+                    zf.writestr(zip_entry(f"sources/{name}"), data)
+                zf.writestr(zip_entry("sources/buildDescription.xml"), build_description_xml(model))
+                zf.writestr(zip_entry(DOC_ENTRY), documentation(model))
+                zf.writestr(zip_entry(HASH_ENTRY), digest + "\n")
             problems = validate_fmu(partial)
             if problems:
-                raise FmuBuildError(f"{NATIVE_NAME}.fmu failed validation:\n  " + "\n  ".join(problems))
+                raise FmuBuildError(f"{dest.name} failed validation:\n  " + "\n  ".join(problems))
 
 
 # the code that writes the FMU: its source is part of the build hash (add a new build step here);
-# the XML writers are covered by their output
-_FMU_SHAPING = (native_sources, compile_binary, _entry, _write_fmu)
+# the XML writers and the header are covered by their output
+_FMU_SHAPING = (fmu_sources, compilers_here, compiler_parts, compile_library, zip_entry, _write_fmu,
+                targets.compile, targets.target_flags)
 
 
-def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
-    """Build ``out_dir/PassivityControllerNative.fmu`` (unless up to date).
+def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print,
+                       say_skipped: bool = True) -> Path | None:
+    """Build ``out_dir/<identifier>.fmu`` of ``model`` (FMI 2.0) unless up to date, for every
+    FMI 2.0 platform with a compiler here; with ``say_skipped`` one line names the others.
 
     Returns the FMU's path, or None when there is no C compiler (``say`` gets one line).
 
     Raises:
-        NativeBuildError: the C table disagrees with the adapter's, or the compiler failed.
+        NativeBuildError: the model's table is inconsistent, or the compiler failed.
         tdpa.build.common.FmuBuildError: fmpy's validation found fault with the FMU.
     """
-    out_dir = Path(out_dir)
     cc = find_compiler()
     if cc is None:
-        say(f"  {NATIVE_NAME}: not built: no C compiler found (set CC or install gcc); the rest is built")
+        say(f"  {model.identifier}: not built: no C compiler found (set CC or install gcc); the rest is built")
         return None
-    dest = out_dir / f"{NATIVE_NAME}.fmu"
-    digest = native_source_hash(cc)
+    skipped = skipped_platforms_line(model.identifier) if say_skipped else ""
+    if skipped:
+        say(skipped)
+    dest = Path(out_dir) / f"{model.identifier}.fmu"
+    digest = native_source_hash(cc, model)
     if not force and stored_hash(dest) == digest:
         return dest
     dest.parent.mkdir(parents=True, exist_ok=True)
-    _write_fmu(cc, dest, digest)
+    _write_fmu(cc, model, dest, digest)
     return dest
+
+
+def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print,
+                 say_skipped: bool = True) -> Path | None:
+    """Build ``out_dir/PassivityControllerNative.fmu`` unless up to date (its readme:
+    :mod:`tdpa.build.readmes`).
+
+    Returns the FMU's path, or None when there is no C compiler (``say`` gets one line).
+    """
+    return build_native_model(controller_model(), out_dir, force=force, say=say, say_skipped=say_skipped)

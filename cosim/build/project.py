@@ -7,7 +7,8 @@ from pathlib import Path
 from tdpa.build import container, ssp
 from tdpa.build.common import FMU_NAMES, check_name
 from tdpa.build.fmus import build_pythonfmu, fmu_paths
-from tdpa.build.native import NATIVE_NAME, build_native
+from tdpa.build.native import NATIVE_NAME
+from tdpa.build.native_fmi3 import build_native_controllers
 from tdpa.build.readmes import write_readmes
 
 __all__ = ["build_fmus", "build_loop_packages"]
@@ -21,7 +22,7 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     loop is also packed as ``out_dir/HapticLoop.ssp`` (:func:`tdpa.build.ssp.write_ssp`) and
     ``out_dir/HapticLoop.fmu`` (:func:`tdpa.build.container.build_container`), each rewritten only
     when missing, built from other FMU files, or ``force``. With the controller, the native C
-    controller is built too (no C compiler: one line says so and it is skipped).
+    controller is built too, as FMI 2.0 and 3.0 (no C compiler: one line says so and it is skipped).
     """
     out_dir = Path(out_dir)
     names = FMU_NAMES if names is None else tuple(names)
@@ -33,7 +34,7 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
         build_loop_packages(out_dir, force=force)
     if "PassivityController" in names:
         write_readmes(out_dir, names=(NATIVE_NAME,))
-        build_native(out_dir, force=force)
+        build_native_controllers(out_dir, force=force)  # FMI 2.0 and 3.0; one line names the platforms skipped
     paths = fmu_paths(out_dir)
     return {name: paths[name] for name in names}
 

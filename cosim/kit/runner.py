@@ -19,17 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import cases
-from .checks import (
-    FAIL,
-    PASS,
-    SKIP,
-    Kit,
-    Options,
-    Result,
-    covered_groups,
-    model_description,
-    select_configs,
-)
+from .checks import FAIL, PASS, SKIP, Kit, Options, Result
+from .interface import covered_groups, model_description, select_configs
 from .registry import CHECK_NAMES
 
 __all__ = ["Report", "Prepared", "run_kit", "parse_map", "parse_configs", "parse_assume"]
@@ -136,7 +127,8 @@ def _facts(fmu_path: str, unzip_dir: str, md, found: dict):
         types={k: v.type for k, v in found.items()},
         can_get_set_state=bool(cs.canGetAndSetFMUstate), can_serialize_state=bool(cs.canSerializeFMUstate),
         fixed=tuple(k for k, v in found.items() if v.causality == "parameter" and v.variability == "fixed"),
-        outputs=tuple(k for k in cases.OUTPUTS if k in found))
+        outputs=tuple(k for k in cases.OUTPUTS if k in found), fmi_version=md.fmiVersion,
+        fixed_step=float(cs.fixedInternalStepSize) if md.fmiVersion == "3.0" and cs.fixedInternalStepSize else None)
 
 
 def _signal_name(code: int) -> str:

@@ -12,6 +12,7 @@ import collections
 import logging
 import os
 import shutil
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence, Union
 
@@ -25,6 +26,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from tdpa.master.fmi3 import Fmi3Slave
 from tdpa.master.loops import StepFailure, bind, call_all, fmi_function, record_runs, steps_gauss_seidel, steps_jacobi
 from tdpa.master.results import CsvWriter
 from tdpa.master.system import DEFAULT_CHUNK_ROWS, Definition, Instance, RunPlan, System, SystemDefinitionError
@@ -233,7 +235,10 @@ class Master:
                 current = inst
                 if inst.path not in self._unzipdirs:
                     self._unzipdirs[inst.path] = _extracted_fmu(inst.path)
-                inst.fmu = FMU2Slave(
+                slave = FMU2Slave
+                if inst.md.fmiVersion == "3.0":  # behind the FMI 2-shaped calls (tdpa.master.fmi3)
+                    slave = partial(Fmi3Slave, on_log=lambda *a: self._on_fmu_log(None, *a))
+                inst.fmu = slave(
                     guid=inst.md.guid,
                     unzipDirectory=self._unzipdirs[inst.path],
                     modelIdentifier=inst.md.coSimulation.modelIdentifier,

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence, Union
 
 import numpy as np
+from tdpa.master.fmi3 import as_fmi2_types
 from tdpa.master.results import result_dtype
 from tdpa.variables import StartValue, VariableNameError, convert_start_value, quote_list, split_name
 
@@ -286,10 +287,12 @@ class Definition:
         except Exception as e:  # fmpy raises plain Exception/ValidationError
             problems.append(f"instance '{name}': cannot read the model description of {path}: {e}")
             return None
-        if md.fmiVersion != "2.0":
+        if md.fmiVersion not in ("2.0", "3.0"):
             problems.append(f"instance '{name}': {path} is an FMI {md.fmiVersion} FMU; only FMI "
-                            "2.0 is supported")
+                            "2.0 and 3.0 are supported")
             return None
+        if md.fmiVersion == "3.0":  # the master's type names (tdpa.master.fmi3)
+            as_fmi2_types(md)
         if md.coSimulation is None:
             problems.append(f"instance '{name}': {path} does not support co-simulation")
             return None

@@ -14,7 +14,7 @@ from xml.etree import ElementTree as ET
 import pytest
 import test_kit
 import test_oracle
-from tdpa.build import common
+from tdpa.build import common, pyhost
 from tdpa.build import fmus as build
 from tdpa.kit import Options, run_kit
 from tdpa.kit.runner import parse_assume
@@ -84,7 +84,8 @@ def build_port_only(dest_dir: Path, edits=()) -> Path:
     model = "PassivityPort"
     adapter = (common.SRC_DIR / f"{NAME}.py").read_text()
     rows = tuple(r for r in common.load_adapter(NAME).VARIABLES if r[0] in PORT_ONLY)
-    start, end = adapter.index("VARIABLES = (\n"), adapter.index("\n)\n", adapter.index("VARIABLES = (\n")) + 3
+    start = adapter.index("VARIABLES = (\n")
+    end = adapter.index("\nUNITS, INPUT_NAMES", start) + 1
     adapter = adapter[:start] + f"VARIABLES = {rows!r}\n" + adapter[end:]
     built_in = ", ".join(f"{k}={v!r}" for k, v in BUILT_IN.items())
     adapter = adapter.replace("_core.PassivityParams(**values)", f"_core.PassivityParams({built_in}, **values)")
@@ -96,6 +97,7 @@ def build_port_only(dest_dir: Path, edits=()) -> Path:
     with common.isolated_imports(*common.adapter_module_names(model)):
         raw = FmuBuilder.build_FMU(src / f"{model}.py", dest=dest_dir / "raw", project_files=[core_file, glue],
                                    **build._BUILD_OPTIONS)
+    pyhost.add_loader(raw, model)  # as the project's build does: FMI status codes, errors always logged
     dest = dest_dir / f"{model}.fmu"
     build._postprocess(Path(raw), dest, {r[0]: r[3] for r in rows if r[1] == "Real"}, "port-only")
     return dest

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 from tdpa.build import fmus as build
-from tdpa.build import native as native_build
 from tdpa.build import pyhost
 from tdpa.kit import run_kit
 
@@ -72,7 +71,8 @@ def build_mutant(tmp_path: Path, monkeypatch, edits) -> Path:
 def test_strict_check_fails_the_mutant(tmp_path, monkeypatch, mutant):
     edits, check, text = MUTANTS[mutant]
     if mutant == "subnormal_bound":  # the bound f_max > 0 written as the smallest subnormal
-        monkeypatch.setattr(native_build, "PARAMETER_RANGES", dict(native_build.PARAMETER_RANGES, f_max=(5e-324, None)))
+        ranges = build.parameter_ranges
+        monkeypatch.setattr(build, "parameter_ranges", lambda name: dict(ranges(name), f_max=(5e-324, None)))
     fmu = build_mutant(tmp_path, monkeypatch, edits)
     report = run_kit(fmu, checks=[check])
     r = report.result(check)

@@ -24,6 +24,7 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK, fmi2Warning
 from fmpy.validation import validate_fmu
 from tdpa.build import common as files
 from tdpa.build import native as native_build
+from tdpa.build import native_facts
 from tdpa.build.model_structure import SMALLEST_POSITIVE
 from tdpa.fmu_src import tdpa_passivity_core as core
 
@@ -340,42 +341,8 @@ def test_variable_step_warns_once_and_follows_the_step(native, open_fmu):
 
 # --- FMU state, reset, instances -------------------------------------------------------------
 
-def test_get_set_free_state_reproduces_the_continuation(native, open_fmu):
-    config = CONFIGS[45]
-    head, tail = random_inputs(seed=1, n=150), random_inputs(seed=2, n=150)
-    drv = open_native(open_fmu, native, config)
-    state, _, _ = run_both(drv, config, head)
-    saved = drv.fmu.getFMUstate()
-    _, _, first = run_both(drv, config, tail, t0=150 * DT, state=state)
-    drv.fmu.setFMUstate(saved)
-    _, _, again = run_both(drv, config, tail, t0=150 * DT, state=state)
-    assert again == first
-    # fmi2GetFMUstate on a state it gave out overwrites that state in place
-    assert drv.raw("fmi2GetFMUstate", ctypes.byref(saved)) == fmi2OK
-    after = drv.outputs()
-    drv.fmu.setFMUstate(saved)
-    assert drv.outputs() == after == first[-1]
-    drv.fmu.freeFMUstate(saved)
-    assert saved.value is None  # fmi2FreeFMUstate sets the pointer to NULL
-
-
-def test_serialised_state_continues_in_a_fresh_instance(native, open_fmu):
-    config = CONFIGS[30]
-    head, tail = random_inputs(seed=11, n=120), random_inputs(seed=12, n=120)
-    a = open_native(open_fmu, native, config, start_time=2.0, name="a")
-    state, _, _ = run_both(a, config, head, t0=2.0)
-    st = a.fmu.getFMUstate()
-    blob = a.fmu.serializeFMUstate(st)
-    a.fmu.freeFMUstate(st)
-    _, _, first = run_both(a, config, tail, t0=2.0 + 120 * DT, state=state)
-    b = Driver(open_fmu(native, "b"))  # instantiated only: parameters, time and mode come with the state
-    st = b.fmu.deSerializeFMUstate(blob)
-    b.fmu.setFMUstate(st)
-    b.fmu.freeFMUstate(st)
-    _, _, again = run_both(b, config, tail, t0=2.0 + 120 * DT, state=state)
-    assert again == first
-    assert b.fmu.serializeFMUstate(b.fmu.getFMUstate()) == a.fmu.serializeFMUstate(a.fmu.getFMUstate())
-
+# The state round trip, reset and two instances of every controller FMU are the conformance
+# kit's (tests/fmus/test_kit.py); here: what only the native FMU's blob format and glue claim.
 
 def _fnv1a(data: bytes) -> int:
     h = 14695981039346656037
@@ -447,25 +414,6 @@ def test_set_state_refuses_a_pointer_that_is_not_a_state(native, open_fmu):
     assert "not a state of this FMU" in drv.last_message()
     ptr = ctypes.c_void_p(ctypes.addressof(junk))
     assert drv.raw("fmi2FreeFMUstate", ctypes.byref(ptr)) == fmi2Error
-
-
-def test_reset_gives_a_fresh_run(native, open_fmu):
-    config = CONFIGS[55]
-    seq = random_inputs(seed=31, n=150)
-    drv = open_native(open_fmu, native, config)
-    _, _, first = run_both(drv, config, seq[:70])
-    drv.fmu.reset()  # mid-run
-    defaults = core.PassivityParams()
-    for name in ("eps", "tau", "pairing", "reset_enabled", "f_max", "a_max", "reset_order"):
-        assert drv.inst.get([name])[name] == getattr(defaults, name)
-    assert drv.outputs() == dataclasses.asdict(core.initial_outputs(core.initial_state()))
-    assert drv.inst.initialize(config) == fmi2OK
-    _, _, again = run_both(drv, config, seq[:70])
-    assert again == first
-    drv.fmu.terminate()
-    drv.fmu.reset()  # after terminate
-    assert drv.inst.initialize(config) == fmi2OK
-    run_both(drv, config, seq)
 
 
 def test_time_mismatch_is_an_error_with_both_times(native, open_fmu):
@@ -701,10 +649,10 @@ def our_objects(sources: Path, tmp: Path) -> set[str]:
         pytest.skip("no C compiler")
     flags = [f for f in native_build.CFLAGS if f not in ("-shared", "-Wl,-z,defs")]
     names = set()
-    for name in native_build.SOURCE_FILES:
-        obj = tmp / (name + ".o")
+    for source in sorted(sources.glob("*.c")):
+        obj = tmp / (source.name + ".o")
         subprocess.run([cc, *flags, "-c", "-I", str(native_build.fmi_include_dir()), "-I", str(sources),
-                        "-o", str(obj), str(sources / name)], check=True, capture_output=True)
+                        "-o", str(obj), str(source)], check=True, capture_output=True)
         for line in _tool_output("nm", "--defined-only", obj).splitlines():
             _, kind, symbol = line.split()
             if kind in "bBdDrRgGsSvVC":
@@ -737,28 +685,30 @@ def writable_state(library: Path, ours: set[str]) -> tuple[dict[str, str], dict[
 
 
 def test_no_global_or_static_mutable_state(binary, native, tmp_path):
-    """No global or static mutable state. Of our sources' objects, ``nm`` finds in the
-    library only the const tables VARIABLES and CATEGORIES as data (type ``d``: arrays of
-    pointers, so in .data.rel.ro), and those lie in GNU_RELRO, read-only after relocation; no
-    ``b``/``B`` (bss) and no other ``d``/``D``. A deliberately broken copy of the sources with a
-    global counter and a static flag is caught."""
+    """No global or static mutable state. Of our sources' objects, ``nm`` finds in the library
+    only the const tables (the generated variable, parameter and field tables and the log
+    categories) as data (type ``d``: arrays of pointers, so in .data.rel.ro), and those lie in
+    GNU_RELRO, read-only after relocation; no ``b``/``B`` (bss) and no other ``d``/``D``. A
+    deliberately broken copy of the sources with a global counter and a static flag is caught."""
     sources = tmp_path / "sources"
     with zipfile.ZipFile(native) as zf:
         for name in zf.namelist():
             if name.startswith("sources/") and name.endswith((".c", ".h")):
                 zf.extract(name, tmp_path)
     ours = our_objects(sources, tmp_path)
-    assert {"VARIABLES", "CATEGORIES", "BLOB_MAGIC"} <= ours  # nm sees our static tables
+    tables = {"MODEL_VARIABLES", "MODEL_PARAMETERS", "MODEL_INPUT_FIELDS", "MODEL_STATE_FIELDS",
+              "MODEL_OUTPUT_FIELDS", "CATEGORIES"}
+    assert tables <= ours  # nm sees our static tables
     mutable, relro = writable_state(binary, ours)
     assert mutable == {}, f"writable global/static objects: {mutable}"
-    assert relro == {"VARIABLES": ".data.rel.ro", "CATEGORIES": ".data.rel.ro"}, relro
+    assert relro == {name: ".data.rel.ro" for name in tables}, relro
     # the check finds mutable state where there is some
     broken = tmp_path / "broken"
     shutil.copytree(sources, broken)
-    glue = broken / "fmi2_controller.c"
+    glue = broken / "fmi2_glue.c"
     glue.write_text(glue.read_text() + "\nint tdpa_calls;\nint tdpa_seen = 1;\n")
     library = tmp_path / "broken.so"
-    native_build.compile_binary(native_build.find_compiler(), library, broken)
+    native_build.compile_library(sorted(broken.glob("*.c")), [broken], library)
     mutable, _ = writable_state(library, our_objects(broken, tmp_path))
     assert sorted(mutable) == ["tdpa_calls", "tdpa_seen"], mutable
     assert mutable["tdpa_calls"] == ".bss" and mutable["tdpa_seen"] == ".data"
@@ -1010,28 +960,24 @@ def test_build_says_one_line_without_a_compiler(tmp_path, monkeypatch):
     assert not (tmp_path / f"{NATIVE}.fmu").exists()
 
 
-def test_build_refuses_a_c_table_that_differs_from_the_adapters():
-    adapter = native_build.controller_adapter()
-    native_build._check_c_table(adapter.VARIABLES)  # the real table passes
-    swapped = list(adapter.VARIABLES)
-    swapped[0], swapped[1] = swapped[1], swapped[0]
-    with pytest.raises(native_build.NativeBuildError, match="VARIABLES table"):
-        native_build._check_c_table(swapped)
-    renamed = [("velocity", *adapter.VARIABLES[0][1:]), *adapter.VARIABLES[1:]]
-    with pytest.raises(native_build.NativeBuildError):
-        native_build._check_c_table(renamed)
-
-
 def test_build_hash_covers_the_sources_and_the_interface(tmp_path, monkeypatch):
+    from tdpa.build import common
+
     base = native_build.native_source_hash()
-    monkeypatch.setitem(native_build.PARAMETER_RANGES, "eps", (0.1, None))
-    assert native_build.native_source_hash() != base
-    monkeypatch.setitem(native_build.PARAMETER_RANGES, "eps", (0.0, None))
+    copy = tmp_path / "fmu_src"
+    shutil.copytree(common.SRC_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(common, "SRC_DIR", copy)
+    monkeypatch.setattr(native_facts, "NATIVE_DIR", copy / "native")
+    assert native_build.native_source_hash() == base  # the copy is the same
+    core_file = copy / "tdpa_passivity_core.py"
+    text = core_file.read_text()
+    assert text.count('actuator limit", 0.0)') == 1
+    core_file.write_text(text.replace('actuator limit", 0.0)', 'actuator limit", 0.1)'))
+    assert native_build.native_source_hash() != base  # a range in the core's table
+    core_file.write_text(text)
     assert native_build.native_source_hash() == base
-    copy = tmp_path / "native"
-    shutil.copytree(native_build.NATIVE_DIR, copy)
-    (copy / "passivity_model.c").write_text((copy / "passivity_model.c").read_text() + "\n/* changed */\n")
-    monkeypatch.setattr(native_build, "NATIVE_DIR", copy)
+    model_c = copy / "native" / "controller" / "model.c"
+    model_c.write_text(model_c.read_text() + "\n/* changed */\n")
     assert native_build.native_source_hash() != base
 
 
@@ -1045,12 +991,14 @@ def test_the_fmu_carries_its_sources_and_build_description(native):
     with zipfile.ZipFile(native) as zf:
         names = set(zf.namelist())
         bd = zf.read("sources/buildDescription.xml").decode()
-    assert {"sources/passivity_model.c", "sources/passivity_model.h", "sources/fmi2_controller.c",
-            f"binaries/linux64/{NATIVE}.so", "modelDescription.xml"} <= names
+    c_files = ["glue_core.c", "fmu_state.c", "fmi2_glue.c", "model.c"]
+    headers = ["native_model.h", "fmu_state.h", "model.h", "model_table.h"]
+    assert {*(f"sources/{n}" for n in c_files + headers), f"binaries/linux64/{NATIVE}.so",
+            "modelDescription.xml"} <= names
     assert not any(n.endswith(("fmi2Functions.h", "fmi2TypesPlatform.h", "fmi2FunctionTypes.h")) for n in names)
-    assert 'language="C99"' in bd and "fmi2_controller.c" in bd
+    assert 'language="C99"' in bd and "fmi2_glue.c" in bd
     md = read_model_description(str(native))
-    assert md.buildConfigurations[0].sourceFileSets[0].sourceFiles == ["passivity_model.c", "fmi2_controller.c"]
+    assert md.buildConfigurations[0].sourceFileSets[0].sourceFiles == c_files
 
 
 def test_the_readme_is_the_generated_one():
