@@ -372,7 +372,10 @@ def quantise(x: float, resolution: float) -> float:
     """Encoder reading of position x (counts times resolution); resolution 0 means exact."""
     if resolution <= 0.0:
         return x
-    return resolution * round(x / resolution)
+    counts = x / resolution
+    if not math.isfinite(counts):
+        return resolution * counts  # an overflowing count stays infinite: plant_step refuses it
+    return resolution * round(counts)
 
 
 _MASK64 = (1 << 64) - 1

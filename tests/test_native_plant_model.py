@@ -1,0 +1,336 @@
+"""The C99 plant model (fmu_src/native/excalibur_model.c) against the Python plant core, bit for
+bit: the model alone compiled into a shared library with the FMU's flags and driven through
+ctypes, on the plant's reference case, every scenario's closed loop, random parameter sets and
+random inputs with extremes; the same refusals with the same messages."""
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import math
+import struct
+import subprocess
+
+import numpy as np
+import pytest
+from tdpa import build, native_build, reference
+from tdpa.fmu_src import tdpa_excalibur_core as core
+from tdpa.fmu_src import tdpa_passivity_core as pc_core
+from tdpa.scenarios import SCENARIOS
+
+SPECS = core.PARAMETER_SPECS
+STATE_FIELDS = ("x", "v", "x_meas", "v_meas", "f_applied", "E_actuator", "W_hand", "D_damping", "D_friction")
+OUTPUT_FIELDS = tuple(f.name for f in dataclasses.fields(core.PlantOutputs))
+_C_TYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int}
+
+
+class CParams(ctypes.Structure):
+    _fields_ = [(s.name, _C_TYPE[s.kind]) for s in SPECS]
+
+
+class CState(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_double) for n in STATE_FIELDS] + [
+        ("n", ctypes.c_longlong), ("n_pending", ctypes.c_int), ("oldest", ctypes.c_int),
+        ("f_pending", ctypes.c_double * core.MAX_DELAY_SAMPLES)]
+
+
+class COutputs(ctypes.Structure):
+    _fields_ = [(f.name, ctypes.c_int if f.type in (bool, "bool") else ctypes.c_double)
+                for f in dataclasses.fields(core.PlantOutputs)]
+
+
+class CError(ctypes.Structure):
+    _fields_ = [("what", ctypes.c_char_p), ("name", ctypes.c_char_p), ("value", ctypes.c_double),
+                ("is_integer", ctypes.c_int), ("requirement", ctypes.c_char * 160)]
+
+
+def compile_model(out):
+    """The model (and passivity_model.c for its repr) as a shared library with the FMU's CFLAGS,
+    its functions visible."""
+    cc = native_build.find_compiler()
+    if cc is None:
+        pytest.skip("no C compiler on this machine")
+    flags = [f for f in native_build.CFLAGS if f != "-fvisibility=hidden"]
+    src = native_build.NATIVE_DIR
+    subprocess.run([cc, *flags, "-o", str(out), str(src / "excalibur_model.c"),
+                    str(src / "passivity_model.c"), "-lm"], check=True, capture_output=True, text=True)
+    so = ctypes.CDLL(str(out))
+    P, S, Out, E = (ctypes.POINTER(c) for c in (CParams, CState, COutputs, CError))
+    so.excalibur_validate.argtypes = [P, E]
+    so.excalibur_max_step_size.argtypes = [P]
+    so.excalibur_max_step_size.restype = ctypes.c_double
+    so.excalibur_initial_state.argtypes = [P, ctypes.c_double, S]
+    so.excalibur_outputs_of.argtypes = [P, S, Out]
+    so.excalibur_step.argtypes = [P, S, ctypes.c_double, ctypes.c_double, S, Out, E]
+    so.excalibur_format_error.argtypes = [E, ctypes.c_char_p, ctypes.c_size_t]
+    so.excalibur_default_params.argtypes = [P]
+    return so
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    return compile_model(tmp_path_factory.mktemp("plant_model") / "excalibur_model.so")
+
+
+def bits(x) -> bytes:
+    """The double's bytes: tells -0.0 from 0.0 and compares NaN payloads."""
+    return struct.pack("<d", float(x))
+
+
+def c_params(values: dict) -> CParams:
+    p = CParams()
+    for s in SPECS:
+        setattr(p, s.name, int(values[s.name]) if s.kind != "Real" else float(values[s.name]))
+    return p
+
+
+def message(lib, err: CError) -> str:
+    buf = ctypes.create_string_buffer(512)
+    lib.excalibur_format_error(ctypes.byref(err), buf, len(buf))
+    return buf.value.decode()
+
+
+class CPlant:
+    """The C model stepped like the Python core (one C state, written in place)."""
+
+    def __init__(self, lib, p: core.ExcaliburParams, h0: float = 1e-3):
+        self.lib, self.p = lib, c_params(p.to_fmu_values())
+        self.state, self.out, self.err = CState(), COutputs(), CError()
+        lib.excalibur_initial_state(ctypes.byref(self.p), h0, ctypes.byref(self.state))
+        lib.excalibur_outputs_of(ctypes.byref(self.p), ctypes.byref(self.state), ctypes.byref(self.out))
+
+    def step(self, f_cmd: float, h: float) -> str | None:
+        """None, or the refusal's message (state and outputs left as they were)."""
+        s = ctypes.byref(self.state)
+        if self.lib.excalibur_step(ctypes.byref(self.p), s, f_cmd, h, s, ctypes.byref(self.out),
+                                   ctypes.byref(self.err)):
+            return message(self.lib, self.err)
+        return None
+
+    def assert_equal(self, ps: core.PlantState, po: core.PlantOutputs, where=""):
+        for name in STATE_FIELDS:
+            assert bits(getattr(self.state, name)) == bits(getattr(ps, name)), (where, name)
+        assert self.state.n == ps.n, where
+        pending = [self.state.f_pending[(self.state.oldest + i) % max(1, self.state.n_pending)]
+                   for i in range(self.state.n_pending)]
+        assert [bits(v) for v in pending] == [bits(v) for v in ps.f_pending.fifo()], where
+        for name in OUTPUT_FIELDS:
+            got, want = getattr(self.out, name), getattr(po, name)
+            if isinstance(want, bool):
+                assert bool(got) == want, (where, name)
+            else:
+                assert bits(got) == bits(want), (where, name, got, want)
+
+
+def step_both(lib, p, inputs, h0=1e-3, c_changes=None):
+    """Step the core and the C model through ``inputs`` (``(f_cmd, h)`` pairs), every state and
+    output compared bit for bit; a refused step must be refused by both with the same message
+    and leave both unchanged. Returns (accepted, refused)."""
+    c = CPlant(lib, dataclasses.replace(p, **(c_changes or {})), h0)
+    s = core.initial_state(p, h0)
+    o = core.outputs_of(p, s)
+    c.assert_equal(s, o, "initial")
+    accepted = refused = 0
+    for k, (f_cmd, h) in enumerate(inputs):
+        why = c.step(f_cmd, h)
+        try:
+            s, o = core.plant_step(p, s, f_cmd=f_cmd, h=h)
+        except core.PlantInputError as err:
+            assert why == str(err), (k, f_cmd, h)
+            refused += 1
+        else:
+            assert why is None, (k, f_cmd, h, why)
+            accepted += 1
+        c.assert_equal(s, o, (k, f_cmd, h))
+    return accepted, refused
+
+
+def test_defaults_are_the_tables(lib):
+    p = CParams()
+    lib.excalibur_default_params(ctypes.byref(p))
+    for s in SPECS:
+        assert bits(getattr(p, s.name)) == bits(s.default), s.name
+
+
+def test_reference_case_is_bit_identical(lib):
+    case = build.plant_reference_case()
+    p = core.ExcaliburParams.from_fmu_values(case["parameters"]).validate()
+    accepted, refused = step_both(lib, p, [(f, case["h"]) for f in case["f_cmd"]])
+    assert (accepted, refused) == (300, 0)
+
+
+def closed_loop_with_c_plant(lib, start_values, stop_time, step_size, coupling):
+    """run_reference's loop with the C model as the plant; returns the plant's output rows."""
+    p, c = reference.split_start_values(start_values)
+    plant = CPlant(lib, p, step_size)
+    cs = pc_core.initial_state()
+    f_out, rows = 0.0, [[getattr(plant.out, n) for n in OUTPUT_FIELDS]]
+    for _ in range(int(round(stop_time / step_size))):
+        if coupling == "gauss-seidel":
+            assert plant.step(f_out, step_size) is None
+            cs, co = pc_core.passivity_step(c, cs, v=plant.out.v, f_ve=plant.out.f_ve, f_hc=plant.out.f_hc,
+                                            dt=step_size, f_reset_noise=plant.out.f_reset_noise)
+        else:
+            cs, co = pc_core.passivity_step(c, cs, v=plant.out.v, f_ve=plant.out.f_ve, f_hc=plant.out.f_hc,
+                                            dt=step_size, f_reset_noise=plant.out.f_reset_noise)
+            assert plant.step(f_out, step_size) is None
+        f_out = co.f_out
+        rows.append([getattr(plant.out, n) for n in OUTPUT_FIELDS])
+    return rows
+
+
+def closed_loop_with_core(start_values, stop_time, step_size, coupling):
+    p, c = reference.split_start_values(start_values)
+    s = core.initial_state(p, step_size)
+    o = core.outputs_of(p, s)
+    cs = pc_core.initial_state()
+    f_out, rows = 0.0, [[getattr(o, n) for n in OUTPUT_FIELDS]]
+    for _ in range(int(round(stop_time / step_size))):
+        if coupling == "gauss-seidel":
+            s, o = core.plant_step(p, s, f_cmd=f_out, h=step_size)
+            cs, co = pc_core.passivity_step(c, cs, v=o.v, f_ve=o.f_ve, f_hc=o.f_hc, dt=step_size,
+                                            f_reset_noise=o.f_reset_noise)
+        else:
+            cs, co = pc_core.passivity_step(c, cs, v=o.v, f_ve=o.f_ve, f_hc=o.f_hc, dt=step_size,
+                                            f_reset_noise=o.f_reset_noise)
+            s, o = core.plant_step(p, s, f_cmd=f_out, h=step_size)
+        f_out = co.f_out
+        rows.append([getattr(o, n) for n in OUTPUT_FIELDS])
+    return rows
+
+
+LOOPS = [(name, sc.start_values, sc.stop_time_s, sc.step_size_s, sc.coupling) for name, sc in SCENARIOS.items()]
+LOOPS += [  # the noise of reading I3, a computational delay, the velocity filter, Jacobi coupling
+    ("fig6-noise", {**SCENARIOS["fig6"].start_values, "plant.reset_noise": 0.072, "plant.noise_seed": 12345},
+     1.0, 1e-3, "gauss-seidel"),
+    ("fig5-delay-filter", {"plant.delay_samples": 3, "plant.v_filter_cutoff": 200.0, "plant.b_wall": 20.0},
+     1.0, 1e-3, "gauss-seidel"),
+    ("fig5-jacobi", {}, 1.0, 1e-3, "jacobi"),
+]
+
+
+@pytest.mark.parametrize("name, start_values, stop_time, step_size, coupling", LOOPS, ids=[x[0] for x in LOOPS])
+def test_every_scenario_closed_loop_is_bit_identical(lib, name, start_values, stop_time, step_size, coupling):
+    got = closed_loop_with_c_plant(lib, start_values, stop_time, step_size, coupling)
+    want = closed_loop_with_core(start_values, stop_time, step_size, coupling)
+    assert len(got) == len(want) == int(round(stop_time / step_size)) + 1
+    for k, (a, b) in enumerate(zip(got, want, strict=True)):
+        assert [bits(x) for x in a] == [bits(x) for x in b], (name, k)
+    # the loop did what the scenario is about: contact happened
+    assert any(row[OUTPUT_FIELDS.index("in_contact")] for row in want)
+
+
+def random_params(rng) -> dict:
+    """A parameter set with every parameter drawn within its range over four decades around its
+    default (sign either way where the range allows); in half the sets one parameter is then set
+    to an extreme value (a bound, just past one, subnormal, huge, inf, NaN)."""
+    values = {}
+    for s in SPECS:
+        if s.kind == "Boolean":
+            values[s.name] = int(rng.integers(0, 2))
+        elif s.kind == "Integer":
+            lo = int(s.minimum)
+            values[s.name] = int(rng.integers(lo, lo + 13))
+        else:
+            base = s.default if s.default != 0.0 else 1.0
+            sign = -1.0 if s.minimum is None and rng.random() < 0.3 else 1.0
+            values[s.name] = float(sign * abs(base) * 10.0 ** rng.uniform(-2, 2))
+    if values["obj_x_end"] < values["obj_x_start"] and rng.random() < 0.8:
+        values["obj_x_start"], values["obj_x_end"] = values["obj_x_end"], values["obj_x_start"]
+    if rng.random() < 0.5:
+        s = SPECS[int(rng.integers(len(SPECS)))]
+        if s.kind == "Boolean":
+            values[s.name] = int(rng.choice([2, -1]))
+        elif s.kind == "Integer":
+            lo, hi = int(s.minimum), int(s.maximum)
+            values[s.name] = int(rng.choice([lo, lo - 1, hi] + ([hi + 1] if hi < 2**31 - 1 else [])))
+        else:
+            values[s.name] = float(rng.choice([0.0, -0.0, 5e-324, -5e-324, 1e-300, 1e300, -1e300, math.inf,
+                                               -math.inf, math.nan]))
+    if values["delay_samples"] > 20:
+        values["delay_samples"] = 20 + int(values["delay_samples"]) % 7
+    return values
+
+
+def random_inputs(rng, n=150):
+    seq = []
+    for _ in range(n):
+        r = rng.random()
+        f = float(rng.normal(0.0, 100.0))
+        h = 1e-3
+        if r < 0.04:
+            f = float(rng.choice([math.nan, math.inf, -math.inf, 1e300, -1e308]))
+        elif r < 0.08:
+            h = float(rng.choice([0.0, -1e-3, math.nan, math.inf, 5e-324, 10.0, 1e3, 2e-3, 1e-6]))
+        seq.append((f, h))
+    return seq
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_random_parameter_sets_are_bit_identical_or_refused_alike(lib, seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(10):
+        values = random_params(rng)
+        err = CError()
+        refused = lib.excalibur_validate(ctypes.byref(c_params(values)), ctypes.byref(err))
+        try:
+            p = core.ExcaliburParams.from_fmu_values(
+                {s.name: (bool(values[s.name]) if s.kind == "Boolean" and values[s.name] in (0, 1) else values[s.name])
+                 for s in SPECS}).validate()
+        except core.PlantParameterError as why:
+            assert refused == 1 and message(lib, err) == str(why), values
+            continue
+        assert refused == 0, (values, message(lib, err))
+        assert bits(lib.excalibur_max_step_size(ctypes.byref(c_params(values)))) == bits(core.max_step_size(p))
+        step_both(lib, p, random_inputs(rng))
+
+
+BOUNDS = [(s, s.minimum, math.nextafter(s.minimum, -math.inf) if s.kind == "Real" else s.minimum - 1,
+           "min") for s in SPECS if s.minimum is not None and not s.strict_min]
+BOUNDS += [(s, math.nextafter(s.minimum, math.inf), s.minimum, "strict") for s in SPECS if s.strict_min]
+# noise_seed's maximum is the largest 32-bit Integer: nothing above it reaches the C model
+BOUNDS += [(s, s.maximum, s.maximum + 1, "max") for s in SPECS if s.maximum is not None and s.maximum < 2**31 - 1]
+
+
+@pytest.mark.parametrize("spec, valid, invalid, side", BOUNDS, ids=[f"{b[0].name}-{b[3]}" for b in BOUNDS])
+def test_each_bound_is_checked_from_both_sides_with_the_cores_message(lib, spec, valid, invalid, side):
+    base = core.ExcaliburParams().to_fmu_values()
+    err = CError()
+    assert lib.excalibur_validate(ctypes.byref(c_params({**base, spec.name: valid})), ctypes.byref(err)) == 0
+    core.ExcaliburParams(**{**base, spec.name: valid}).validate()
+    assert lib.excalibur_validate(ctypes.byref(c_params({**base, spec.name: invalid})), ctypes.byref(err)) == 1
+    with pytest.raises(core.PlantParameterError) as why:
+        core.ExcaliburParams(**{**base, spec.name: invalid}).validate()
+    assert message(lib, err) == str(why.value)
+
+
+def test_cross_parameter_check_and_non_finite_reals(lib):
+    base = core.ExcaliburParams().to_fmu_values()
+    for change in ({"obj_x_start": 0.1, "obj_x_end": 0.0999}, {"k_wall": math.nan}, {"x_wall": -math.inf},
+                   {"obj_enabled": 2}):
+        err = CError()
+        assert lib.excalibur_validate(ctypes.byref(c_params({**base, **change})), ctypes.byref(err)) == 1
+        with pytest.raises(core.PlantParameterError) as why:
+            core.ExcaliburParams(**{**base, **change}).validate()
+        assert message(lib, err) == str(why.value)
+
+
+def test_refusals_leave_the_state_and_name_the_value(lib):
+    p = core.ExcaliburParams(delay_samples=2, reset_noise=0.5).validate()
+    h_max = core.max_step_size(p)
+    seq = [(1.0, 1e-3), (math.nan, 1e-3), (2.0, -0.0), (3.0, math.nextafter(h_max, math.inf)), (4.0, h_max),
+           (5.0, 1e-3), (1e308, 1e-3), (-1e308, 1e-3), (6.0, 1e-3)]
+    accepted, refused = step_both(lib, p, seq)
+    assert refused == 3 and accepted == 6
+    # a tiny encoder increment whose counts overflow: refused as a non-finite reading, not a crash
+    p = core.ExcaliburParams(encoder_resolution=5e-324).validate()
+    accepted, refused = step_both(lib, p, [(0.0, 1e-3)] * 3)
+    assert refused == 3
+
+
+def test_the_comparison_catches_a_model_one_ulp_off(lib):
+    """The C model given a wall stiffness one ulp above the core's fails the reference case: the
+    bit comparison is not blind."""
+    case = build.plant_reference_case()
+    p = core.ExcaliburParams().validate()
+    with pytest.raises(AssertionError):
+        step_both(lib, p, [(f, case["h"]) for f in case["f_cmd"]], c_changes={"k_wall": math.nextafter(90e3, 1e6)})
