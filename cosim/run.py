@@ -28,6 +28,7 @@ from fmpy.fmi2 import (
 
 from .loops import StepFailure, bind, call_all, fmi_function, record_runs, steps_gauss_seidel, steps_jacobi
 from .results import CsvWriter
+from .step_kernel import KernelProgram, kernel_problem
 from .system import DEFAULT_CHUNK_ROWS, Definition, Instance, RunPlan, System, SystemDefinitionError
 
 if TYPE_CHECKING:
@@ -141,10 +142,19 @@ class Master:
             of a failing instance is included in the :class:`CoSimulationError`.
         fmi_call_logger: callable receiving a line per FMI call (FMPy's ``fmiCallLogger``);
             slows the step loop down.
+        stepping: ``"auto"`` (default): the C stepping kernel (:mod:`tdpa.step_kernel`) when
+            it is available and no ``fmi_call_logger`` is set, else the Python loop;
+            ``"python"``: the Python loop of :mod:`tdpa.loops` (the reference); ``"kernel"``:
+            the kernel or a ``RuntimeError`` saying why not. Both give the same results.
     """
 
     def __init__(self, system: System, *, validate: bool = True, logger: Logger = None,
-                 debug_logging: bool = False, fmi_call_logger: Callable[[str], None] | None = None):
+                 debug_logging: bool = False, fmi_call_logger: Callable[[str], None] | None = None,
+                 stepping: str = "auto"):
+        if stepping not in ("auto", "python", "kernel"):
+            raise ValueError(f"stepping = {stepping!r}: expected 'auto', 'python' or 'kernel'")
+        self._stepping = stepping
+        self.last_stepping: str | None = None  # "kernel" or "python": the loop of the last run
         self._closed = False
         self._unzipdirs: dict[str, str] = {}
         self._instantiated = False
@@ -449,6 +459,18 @@ class Master:
             self._mark_failed(current, e.status)
             raise self._fmi_error(e, current, grid.start, None, " during initialisation") from e
 
+    def _kernel_program(self, plan: RunPlan, gs, jacobi, storage, runs, buffers) -> KernelProgram | None:
+        """The C kernel's program for this run, or None for the Python loop (``stepping``)."""
+        program = None
+        if self._stepping != "python":
+            program = (KernelProgram.gauss_seidel(gs, storage, runs, buffers) if plan.coupling == "gauss-seidel"
+                       else KernelProgram.jacobi(*jacobi, storage, runs, buffers))
+            if program is None and self._stepping == "kernel":
+                why = kernel_problem() or "an FMI call logger routes every call through fmpy's wrapper"
+                raise RuntimeError(f"stepping='kernel' cannot be used: {why}")
+        self.last_stepping = "python" if program is None else "kernel"
+        return program
+
     def _execute(self, plan: RunPlan) -> np.ndarray | None:
         insts, grid, order = self._instances, plan.grid, plan.order
         h, n_steps = grid.step, grid.n_steps
@@ -473,6 +495,7 @@ class Master:
             jac_steps = tuple((inst, fmi_function(inst.fmu, "fmi2DoStep"), inst.fmu.component)
                               for inst in order)
             jac_gets = tuple((inst, c) for inst in order for c in gets[inst.index])
+            program = self._kernel_program(plan, gs, (jac_sets, jac_steps, jac_gets), storage, runs, buffers)
             if plan.output_file is not None:
                 writer = CsvWriter(plan.output_file, plan.dtype)
             base = 0  # global row index of storage[0]
@@ -489,7 +512,9 @@ class Master:
                     # the steps k_lo .. r_end-1 start at t_k_lo .. t_(r_end-1)
                     starts = times[:r_end - flushed].tolist() if flushed == k_lo else \
                         [grid.time(k_lo), *times[:r_end - flushed].tolist()]
-                    if plan.coupling == "gauss-seidel":
+                    if program is not None:
+                        program.run(starts, h, k_lo, base)
+                    elif plan.coupling == "gauss-seidel":
                         steps_gauss_seidel(gs, rec_runs, starts, h, k_lo, base)
                     else:
                         steps_jacobi(jac_sets, jac_steps, jac_gets, rec_runs, starts, h, k_lo, base)
