@@ -18,6 +18,8 @@ EPILOG = """examples:
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
   tdpa run fig4 --coupling jacobi --stop-time 5
   tdpa run fig6 --controller native     the same run with the native C controller FMU
+  tdpa run fig6 --plant native --controller native   both FMUs native C (no Python in the loop's FMUs)
+  tdpa paper --native                 the main job on the native C FMUs (the same tables)
   tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
 """
 
@@ -52,28 +54,37 @@ def _ensure_built(models_dir: Path, force: bool = False) -> None:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    native = models_dir / "PassivityControllerNative.fmu"  # built alongside when there is a C compiler
-    if native.exists():
-        print(f"  {native.stem}: {native}")
+    for native_name in ("PassivityControllerNative", "ExcaliburWallNative"):  # built when there is a C compiler
+        native = models_dir / f"{native_name}.fmu"
+        if native.exists():
+            print(f"  {native.stem}: {native}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
 
 
-def _controller(args) -> str:
-    """--controller, checked against the built FMUs (the native one needs a C compiler)."""
+def _fmus(args) -> dict[str, str]:
+    """``{"controller": .., "plant": ..}`` from --controller, --plant (and --native: both),
+    checked against the built FMUs (the native ones need a C compiler)."""
     from .experiments import fmu_files
 
-    path = Path(args.models) / fmu_files(args.controller)["controller"]
-    if not path.exists():
-        raise ValueError(f"--controller {args.controller}: {path} was not built "
-                         "(tdpa build needs a C compiler for it)")
-    return args.controller
+    chosen = {"controller": args.controller, "plant": args.plant}
+    if getattr(args, "native", False):
+        chosen = {"controller": "native", "plant": "native"}
+    files = fmu_files(**chosen)
+    for role, choice in chosen.items():
+        path = Path(args.models) / files[role]
+        if not path.exists():
+            option = "--native" if getattr(args, "native", False) else f"--{role} {choice}"
+            raise ValueError(f"{option}: {path} was not built (tdpa build needs a C compiler for it)")
+    return chosen
 
 
 def _add_controller_option(p) -> None:
     p.add_argument("--controller", choices=("python", "native"), default="python",
                    help="controller FMU: python (pythonfmu, default) or native (C, same numbers)")
+    p.add_argument("--plant", choices=("python", "native"), default="python",
+                   help="plant FMU: python (pythonfmu, default) or native (C, same numbers)")
 
 
 def cmd_build(args) -> int:
@@ -106,7 +117,7 @@ def cmd_paper(args) -> int:
     try:
         out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args),
                         progress=lambda m: print("  " + m), quick=args.quick,
-                        controller=_controller(args))
+                        **_fmus(args))
     except KeyboardInterrupt:
         print(f"tdpa paper: interrupted; the files written so far are in {args.out}/", file=sys.stderr)
         return 130
@@ -151,7 +162,7 @@ def cmd_run(args) -> int:
     _ensure_built(_models_dir(args))
     csv_path = out_dir / f"{sc.name}.csv"
     run = run_scenario(sc, models_dir=_models_dir(args), overrides=overrides, coupling=args.coupling,
-                       stop_time=args.stop_time, output_file=csv_path, controller=_controller(args))
+                       stop_time=args.stop_time, output_file=csv_path, **_fmus(args))
     print(f"{sc.name}: {sc.description}")
     for key, value in run.metrics.scalars().items():
         print(f"  {key:<26} {format_metric(key, value)}")
@@ -211,7 +222,7 @@ def cmd_sweep(args) -> int:
     res = run_sweep(points, out=out, scenario=sc, models_dir=_models_dir(args), workers=args.workers,
                     scheduler=args.scheduler, stop_time=args.stop_time, coupling=args.coupling,
                     resume=not args.no_resume, retry_failed=args.retry_failed, progress=not args.quiet,
-                    controller=_controller(args))
+                    **_fmus(args))
     where = f" {res.executor}" if res.ran else ""
     print(f"{res.total} runs: {res.ran} run now{where}, {res.skipped} already in the table, "
           f"{res.failed} failed; {res.wall_s:.1f} s")
@@ -293,6 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog="example: tdpa paper --out results", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="results", help="output folder (default: results)")
     _add_controller_option(p)
+    p.add_argument("--native", action="store_true",
+                   help="both FMUs native C (--controller native --plant native): the same tables, faster")
     p.add_argument("--quick", action="store_true",
                    help="smoke run: the same runs and tables, the parameter maps on 3 x 3 and 2 x 1 grids")
     p.add_argument("--update-readme", metavar="README", default=None,

@@ -12,28 +12,32 @@ from .metrics import RunMetrics, run_metrics
 from .scenarios import CONNECTIONS, ORDER, Scenario, get_scenario, split_name
 
 __all__ = ["FMU_FILES", "CONTROLLER_FILES", "fmu_files", "loop_fmu_files", "loop_system", "closed_loop_system",
-           "ScenarioRun", "run_scenario", "x_wall_of"]
+           "ScenarioRun", "run_scenario", "x_wall_of", "PLANT_FILES"]
 
 # instance name -> FMU file in the models folder
 FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "PassivityController.fmu"}
 
 
-# --controller: the pythonfmu controller (default) or the native C one (same variables, same numbers)
+# --controller / --plant: the pythonfmu FMU (default) or the native C one (same variables, same numbers)
 CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu",
                                     "native": "PassivityControllerNative.fmu"}
+PLANT_FILES: dict[str, str] = {"python": "ExcaliburWall.fmu", "native": "ExcaliburWallNative.fmu"}
 
 
-def fmu_files(controller: str = "python") -> dict[str, str]:
-    """:data:`FMU_FILES` with the controller FMU chosen by ``controller`` ("python" or "native")."""
-    if controller not in CONTROLLER_FILES:
-        raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLER_FILES)}")
-    return {**FMU_FILES, "controller": CONTROLLER_FILES[controller]}
+def fmu_files(controller: str = "python", plant: str = "python") -> dict[str, str]:
+    """:data:`FMU_FILES` with the controller and plant FMUs chosen by ``controller`` and
+    ``plant`` ("python" or "native" each)."""
+    for what, choice, table in (("controller", controller, CONTROLLER_FILES), ("plant", plant, PLANT_FILES)):
+        if choice not in table:
+            raise ValueError(f"unknown {what} {choice!r}; choose one of {', '.join(table)}")
+    return {**FMU_FILES, "controller": CONTROLLER_FILES[controller], "plant": PLANT_FILES[plant]}
 
 
-def loop_fmu_files(models_dir: Path | str = "models", controller: str = "python") -> dict[str, Path]:
+def loop_fmu_files(models_dir: Path | str = "models", controller: str = "python",
+                   plant: str = "python") -> dict[str, Path]:
     """``{instance: FMU file}`` of the loop in ``models_dir``, in coupling order, with the
-    controller FMU chosen by ``controller`` (:func:`fmu_files`)."""
-    files = fmu_files(controller)
+    FMUs chosen by ``controller`` and ``plant`` (:func:`fmu_files`)."""
+    files = fmu_files(controller, plant)
     return {name: Path(models_dir) / files[name] for name in ORDER}
 
 
@@ -57,10 +61,10 @@ def loop_system(fmu_files: Mapping[str, Path | str],
 
 def closed_loop_system(models_dir: Path | str,
                        start_values: Mapping[str, object] | None = None, *,
-                       controller: str = "python") -> System:
-    """The two-FMU loop of the paper on the FMUs in ``models_dir`` with the controller FMU
-    chosen by ``controller`` (see :func:`loop_system`)."""
-    return loop_system(loop_fmu_files(models_dir, controller), start_values)
+                       controller: str = "python", plant: str = "python") -> System:
+    """The two-FMU loop of the paper on the FMUs in ``models_dir`` with the controller and plant
+    FMUs chosen by ``controller`` and ``plant`` (see :func:`loop_system`)."""
+    return loop_system(loop_fmu_files(models_dir, controller, plant), start_values)
 
 
 def x_wall_of(start_values: Mapping[str, object]) -> float:
@@ -80,7 +84,8 @@ class ScenarioRun:
 def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
                  overrides: Mapping[str, object] | None = None, coupling: str | None = None,
                  stop_time: float | None = None, record: Sequence[str] | None = None,
-                 output_file: Path | str | None = None, controller: str = "python") -> ScenarioRun:
+                 output_file: Path | str | None = None, controller: str = "python",
+                 plant: str = "python") -> ScenarioRun:
     """Run one scenario through the master.
 
     Args:
@@ -92,6 +97,7 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         record: columns to record (default: every output of both FMUs).
         output_file: also write the result as an fmpy-style CSV here.
         controller: "python" (the pythonfmu controller) or "native" (the C one).
+        plant: "python" (the pythonfmu plant) or "native" (the C one).
     """
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}
@@ -101,7 +107,7 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         changes["stop_time_s"] = float(stop_time)
     sc = sc.with_values(overrides or {}, **changes)
     result = simulate_system(
-        closed_loop_system(models_dir, sc.start_values, controller=controller),
+        closed_loop_system(models_dir, sc.start_values, controller=controller, plant=plant),
         stop_time=sc.stop_time_s,
         step_size=sc.step_size_s,
         coupling=sc.coupling,

@@ -427,7 +427,7 @@ def _map_axes(quick: bool) -> tuple[list[float], list[float], list[float], list[
 
 
 def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: bool, quick: bool,
-            abort: threading.Event | None = None, controller: str = "python") -> dict:
+            abort: threading.Event | None = None, controller: str = "python", plant: str = "python") -> dict:
     """The metric-only runs, on ``executor``: the readings (I1..I3 x cells) and the two maps."""
     out: dict = {}
     if readings:
@@ -439,7 +439,7 @@ def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: b
                 pts.append({"scenario": cell, "controller.reset_signal": 0, "controller.reset_order": 0,
                             "plant.reset_noise": 0.0, **values})
         res = _sweep_robust(pts, executor, say, abort, out=out_dir / "table1_readings_runs.csv",
-                            models_dir=models_dir, controller=controller)
+                            models_dir=models_dir, controller=controller, plant=plant)
         say(f"readings: {res.total} runs {res.executor} in {res.wall_s:.1f} s")
         out["readings"] = res
     if maps:
@@ -448,10 +448,10 @@ def _sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: b
         app_points = [{"scenario": s, "plant.v_approach": v, "plant.gap": g}
                       for s in ("fig5", "fig6") for v in v_values for g in gap_values]
         eps = _sweep_robust(eps_points, executor, say, abort, out=out_dir / "eps_tau_map.csv",
-                            scenario="fig6", models_dir=models_dir, controller=controller)
+                            scenario="fig6", models_dir=models_dir, controller=controller, plant=plant)
         say(f"eps x tau map: {eps.total} fig6 runs {eps.executor} in {eps.wall_s:.1f} s")
         app = _sweep_robust(app_points, executor, say, abort, out=out_dir / "approach_map.csv",
-                            scenario="fig5", models_dir=models_dir, controller=controller)
+                            scenario="fig5", models_dir=models_dir, controller=controller, plant=plant)
         say(f"approach map: {app.total} fig5/fig6 runs {app.executor} in {app.wall_s:.1f} s")
         out["eps_tau"], out["approach"] = eps, app
     return out
@@ -599,7 +599,7 @@ def maps_summary(eps_tau: Mapping, approach: Mapping) -> str:
 def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "models",
              workers: int | None = None,
              progress: Callable[[str], None] | None = None, quick: bool = False,
-             controller: str = "python") -> dict:
+             controller: str = "python", plant: str = "python") -> dict:
     """The two parameter maps of the main job, written into ``out_dir``.
 
     1. ``eps_tau_map.csv`` and ``eps_tau_map-{bounces,pc_onset,free_motion_pc,settled}.png``: the
@@ -612,7 +612,7 @@ def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "model
 
     Runs on local Dask worker processes when dask is installed (``workers``: their number,
     default one per core, at most 4; 0: serial), else serially. ``quick``: 3 x 3 and 2 x 1 grids.
-    ``controller``: the controller FMU, "python" (pythonfmu) or "native" (C).
+    ``controller``, ``plant``: the controller and plant FMUs, "python" (pythonfmu) or "native" (C).
 
     Returns:
         ``{"eps_tau": {...}, "approach": {...}, "paths": [...], "markdown": str, "executor": str}``
@@ -624,7 +624,7 @@ def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "model
     executor = _map_executor(workers, say)
     try:
         res = _sweeps(out_dir, models_dir, executor, say, maps=True, readings=False, quick=quick,
-                      controller=controller)
+                      controller=controller, plant=plant)
         where = executor.describe()
     finally:
         executor.close()
@@ -648,7 +648,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
               runs: tuple[str, ...] = PAPER_RUNS, figures: bool = True,
               progress: Callable[[str], None] | None = None, maps: bool = True,
               map_workers: int | None = None, readings: bool = True, quick: bool = False,
-              controller: str = "python") -> dict:
+              controller: str = "python", plant: str = "python") -> dict:
     """Run the paper's experiments and write every artefact into ``out_dir``.
 
     Args:
@@ -667,6 +667,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         readings: also run Table 1's readings I1..I3.
         quick: small maps (3 x 3 and 2 x 1) and no SVG figures; every table is the full job's.
         controller: the controller FMU, "python" (pythonfmu) or "native" (C).
+        plant: the plant FMU, "python" (pythonfmu) or "native" (C).
 
     Returns:
         ``{"runs": {name: ScenarioRun}, "rows": [ComparisonRow], "markdown": str,
@@ -687,7 +688,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         if abort.is_set():
             raise RuntimeError("the main job stopped")
         return _sweeps(out_dir, models_dir, executors[0], say, maps=maps, readings=readings, quick=quick,
-                       abort=abort, controller=controller)
+                       abort=abort, controller=controller, plant=plant)
 
     if (maps or readings) and map_workers != 0 and dask_available():
         # the worker processes run the metric-only sweeps while this process runs the main runs
@@ -702,7 +703,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             run = by_key.get(key)
             if run is None:  # table1-good is fig6: the same start values, run once
                 run = by_key[key] = run_scenario(SCENARIOS[name], models_dir=models_dir,
-                                                 controller=controller)
+                                                 controller=controller, plant=plant)
             done[name] = run
             csv_path = out_dir / f"{name}.csv"
             write_csv(csv_path, run.result)
@@ -738,7 +739,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         elif maps or readings:  # no Dask: the sweeps run serially, after the main runs
             executors.append(_map_executor(0, say))
             sweeps = _sweeps(out_dir, models_dir, executors[0], say, maps=maps, readings=readings,
-                             quick=quick, controller=controller)
+                             quick=quick, controller=controller, plant=plant)
         else:
             sweeps = {}
     except BaseException:

@@ -190,7 +190,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
               scheduler: str | None = None, stop_time: float | None = None, coupling: str | None = None,
               resume: bool = True, retry_failed: bool = False, progress: bool = True,
               label: str | None = None, fmu_files: Mapping[str, Path | str] | None = None,
-              controller: str = "python") -> SweepResult:
+              controller: str = "python", plant: str = "python") -> SweepResult:
     """Run ``scenario`` at every point and write the tidy table ``out`` (CSV).
 
     Args:
@@ -211,8 +211,9 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
         progress: draw the progress bar (tqdm) on stderr.
         label: the progress bar's label.
         fmu_files: ``{instance: FMU file}`` of the loop (default:
-            :func:`tdpa.experiments.loop_fmu_files` of ``models_dir`` and ``controller``).
+            :func:`tdpa.experiments.loop_fmu_files` of ``models_dir``, ``controller`` and ``plant``).
         controller: the controller FMU when ``fmu_files`` is not given, "python" or "native".
+        plant: the plant FMU when ``fmu_files`` is not given, "python" or "native".
 
     Raises:
         SweepDefinitionError: before any run, for a bad parameter, point or table. The exception
@@ -222,7 +223,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
     """
     t_start = time.perf_counter()
     points = [{n: round_value(v) for n, v in p.items()} for p in points]
-    fmu_files = dict(loop_fmu_files(models_dir, controller) if fmu_files is None else fmu_files)
+    fmu_files = dict(loop_fmu_files(models_dir, controller, plant) if fmu_files is None else fmu_files)
     param_names, units = check_points(points, fmu_files=fmu_files)
     runs: list[_Run] = []
     seen: set[tuple] = set()
