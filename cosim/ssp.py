@@ -102,12 +102,15 @@ def _split(parameters: Mapping[str, object]) -> dict[str, dict[str, object]]:
     return per_instance
 
 
-def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object] | None = None) -> str:
-    """The ``SystemStructure.ssd`` of the loop (connectors from the FMUs in ``models_dir``)."""
+def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object] | None = None, *,
+             fmu_files: Mapping[str, str] | None = None) -> str:
+    """The ``SystemStructure.ssd`` of the loop (connectors from the FMUs in ``models_dir``;
+    ``fmu_files``: ``{instance: FMU file name}``, default :data:`tdpa.experiments.FMU_FILES`)."""
     models_dir = Path(models_dir)
+    files = _files(fmu_files)
     parameters = fig6_parameters() if parameters is None else dict(parameters)
     per_instance = _split(parameters)
-    mds = {name: _read_md(models_dir / FMU_FILES[name]) for name in ORDER}
+    mds = {name: _read_md(models_dir / files[name]) for name in ORDER}
 
     root = ET.Element(_q("ssd", "SystemStructureDescription"),
                       {"version": "1.0", "name": SYSTEM_NAME,
@@ -125,7 +128,7 @@ def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object]
             unit_defs[u.name] = u
         comp = ET.SubElement(elements, _q("ssd", "Component"),
                              {"name": name, "type": "application/x-fmu-sharedlibrary",
-                              "source": f"resources/{FMU_FILES[name]}"})
+                              "source": f"resources/{files[name]}"})
         connectors = ET.SubElement(comp, _q("ssd", "Connectors"))
         variables = {v.name: v for v in md.modelVariables}
         for v in md.modelVariables:
@@ -147,7 +150,7 @@ def ssd_text(models_dir: Path | str = "models", parameters: Mapping[str, object]
             for var_name, value in values.items():
                 v = variables.get(var_name)
                 if v is None or v.causality != "parameter":
-                    raise KeyError(f"parameter '{name}.{var_name}': {FMU_FILES[name]} has no "
+                    raise KeyError(f"parameter '{name}.{var_name}': {files[name]} has no "
                                    "parameter of that name")
                 p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": var_name})
                 if v.type == "Real":
@@ -211,22 +214,27 @@ def _digest(ssd: str, fmu_paths: list[Path]) -> str:
     return h.hexdigest()
 
 
-def _fmu_paths(models_dir: Path) -> list[Path]:
-    return [models_dir / FMU_FILES[name] for name in ORDER]
+def _files(fmu_files: Mapping[str, str] | None) -> Mapping[str, str]:
+    return FMU_FILES if fmu_files is None else fmu_files
+
+
+def _fmu_paths(models_dir: Path, fmu_files: Mapping[str, str] | None = None) -> list[Path]:
+    return [models_dir / _files(fmu_files)[name] for name in ORDER]
 
 
 def is_stale(path: Path | str, *, models_dir: Path | str = "models",
-             parameters: Mapping[str, object] | None = None) -> bool:
+             parameters: Mapping[str, object] | None = None, fmu_files: Mapping[str, str] | None = None) -> bool:
     """True when the package at ``path`` is missing or was written from other FMUs/parameters."""
     models_dir = Path(models_dir)
     stored = stored_hash(Path(path))
     if stored is None:
         return True
-    return stored != _digest(ssd_text(models_dir, parameters), _fmu_paths(models_dir))
+    return stored != _digest(ssd_text(models_dir, parameters, fmu_files=fmu_files),
+                             _fmu_paths(models_dir, fmu_files))
 
 
 def write_ssp(path: Path | str = Path("models") / SSP_NAME, *, models_dir: Path | str = "models",
-              parameters: Mapping[str, object] | None = None) -> Path:
+              parameters: Mapping[str, object] | None = None, fmu_files: Mapping[str, str] | None = None) -> Path:
     """Write the SSP package of the loop to ``path``; returns ``path``.
 
     Parameters:
@@ -234,17 +242,20 @@ def write_ssp(path: Path | str = Path("models") / SSP_NAME, *, models_dir: Path 
         models_dir  folder holding ``ExcaliburWall.fmu`` and ``PassivityController.fmu``
         parameters  ``{"instance.variable": value}`` for the inline parameter bindings
                     (default: :func:`fig6_parameters`)
+        fmu_files   ``{instance: FMU file name}`` in ``models_dir`` (default: the pythonfmu
+                    FMUs, :data:`tdpa.experiments.FMU_FILES`; the native loop:
+                    ``tdpa.experiments.fmu_files("native", "native")``)
 
     Raises ``ValueError`` when the SSD fails schema validation, ``KeyError`` for an unknown
     parameter, ``FileNotFoundError`` for a missing FMU.
     """
     path = Path(path)
     models_dir = Path(models_dir)
-    ssd = ssd_text(models_dir, parameters)
+    ssd = ssd_text(models_dir, parameters, fmu_files=fmu_files)
     problems = validate_ssd(ssd)
     if problems:
         raise ValueError(f"{SSD_ENTRY} failed SSP schema validation:\n  " + "\n  ".join(problems))
-    fmus = _fmu_paths(models_dir)
+    fmus = _fmu_paths(models_dir, fmu_files)
     digest = _digest(ssd, fmus)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(path) as partial:
