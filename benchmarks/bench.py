@@ -37,13 +37,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -51,9 +48,13 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from benchmarks.bench_controller import bench_native, child_controllers  # noqa: E402
+from benchmarks.bench_loop import bench_native_loop  # noqa: E402
+from benchmarks.bench_memory import report_memory  # noqa: E402
+from benchmarks.common import MARK, ChildFailed, LoadMonitor, machine_info, percentile, run_child  # noqa: E402
+
 STEP = 1e-3
 STOP = 3.0
-MARK = "BENCH-RESULT "
 
 
 # ----------------------------------------------------------------------------------------------
@@ -352,85 +353,6 @@ def child_libcosim(models: Path) -> dict:
     return {"time": t2 - t1, "setup": setup, "steps": n, "x_end": x_end}
 
 
-def child_memory(models: Path, steps: int, out_csv: Path) -> dict:
-    import resource
-
-    import psutil
-    from tdpa.experiments import closed_loop_system
-    from tdpa.master import Master
-    from tdpa.scenarios import ORDER
-
-    proc = psutil.Process()
-    with Master(closed_loop_system(models)) as master:
-        master.setup()
-        rss_before = proc.memory_info().rss
-        print("MEMORY-RUN-START", flush=True)
-        t0 = time.perf_counter()
-        master.run(stop_time=steps * STEP, step_size=STEP, order=list(ORDER), start_values=_fig6_values(),
-                   output_file=out_csv, keep_in_memory=False)
-        dt = time.perf_counter() - t0
-        rss_after = proc.memory_info().rss
-        columns = len(master.default_record())
-    return {"rss_before": rss_before, "rss_after": rss_after,
-            "maxrss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, "time": dt,
-            "steps": steps, "bytes": out_csv.stat().st_size, "columns": columns}
-
-
-def child_controllers(models: Path, reps: int) -> dict:
-    """Closed-loop steps/s of the master with each controller FMU and the same plant, alternating
-    run by run in one process (the pythonfmu and the native controller load side by side)."""
-    from tdpa.experiments import closed_loop_system
-    from tdpa.master import Master
-    from tdpa.scenarios import ORDER
-
-    sv = _fig6_values()
-    masters = {c: Master(closed_loop_system(models, controller=c)) for c in ("python", "native")}
-    times = {c: [] for c in masters}
-    x_end = {}
-    for m in masters.values():
-        m.setup()
-        m.run(stop_time=0.2, order=list(ORDER), start_values=sv)  # warm-up
-    for _ in range(reps):
-        for c, m in masters.items():
-            t0 = time.perf_counter()
-            res = m.run(stop_time=STOP, step_size=STEP, order=list(ORDER), start_values=sv, record=["plant.x"])
-            times[c].append(time.perf_counter() - t0)
-            x_end[c] = float(res["plant.x"][-1])
-    for m in masters.values():
-        m.close()
-    return {"times": times, "steps": int(round(STOP / STEP)), "x_end": x_end}
-
-
-def bench_fmusim(models: Path, reps: int) -> dict:
-    """The native controller alone in fmusim (a C host, clean environment): wall time of a 30 s and
-    a 0.3 s run at 1 ms (CSV output every step); the loop rate is from their difference."""
-    fmusim = os.environ.get("FMUSIM") or shutil.which("fmusim")
-    if not fmusim:
-        return {"error": "fmusim not found (set FMUSIM or put ../shared/tools/fmi-hosts/bin on PATH)"}
-    fmu = models / "PassivityControllerNative.fmu"
-    if not fmu.exists():
-        return {"error": f"{fmu} not built (no C compiler?)"}
-    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp")}
-    tmp = Path(tempfile.mkdtemp(prefix="tdpa-bench-fmusim-"))
-    out = {"long": [], "short": []}
-    try:
-        for _ in range(reps):
-            for key, stop in (("long", 30.0), ("short", 0.3)):
-                cmd = [fmusim, "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", str(stop),
-                       "--log-level", "error", "--start-value", "reset_enabled", "true",
-                       "--output-file", str(tmp / "out.csv"), str(fmu)]
-                t0 = time.perf_counter()
-                done = subprocess.run(cmd, env=env, capture_output=True, text=True)
-                out[key].append(time.perf_counter() - t0)
-                if done.returncode != 0:
-                    return {"error": f"fmusim failed: {(done.stdout + done.stderr).strip()[-200:]}"}
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    t_long, t_short = statistics.median(out["long"]), statistics.median(out["short"])
-    steps = int(round(30.0 / STEP)) - int(round(0.3 / STEP))
-    return {"rate": steps / (t_long - t_short), "t_long": t_long, "t_short": t_short, "n": reps}
-
-
 def child_main(argv) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--child", required=True)
@@ -460,8 +382,6 @@ def child_main(argv) -> int:
         r = child_latency(a.models, a.steps, a.controller)
     elif a.child == "controllers":
         r = child_controllers(a.models, a.reps)
-    elif a.child == "memory":
-        r = child_memory(a.models, a.steps, a.out)
     else:
         raise SystemExit(f"unknown child {a.child}")
     sys.stdout.write(MARK + json.dumps(r) + "\n")
@@ -472,54 +392,6 @@ def child_main(argv) -> int:
 # ----------------------------------------------------------------------------------------------
 # parent
 # ----------------------------------------------------------------------------------------------
-
-
-class ChildFailed(RuntimeError):
-    pass
-
-
-def run_child(name: str, models: Path, *extra: str, timeout: float = 900, on_line=None) -> dict:
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", name, "--models", str(models), *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO))
-    if on_line is not None:
-        on_line("started", proc)
-    out_lines = []
-    for line in proc.stdout:
-        out_lines.append(line)
-        if on_line is not None:
-            on_line(line.strip(), proc)
-    err = proc.stderr.read()
-    rc = proc.wait(timeout=timeout)
-    for line in out_lines:
-        if line.startswith(MARK):
-            return json.loads(line[len(MARK):])
-    tail = (err or "".join(out_lines)).strip().splitlines()[-5:]
-    raise ChildFailed(f"{name}: exit status {rc}: " + " | ".join(tail))
-
-
-def machine_info() -> list[str]:
-    cpu = platform.processor() or "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-    except (ValueError, OSError):
-        mem = float("nan")
-    from importlib.metadata import PackageNotFoundError, version
-
-    pk = []
-    for name in ("fmpy", "pythonfmu", "numpy", "dask", "distributed", "libcosimpy", "psutil"):
-        try:
-            pk.append(f"{name} {version(name)}")
-        except PackageNotFoundError:
-            pk.append(f"{name} (not installed)")
-    return [f"machine: {cpu}, {os.cpu_count()} cores, {mem:.0f} GiB RAM, {platform.platform()}",
-            f"python {platform.python_version()} ({platform.python_implementation()}); " + ", ".join(pk)]
 
 
 def _fmt_rate(x: float | None) -> str:
@@ -619,14 +491,6 @@ def bench_rows(models: Path, rounds: int, reps: int, notes: list[str]) -> list[d
     return rows
 
 
-def percentile(sorted_vals, q):
-    if not sorted_vals:
-        return float("nan")
-    k = (len(sorted_vals) - 1) * q
-    lo, hi = int(k), min(int(k) + 1, len(sorted_vals) - 1)
-    return sorted_vals[lo] + (sorted_vals[hi] - sorted_vals[lo]) * (k - lo)
-
-
 def bench_latency(models: Path, steps: int, controller: str = "python") -> dict:
     r = run_child("latency", models, "--steps", str(steps), "--controller", controller)
     out = {}
@@ -635,102 +499,6 @@ def bench_latency(models: Path, steps: int, controller: str = "python") -> dict:
         out[key] = {"p50": percentile(v, 0.5), "p99": percentile(v, 0.99), "p99.9": percentile(v, 0.999),
                     "max": v[-1], "n": len(v), "over_budget": sum(1 for x in v if x > 1000.0)}
     return out
-
-
-def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> dict:
-    """Issue 9 rows: the native controller's fmi2DoStep latency (same closed loop as the pythonfmu
-    controller's above), closed-loop steps/s with each controller, the native one alone in fmusim.
-    Prints them; returns the native latency figures (or an error)."""
-    if not (models / "PassivityControllerNative.fmu").exists():
-        print("native controller (issue 9): not measured: PassivityControllerNative.fmu not built "
-              "(no C compiler?)\n")
-        return {"error": "not built"}
-    load = LoadMonitor()
-    n = bench_latency(models, steps, "native")["controller_ns"]
-    py = python_latency
-    print(f"native C controller vs pythonfmu controller, fmi2DoStep through fmpy over {n['n']:,} "
-          "closed-loop steps:")
-    print(f"  {'':<30} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9}")
-    for name, s in (("pythonfmu controller [us]", py), ("native controller [us]", n)):
-        print(f"  {name:<30} {s['p50']:>8.2f} {s['p99']:>8.2f} {s['p99.9']:>8.2f} {s['max']:>9.1f}")
-    print(f"  ratio pythonfmu / native {'':<5} {py['p50'] / n['p50']:>7.0f}x {py['p99'] / n['p99']:>7.0f}x "
-          f"{py['p99.9'] / n['p99.9']:>7.0f}x {py['max'] / n['max']:>8.0f}x")
-    try:
-        loop = run_child("controllers", models, "--reps", str(reps))
-    except ChildFailed as e:
-        print(f"  closed loop: missing: {e}")
-    else:
-        steps_run = loop["steps"]
-        print(f"closed loop through our master (fig6, {steps_run} steps, same ExcaliburWall plant, recording "
-              f"plant.x; median of {reps}):")
-        for c in ("python", "native"):
-            t = statistics.median(loop["times"][c])
-            print(f"  controller {c:<7} {steps_run / t:>10,.0f} steps/s  ({t:.3f} s/run)")
-        same = loop["x_end"]["python"] == loop["x_end"]["native"]
-        print(f"  check: both end at the same x(3 s): {same} ({loop['x_end']['native']!r} m)")
-    fs = bench_fmusim(models, reps=3)
-    if "error" in fs:
-        print(f"native controller alone in fmusim: missing: {fs['error']}")
-    else:
-        print(f"native controller alone in fmusim (clean environment, CSV row every 1 ms step): "
-              f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run "
-              f"{fs['t_short']:.2f} s, "
-              f"median of {fs['n']})")
-    print("  " + load.report().replace("of this benchmark", "of these rows"))
-    print(flush=True)
-    return n
-
-
-def bench_memory(models: Path, steps: int) -> dict:
-    import psutil
-
-    tmp = Path(tempfile.mkdtemp(prefix="tdpa-bench-mem-"))
-    out_csv = tmp / "one_hour.csv"
-    samples: list[tuple[float, int, int]] = []  # (time, rss, file bytes)
-    state = {"proc": None, "running": False}
-    stop = threading.Event()
-
-    def on_line(line, proc):
-        if line == "started":
-            state["proc"] = proc
-        elif line == "MEMORY-RUN-START":
-            state["running"] = True
-
-    def sampler():
-        while not stop.is_set():
-            proc = state["proc"]
-            if proc is not None and state["running"]:
-                try:
-                    rss = psutil.Process(proc.pid).memory_info().rss
-                    size = out_csv.stat().st_size if out_csv.exists() else 0
-                    samples.append((time.perf_counter(), rss, size))
-                except (psutil.Error, OSError):
-                    pass
-            stop.wait(0.25)
-
-    th = threading.Thread(target=sampler, daemon=True)
-    th.start()
-    try:
-        r = run_child("memory", models, "--steps", str(steps), "--out", str(out_csv), timeout=3600,
-                      on_line=on_line)
-    finally:
-        stop.set()
-        th.join()
-        shutil.rmtree(tmp, ignore_errors=True)
-    # RSS oscillates with the chunk cycle (a chunk is formatted, written, dropped): compare the
-    # lowest and highest RSS within each tenth of the run (by time; the step rate is constant)
-    windows = {}
-    if samples:
-        t_a, t_b = samples[0][0], samples[-1][0]
-        span = max(t_b - t_a, 1e-9)
-        for lo in range(10):
-            ws = [s[1] for s in samples if lo <= min(int(10 * (s[0] - t_a) / span), 9) < lo + 1]
-            windows[lo] = (min(ws), max(ws)) if ws else None
-    r["windows"] = windows
-    r["chunks"] = -(-steps // 65536)
-    r["samples"] = len(samples)
-    r["sampled_max"] = max((s[1] for s in samples), default=None)
-    return r
 
 
 def bench_parallel(models: Path, points: list[dict], stop: float) -> dict:
@@ -754,35 +522,6 @@ def bench_parallel(models: Path, points: list[dict], stop: float) -> dict:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
-
-
-class LoadMonitor:
-    """CPU time used by processes outside this benchmark while it runs (the machine may be
-    shared): system-wide busy CPU time minus this process's and its children's."""
-
-    def __init__(self):
-        import resource
-
-        import psutil
-
-        self._psutil, self._resource = psutil, resource
-        self.t0 = time.perf_counter()
-        self.busy0 = self._busy()
-        self.own0 = self._own()
-
-    def _busy(self):
-        c = self._psutil.cpu_times()
-        return sum(v for k, v in c._asdict().items() if k not in ("idle", "iowait", "guest", "guest_nice"))
-
-    def _own(self):
-        r = self._resource
-        return sum(u.ru_utime + u.ru_stime for u in (r.getrusage(r.RUSAGE_SELF), r.getrusage(r.RUSAGE_CHILDREN)))
-
-    def report(self) -> str:
-        dt = time.perf_counter() - self.t0
-        other = max(0.0, (self._busy() - self.busy0) - (self._own() - self.own0))
-        return (f"other processes used {other:.0f} CPU-s during the {dt:.0f} s of this benchmark "
-                f"({other / dt:.2f} cores on average; {os.cpu_count()} cores in all)")
 
 
 def main(argv=None) -> int:
@@ -844,36 +583,9 @@ def main(argv=None) -> int:
     print("  " + lat_load.report().replace("of this benchmark", "of this measurement"))
     print(flush=True)
 
-    native = bench_native(models, lat_steps, c, reps=3 if quick else 6)
-
-    mem = bench_memory(models, mem_steps)
-
-    def mib(b):
-        return "-" if b is None else f"{b / 2**20:.1f}"
-
-    hours = mem_steps * STEP / 3600
-    print(f"memory of a {mem_steps * STEP:,.0f} s simulated run ({mem_steps:,} steps, {hours:.2f} h) streamed to "
-          f"CSV (keep_in_memory=False, {mem['columns']} columns, {mem['bytes'] / 2**20:,.0f} MiB written, "
-          f"{mem['time']:.0f} s, {mem_steps / mem['time']:,.0f} steps/s):")
-    win = mem["windows"]
-    parts = []
-    for lo in range(10):
-        w_ = win.get(lo)
-        parts.append(f"{lo * 10 + 10} %: {mib(w_[0])}..{mib(w_[1])}" if w_ else f"{lo * 10 + 10} %: -")
-    print("  RSS [MiB] min..max in each tenth of the run: " + "; ".join(parts))
-    print(f"  ({mem['samples']} samples every 0.25 s over {mem['chunks']} chunks of 65,536 rows; the swing is "
-          "a chunk being formatted and written)")
-    print(f"  RSS [MiB] before the run (FMUs loaded) {mib(mem['rss_before'])}, after it {mib(mem['rss_after'])}, "
-          f"peak (ru_maxrss) {mib(mem['maxrss'])}")
-    growth = None
-    first = next((win[i] for i in range(10) if win.get(i)), None)
-    last = next((win[i] for i in range(9, -1, -1) if win.get(i)), None)
-    if first and last and first is not last and mem["chunks"] >= 20:
-        growth = (last[1] - first[1]) / 2**20
-        print(f"  growth of the per-tenth peak from the first to the last tenth: {growth:+.1f} MiB")
-    elif mem["chunks"] < 20:
-        print("  (too few chunks in this mode to judge flatness; the full mode writes 55)")
-    print(flush=True)
+    native = bench_native(models, lat_steps, c, 3 if quick else 6, bench_latency)
+    bench_native_loop(models, quick=quick)
+    growth = report_memory(models, mem_steps)
 
     eps, taus = sweep_axes
     points = [{"controller.eps": e, "controller.tau": t} for e in eps for t in taus]
