@@ -103,6 +103,21 @@ class ParamSpec:
         parts = [] if self.minimum is None else [f"{'>' if self.strict_min else '>='} {_num(self.minimum)}"]
         return ", ".join(parts + ([] if self.maximum is None else [f"<= {_num(self.maximum)}"]))
 
+    def _unit_text(self) -> str:
+        return "" if self.unit == "1" else f" {self.unit}"
+
+    def finite_requirement(self) -> str:
+        """What a value that is not a finite number is told (also the native model's message)."""
+        return f"must be a finite number [{self.unit}]"
+
+    def min_requirement(self) -> str:
+        """What a value below the minimum is told."""
+        return f"must be {'>' if self.strict_min else '>='} {_num(self.minimum)}{self._unit_text()}"
+
+    def max_requirement(self) -> str:
+        """What a value above the maximum is told."""
+        return f"must be <= {_num(self.maximum)}{self._unit_text()}"
+
 
 def _num(x) -> str:
     return str(x) if isinstance(x, int) else f"{x:g}"
@@ -254,17 +269,13 @@ def validate_parameter(name: str, value) -> None:
             raise PlantParameterError(name, value, "must be a Boolean")
         return
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise PlantParameterError(name, value, f"must be a finite number [{s.unit}]")
+        raise PlantParameterError(name, value, s.finite_requirement())
     if s.kind == "Integer" and int(value) != value:
         raise PlantParameterError(name, value, "must be a whole number")
-    unit = "" if s.unit == "1" else f" {s.unit}"
-    if s.minimum is not None:
-        if s.strict_min and not value > s.minimum:
-            raise PlantParameterError(name, value, f"must be > {_num(s.minimum)}{unit}")
-        if not s.strict_min and not value >= s.minimum:
-            raise PlantParameterError(name, value, f"must be >= {_num(s.minimum)}{unit}")
+    if s.minimum is not None and not (value > s.minimum if s.strict_min else value >= s.minimum):
+        raise PlantParameterError(name, value, s.min_requirement())
     if s.maximum is not None and not value <= s.maximum:
-        raise PlantParameterError(name, value, f"must be <= {_num(s.maximum)}{unit}")
+        raise PlantParameterError(name, value, s.max_requirement())
 
 
 # Plant parameters; fields (name, type, default) generated from PARAMETER_SPECS, so the table is
