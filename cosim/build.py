@@ -281,6 +281,9 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     if "PassivityController" in names:  # and the native C controller (no C compiler: says so, skips it)
         from .native_build import build_native
         build_native(out_dir, force=force)
+    if "ExcaliburWall" in names:  # and the native C plant
+        from .native_plant import build_native_plant
+        build_native_plant(out_dir, force=force)
     return {name: paths[name] for name in names}
 
 

@@ -68,6 +68,7 @@ class NativeModel:
     unchanged: str = "the state was left unchanged"  # ends the message of a refused step
     nominal_step: float = 0.0  # s; a step of another size gets step_warning once (0: never)
     step_warning: str = ""
+    step_warning_above: bool = False  # warn only for a step above nominal_step (not one below it)
     fixed_step: float = 0.001  # s, FMI 3 fixedInternalStepSize
     log_categories: tuple[tuple[str, str], ...] = (
         ("logStatusWarning", "Warnings (fmi2Warning)."),
@@ -185,6 +186,8 @@ def _header(model: NativeModel, fmi_version: int, token: str) -> str:
         "#define MODEL_STATE_MAGIC {" + ", ".join(f"'{c}'" for c in model.state_magic) + ", 0}",
         f"#define MODEL_NOMINAL_STEP {_c_double(model.nominal_step)}",
         f"#define MODEL_STEP_WARNING {_c_string(model.step_warning)}",
+        # the rule for the warning: 0 a step other than the nominal one, 1 only a longer one
+        f"#define MODEL_STEP_WARNING_ABOVE {int(model.step_warning_above)}",
         f"#define MODEL_FIXED_STEP {_c_double(model.fixed_step)}",
         f"#define MODEL_UNCHANGED {_c_string(model.unchanged)}",
         "",

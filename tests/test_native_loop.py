@@ -38,11 +38,8 @@ def host_tool(env_var: str, name: str) -> str:
     import shutil
 
     path = os.environ.get(env_var) or shutil.which(name)
-    if not path:
-        default = Path("/work/shared/tools/fmi-hosts/bin") / name
-        path = str(default) if default.exists() else None
     if not path or not os.access(path, os.X_OK):
-        pytest.skip(f"{name} not found (set {env_var} or put it on PATH)")
+        pytest.skip(f"{name} not found (set {env_var} or put it on PATH, e.g. ../shared/tools/fmi-hosts/bin)")
     return path
 
 
@@ -93,14 +90,21 @@ def test_fmusim_runs_the_plant_as_the_core_does(models, tmp_path):
 
 
 def test_interface_is_the_pythonfmu_plants(models):
+    """Same variables as the pythonfmu plant; start values the core's exactly (pythonfmu writes
+    16 significant digits: the initial measured velocity 0.19999999999999965 as ...97)."""
+    from tdpa.native_build import start_values
+    from tdpa.native_plant import plant_model
+
     nat, py = (read_model_description(str(models / f)) for f in (f"{PLANT}.fmu", "ExcaliburWall.fmu"))
-    assert len(nat.modelVariables) == len(py.modelVariables)
+    starts = start_values(plant_model())
+    assert len(nat.modelVariables) == len(py.modelVariables) == 42
     for a, b in zip(nat.modelVariables, py.modelVariables, strict=True):
         assert (a.name, a.valueReference, a.causality, a.variability, a.type, a.unit, a.description) == \
                (b.name, b.valueReference, b.causality, b.variability, b.type, b.unit, b.description)
         conv = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1")}[a.type]
-        assert conv(a.start) == conv(b.start), a.name
-        assert (a.min, a.max) == (b.min, b.max) or conv(a.min) == conv(b.min), a.name
+        assert conv(a.start) == starts.get(a.name, 0.0), a.name
+        assert abs(conv(a.start) - conv(b.start)) <= 1e-15 * abs(conv(a.start)), a.name
+        assert (a.min, a.max) == (b.min, b.max), a.name
     assert not nat.coSimulation.needsExecutionTool and py.coSimulation.needsExecutionTool
     assert nat.guid != py.guid
 

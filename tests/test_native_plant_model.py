@@ -1,7 +1,9 @@
-"""The C99 plant model (fmu_src/native/excalibur_model.c) against the Python plant core, bit for
-bit: the model alone compiled into a shared library with the FMU's flags and driven through
-ctypes, on the plant's reference case, every scenario's closed loop, random parameter sets and
-random inputs with extremes; the same refusals with the same messages."""
+"""The C99 plant model (fmu_src/native/plant/model.c) against the Python plant core, bit for bit:
+the model with the glue's parameter checks and messages (glue_core.c) and its generated header,
+compiled into a shared library with the FMU's flags and driven through ctypes, on the plant's
+reference case, every scenario's closed loop, random parameter sets and random inputs with
+extremes; the same refusals with the same messages. (Booleans are 0 or 1 by construction: the
+glue stores an fmi2Boolean so, as pythonfmu does.)"""
 from __future__ import annotations
 
 import ctypes
@@ -12,7 +14,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from tdpa import build, native_build, reference
+from tdpa import build, native_build, native_model, native_plant, reference
 from tdpa.fmu_src import tdpa_excalibur_core as core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 from tdpa.scenarios import SCENARIOS
@@ -40,29 +42,31 @@ class COutputs(ctypes.Structure):
 
 class CError(ctypes.Structure):
     _fields_ = [("what", ctypes.c_char_p), ("name", ctypes.c_char_p), ("value", ctypes.c_double),
-                ("is_integer", ctypes.c_int), ("requirement", ctypes.c_char * 160)]
+                ("is_integer", ctypes.c_int), ("requirement", ctypes.c_char_p), ("text", ctypes.c_char * 160)]
 
 
 def compile_model(out):
-    """The model (and passivity_model.c for its repr) as a shared library with the FMU's CFLAGS,
-    its functions visible."""
+    """plant/model.c with glue_core.c and the generated model_table.h as a shared library with the
+    FMU's CFLAGS, its functions visible."""
     cc = native_build.find_compiler()
     if cc is None:
         pytest.skip("no C compiler on this machine")
     flags = [f for f in native_build.CFLAGS if f != "-fvisibility=hidden"]
     src = native_build.NATIVE_DIR
-    subprocess.run([cc, *flags, "-o", str(out), str(src / "excalibur_model.c"),
-                    str(src / "passivity_model.c"), "-lm"], check=True, capture_output=True, text=True)
+    (out.parent / native_model.GENERATED_HEADER).write_text(native_model.header_text(native_plant.plant_model()))
+    subprocess.run([cc, *flags, "-I", str(out.parent), "-I", str(src), "-I", str(src / "plant"), "-o", str(out),
+                    str(src / "plant" / "model.c"), str(src / "glue_core.c"), "-lm"], check=True, capture_output=True,
+                   text=True)
     so = ctypes.CDLL(str(out))
     P, S, Out, E = (ctypes.POINTER(c) for c in (CParams, CState, COutputs, CError))
-    so.excalibur_validate.argtypes = [P, E]
+    so.glue_validate.argtypes = [P, E]
     so.excalibur_max_step_size.argtypes = [P]
     so.excalibur_max_step_size.restype = ctypes.c_double
     so.excalibur_initial_state.argtypes = [P, ctypes.c_double, S]
     so.excalibur_outputs_of.argtypes = [P, S, Out]
     so.excalibur_step.argtypes = [P, S, ctypes.c_double, ctypes.c_double, S, Out, E]
-    so.excalibur_format_error.argtypes = [E, ctypes.c_char_p, ctypes.c_size_t]
-    so.excalibur_default_params.argtypes = [P]
+    so.glue_format_error.argtypes = [E, ctypes.c_char_p, ctypes.c_size_t]
+    so.glue_default_params.argtypes = [P]
     return so
 
 
@@ -85,7 +89,7 @@ def c_params(values: dict) -> CParams:
 
 def message(lib, err: CError) -> str:
     buf = ctypes.create_string_buffer(512)
-    lib.excalibur_format_error(ctypes.byref(err), buf, len(buf))
+    lib.glue_format_error(ctypes.byref(err), buf, len(buf))
     return buf.value.decode()
 
 
@@ -146,7 +150,7 @@ def step_both(lib, p, inputs, h0=1e-3, c_changes=None):
 
 def test_defaults_are_the_tables(lib):
     p = CParams()
-    lib.excalibur_default_params(ctypes.byref(p))
+    lib.glue_default_params(ctypes.byref(p))
     for s in SPECS:
         assert bits(getattr(p, s.name)) == bits(s.default), s.name
 
@@ -239,7 +243,7 @@ def random_params(rng) -> dict:
     if rng.random() < 0.5:
         s = SPECS[int(rng.integers(len(SPECS)))]
         if s.kind == "Boolean":
-            values[s.name] = int(rng.choice([2, -1]))
+            values[s.name] = 1 - values[s.name]
         elif s.kind == "Integer":
             lo, hi = int(s.minimum), int(s.maximum)
             values[s.name] = int(rng.choice([lo, lo - 1, hi] + ([hi + 1] if hi < 2**31 - 1 else [])))
@@ -271,7 +275,7 @@ def test_random_parameter_sets_are_bit_identical_or_refused_alike(lib, seed):
     for _ in range(10):
         values = random_params(rng)
         err = CError()
-        refused = lib.excalibur_validate(ctypes.byref(c_params(values)), ctypes.byref(err))
+        refused = lib.glue_validate(ctypes.byref(c_params(values)), ctypes.byref(err))
         try:
             p = core.ExcaliburParams.from_fmu_values(
                 {s.name: (bool(values[s.name]) if s.kind == "Boolean" and values[s.name] in (0, 1) else values[s.name])
@@ -295,9 +299,9 @@ BOUNDS += [(s, s.maximum, s.maximum + 1, "max") for s in SPECS if s.maximum is n
 def test_each_bound_is_checked_from_both_sides_with_the_cores_message(lib, spec, valid, invalid, side):
     base = core.ExcaliburParams().to_fmu_values()
     err = CError()
-    assert lib.excalibur_validate(ctypes.byref(c_params({**base, spec.name: valid})), ctypes.byref(err)) == 0
+    assert lib.glue_validate(ctypes.byref(c_params({**base, spec.name: valid})), ctypes.byref(err)) == 0
     core.ExcaliburParams(**{**base, spec.name: valid}).validate()
-    assert lib.excalibur_validate(ctypes.byref(c_params({**base, spec.name: invalid})), ctypes.byref(err)) == 1
+    assert lib.glue_validate(ctypes.byref(c_params({**base, spec.name: invalid})), ctypes.byref(err)) == 1
     with pytest.raises(core.PlantParameterError) as why:
         core.ExcaliburParams(**{**base, spec.name: invalid}).validate()
     assert message(lib, err) == str(why.value)
@@ -305,10 +309,9 @@ def test_each_bound_is_checked_from_both_sides_with_the_cores_message(lib, spec,
 
 def test_cross_parameter_check_and_non_finite_reals(lib):
     base = core.ExcaliburParams().to_fmu_values()
-    for change in ({"obj_x_start": 0.1, "obj_x_end": 0.0999}, {"k_wall": math.nan}, {"x_wall": -math.inf},
-                   {"obj_enabled": 2}):
+    for change in ({"obj_x_start": 0.1, "obj_x_end": 0.0999}, {"k_wall": math.nan}, {"x_wall": -math.inf}):
         err = CError()
-        assert lib.excalibur_validate(ctypes.byref(c_params({**base, **change})), ctypes.byref(err)) == 1
+        assert lib.glue_validate(ctypes.byref(c_params({**base, **change})), ctypes.byref(err)) == 1
         with pytest.raises(core.PlantParameterError) as why:
             core.ExcaliburParams(**{**base, **change}).validate()
         assert message(lib, err) == str(why.value)

@@ -579,7 +579,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     inst->s.d.state = next;
     inst->s.d.out = out;
     inst->s.time = t + h;
-    if (MODEL_NOMINAL_STEP > 0.0 && !inst->warned_step && !(fabs(h - MODEL_NOMINAL_STEP) <= 1e-9 * MODEL_NOMINAL_STEP)) {
+    if (MODEL_NOMINAL_STEP > 0.0 && !inst->warned_step &&
+        (MODEL_STEP_WARNING_ABOVE ? h > MODEL_NOMINAL_STEP
+                                  : !(fabs(h - MODEL_NOMINAL_STEP) <= 1e-9 * MODEL_NOMINAL_STEP))) {
         inst->warned_step = 1;
         glue_repr(h, h_text, sizeof h_text);
         log_message(inst, fmi2Warning, LOG_WARNING, "%s: communication step size %s s %s (warned once)",

@@ -52,13 +52,16 @@ typedef struct {
 } ParameterRule;
 
 /* Why a parameter set or a sample was refused: "<what> <name> = <value> <requirement>".
- * Static strings only. */
+ * Static strings, or for a requirement worded at run time (a bound computed from the
+ * parameters) the model's text in `text`, which `requirement` then points at: the glue formats
+ * the error where the model wrote it, never from a copy. */
 typedef struct {
     const char *what;        /* "parameter", "input" or "result" */
     const char *name;        /* the variable */
     double value;            /* its value (an Integer's value as a double) */
     int is_integer;          /* print value as an integer */
     const char *requirement; /* e.g. "must be >= 0 N" */
+    char text[160];          /* room for a requirement the model words itself */
 } ModelError;
 
 /* ---- provided by the generated tables (glue_core.c instantiates them) ---- */

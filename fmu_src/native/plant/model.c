@@ -1,157 +1,22 @@
-/* The Excalibur plant: see excalibur_model.h.
- * Each block below names the lines of tdpa_excalibur_core.py it mirrors. */
-#include "excalibur_model.h"
+/* The Excalibur plant: see model.h. The model hooks of native_model.h; each block below names
+ * the lines of tdpa_excalibur_core.py it mirrors. */
+#include "model.h"
 
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 
-#include "passivity_model.h" /* passivity_repr(): Python's repr() of a double */
-
-/* One row of PARAMETER_SPECS: what validate_parameter() needs. */
-typedef struct {
-    const char *name;
-    char kind; /* 'R' Real, 'I' Integer, 'B' Boolean */
-    const char *unit;
-    int has_min;
-    double minimum;
-    int strict_min;
-    int has_max;
-    double maximum;
-    size_t offset; /* of the field in ExcaliburParams */
-} ParamSpec;
-
-#define REAL_MIN(n, u, lo, strict) {#n, 'R', u, 1, lo, strict, 0, 0.0, offsetof(ExcaliburParams, n)}
-#define REAL_ANY(n, u) {#n, 'R', u, 0, 0.0, 0, 0, 0.0, offsetof(ExcaliburParams, n)}
-#define INTEGER(n, lo, hi) {#n, 'I', "1", 1, lo, 0, 1, hi, offsetof(ExcaliburParams, n)}
-#define BOOLEAN(n) {#n, 'B', "1", 0, 0.0, 0, 0, 0.0, offsetof(ExcaliburParams, n)}
-
-/* PARAMETER_SPECS' names, kinds, units and ranges, in its order */
-static const ParamSpec SPECS[] = {
-    REAL_MIN(k_wall, "N/m", 0.0, 0),
-    REAL_MIN(b_wall, "N.s/m", 0.0, 0),
-    REAL_ANY(x_wall, "m"),
-    REAL_MIN(m_device, "kg", 0.0, 1),
-    REAL_MIN(b_device, "N.s/m", 0.0, 0),
-    REAL_MIN(f_coulomb, "N", 0.0, 0),
-    REAL_MIN(v_coulomb_smooth, "m/s", 0.0, 1),
-    REAL_MIN(encoder_resolution, "m", 0.0, 0),
-    REAL_MIN(f_max, "N", 0.0, 1),
-    REAL_MIN(m_hand, "kg", 0.0, 0),
-    REAL_MIN(b_hand, "N.s/m", 0.0, 0),
-    REAL_MIN(k_hand, "N/m", 0.0, 0),
-    REAL_ANY(x_push, "m"),
-    REAL_ANY(v_approach, "m/s"),
-    REAL_MIN(gap, "m", 0.0, 0),
-    REAL_MIN(fc_gain, "N", 0.0, 0),
-    REAL_MIN(fc_deadband, "m/s", 0.0, 0),
-    REAL_ANY(f_gravity_comp, "N"),
-    INTEGER(delay_samples, 0, EXCALIBUR_MAX_DELAY_SAMPLES),
-    REAL_MIN(v_filter_cutoff, "Hz", 0.0, 0),
-    BOOLEAN(obj_enabled),
-    REAL_MIN(b_obj, "N.s/m", 0.0, 0),
-    REAL_ANY(obj_x_start, "m"),
-    REAL_ANY(obj_x_end, "m"),
-    INTEGER(n_substeps, 1, EXCALIBUR_MAX_SUBSTEPS),
-    REAL_MIN(reset_noise, "N", 0.0, 0),
-    INTEGER(noise_seed, 0, EXCALIBUR_MAX_NOISE_SEED),
-};
-#define N_SPECS (sizeof SPECS / sizeof SPECS[0])
-
-void excalibur_default_params(ExcaliburParams *p) {
-    /* PARAMETER_SPECS' defaults */
-    p->k_wall = 90e3;
-    p->b_wall = 0.0;
-    p->x_wall = 0.0;
-    p->m_device = 1.0;
-    p->b_device = 29.4;
-    p->f_coulomb = 1.0;
-    p->v_coulomb_smooth = 1e-3;
-    p->encoder_resolution = 8e-6;
-    p->f_max = 200.0;
-    p->m_hand = 0.8;
-    p->b_hand = 5.5;
-    p->k_hand = 200.0;
-    p->x_push = 0.025;
-    p->v_approach = 0.2;
-    p->gap = 0.003;
-    p->fc_gain = 1.0;
-    p->fc_deadband = 0.005;
-    p->f_gravity_comp = 0.0;
-    p->delay_samples = 0;
-    p->v_filter_cutoff = 0.0;
-    p->obj_enabled = 0;
-    p->b_obj = 300.0;
-    p->obj_x_start = -0.06;
-    p->obj_x_end = -0.01;
-    p->n_substeps = 10;
-    p->reset_noise = 0.0;
-    p->noise_seed = 1;
-}
-
-static int refuse(ExcaliburError *err, const char *what, const char *name, double value, int is_integer,
-                  const char *requirement) {
-    err->what = what;
-    err->name = name;
-    err->value = value;
-    err->is_integer = is_integer;
-    snprintf(err->requirement, sizeof err->requirement, "%s", requirement);
-    return 1;
-}
-
-/* validate_parameter(): type, finiteness, range of one parameter on its own */
-static int validate_parameter(const ParamSpec *s, const ExcaliburParams *p, ExcaliburError *err) {
-    const char *at = (const char *)p + s->offset;
-    double value;
-    int is_integer = s->kind != 'R';
-    char unit[24], why[160];
-    if (s->kind == 'R') {
-        memcpy(&value, at, sizeof value);
-    } else {
-        int i;
-        memcpy(&i, at, sizeof i);
-        value = (double)i;
-    }
-    if (s->kind == 'B') {
-        if (value != 0.0 && value != 1.0) return refuse(err, "parameter", s->name, value, 1, "must be a Boolean");
-        return 0;
-    }
-    if (!isfinite(value)) {
-        snprintf(why, sizeof why, "must be a finite number [%s]", s->unit);
-        return refuse(err, "parameter", s->name, value, is_integer, why);
-    }
-    snprintf(unit, sizeof unit, "%s%s", strcmp(s->unit, "1") == 0 ? "" : " ", strcmp(s->unit, "1") == 0 ? "" : s->unit);
-    if (s->has_min) {
-        if (s->strict_min && !(value > s->minimum)) {
-            snprintf(why, sizeof why, "must be > %g%s", s->minimum, unit);
-            return refuse(err, "parameter", s->name, value, is_integer, why);
-        }
-        if (!s->strict_min && !(value >= s->minimum)) {
-            snprintf(why, sizeof why, "must be >= %g%s", s->minimum, unit);
-            return refuse(err, "parameter", s->name, value, is_integer, why);
-        }
-    }
-    if (s->has_max && !(value <= s->maximum)) {
-        snprintf(why, sizeof why, "must be <= %.0f%s", s->maximum, unit);
-        return refuse(err, "parameter", s->name, value, is_integer, why);
-    }
-    return 0;
-}
-
-int excalibur_validate(const ExcaliburParams *p, ExcaliburError *err) {
-    /* ExcaliburParams.validate(): every parameter in table order, then the checks between them */
-    size_t i;
-    char why[160], bound[48];
-    for (i = 0; i < N_SPECS; i++)
-        if (validate_parameter(&SPECS[i], p, err)) return 1;
+int model_validate(const ModelParams *p, ModelError *err) {
+    /* ExcaliburParams.validate() after the table's ranges (glue_validate checks those) */
     if (p->obj_x_end < p->obj_x_start) {
-        passivity_repr(p->obj_x_start, bound, sizeof bound);
-        snprintf(why, sizeof why, "must be >= obj_x_start = %s m", bound);
-        return refuse(err, "parameter", "obj_x_end", p->obj_x_end, 0, why);
+        char bound[48];
+        glue_repr(p->obj_x_start, bound, sizeof bound);
+        snprintf(err->text, sizeof err->text, "must be >= obj_x_start = %s m", bound);
+        return model_refuse(err, "parameter", "obj_x_end", p->obj_x_end, 0, err->text);
     }
     if (p->m_device + p->m_hand <= 0)
-        return refuse(err, "parameter", "m_hand", p->m_hand, 0, "m_device + m_hand must be > 0 kg");
+        return model_refuse(err, "parameter", "m_hand", p->m_hand, 0, "m_device + m_hand must be > 0 kg");
     return 0;
 }
 
@@ -168,7 +33,7 @@ static double quantise(double x, double resolution) {
 }
 
 /* reset_noise_force(): splitmix64 of (seed, sample n), uniform in [-1, 1) */
-static double reset_noise_force(const ExcaliburParams *p, long long n) {
+static double reset_noise_force(const ModelParams *p, long long n) {
     uint64_t z;
     double u;
     if (p->reset_noise == 0.0) return 0.0;
@@ -181,7 +46,7 @@ static double reset_noise_force(const ExcaliburParams *p, long long n) {
 }
 
 /* virtual_environment_force() */
-static double virtual_environment_force(const ExcaliburParams *p, double x_meas, double v_meas) {
+static double virtual_environment_force(const ModelParams *p, double x_meas, double v_meas) {
     double f = 0.0;
     double pen = x_meas - p->x_wall;
     if (pen > 0.0) {
@@ -193,7 +58,7 @@ static double virtual_environment_force(const ExcaliburParams *p, double x_meas,
 }
 
 /* haptic_controller_force() */
-static double haptic_controller_force(const ExcaliburParams *p, double v_meas) {
+static double haptic_controller_force(const ModelParams *p, double v_meas) {
     double f = p->f_gravity_comp;
     if (v_meas > p->fc_deadband)
         f -= p->fc_gain;
@@ -202,7 +67,7 @@ static double haptic_controller_force(const ExcaliburParams *p, double v_meas) {
     return f;
 }
 
-void excalibur_initial_state(const ExcaliburParams *p, double h, ExcaliburState *s) {
+void excalibur_initial_state(const ModelParams *p, double h, ModelState *s) {
     /* initial_state(): a gap in front of the wall, moving at the approach speed; the previous
      * encoder sample is where the device was one step earlier */
     double x0 = p->x_wall - p->gap;
@@ -225,7 +90,7 @@ void excalibur_initial_state(const ExcaliburParams *p, double h, ExcaliburState 
     for (i = 0; i < EXCALIBUR_MAX_DELAY_SAMPLES; i++) s->f_pending[i] = 0.0;
 }
 
-void excalibur_outputs_of(const ExcaliburParams *p, const ExcaliburState *s, ExcaliburOutputs *out) {
+void excalibur_outputs_of(const ModelParams *p, const ModelState *s, ModelOutputs *out) {
     /* outputs_of(); kinetic_energy() is 0.5 * (m_device + m_hand) * v * v */
     out->x = s->x_meas;
     out->v = s->v_meas;
@@ -243,7 +108,7 @@ void excalibur_outputs_of(const ExcaliburParams *p, const ExcaliburState *s, Exc
     out->f_reset_noise = reset_noise_force(p, s->n);
 }
 
-double excalibur_max_step_size(const ExcaliburParams *p) {
+double excalibur_max_step_size(const ModelParams *p) {
     /* max_step_size(): RK4's stable radius over the fastest eigenvalue, friction at its steepest */
     double m = p->m_device + p->m_hand;
     double c = p->b_device + p->b_hand + p->f_coulomb / p->v_coulomb_smooth;
@@ -305,29 +170,28 @@ static int square(double d, double *sq) {
 }
 
 /* _check_finite(): one value the step would store */
-static int check_result(ExcaliburError *err, const char *name, double x) {
-    if (!isfinite(x)) return refuse(err, "result", name, x, 0, "would result from this step");
+static int check_result(ModelError *err, const char *name, double x) {
+    if (!isfinite(x)) return model_refuse(err, "result", name, x, 0, "would result from this step");
     return 0;
 }
 
-int excalibur_step(const ExcaliburParams *p, const ExcaliburState *s, double f_cmd, double h,
-                   ExcaliburState *next, ExcaliburOutputs *out, ExcaliburError *err) {
+int excalibur_step(const ModelParams *p, const ModelState *s, double f_cmd, double h,
+                   ModelState *next, ModelOutputs *out, ModelError *err) {
     Forces q;
-    ExcaliburState ns;
-    ExcaliburOutputs o;
+    ModelState ns;
+    ModelOutputs o;
     double h_max, f_use, lim, x, v, dd, df, dh, w_act, w_spring, sq0, sq1, xm, vm, alpha;
-    char why[160];
 
     /* _finite() of f_cmd and h; h > 0; h within max_step_size() */
-    if (!isfinite(f_cmd)) return refuse(err, "input", "f_cmd", f_cmd, 0, "is not a finite number");
-    if (!isfinite(h)) return refuse(err, "input", "step_size", h, 0, "is not a finite number");
-    if (h <= 0.0) return refuse(err, "input", "step_size", h, 0, "must be > 0 s");
+    if (!isfinite(f_cmd)) return model_refuse(err, "input", "f_cmd", f_cmd, 0, "is not a finite number");
+    if (!isfinite(h)) return model_refuse(err, "input", "step_size", h, 0, "is not a finite number");
+    if (h <= 0.0) return model_refuse(err, "input", "step_size", h, 0, "must be > 0 s");
     h_max = excalibur_max_step_size(p);
     if (h > h_max) {
-        snprintf(why, sizeof why,
+        snprintf(err->text, sizeof err->text,
                  "is too long for %d RK4 sub-steps: their integration is unstable above h = %.6g s (raise n_substeps)",
                  p->n_substeps, h_max);
-        return refuse(err, "input", "step_size", h, 0, why);
+        return model_refuse(err, "input", "step_size", h, 0, err->text);
     }
 
     /* computational delay: the oldest command of the ring buffer (overwritten once accepted) */
@@ -350,7 +214,7 @@ int excalibur_step(const ExcaliburParams *p, const ExcaliburState *s, double f_c
     /* exact work of the constant actuator force and of the hand spring over the step */
     w_act = -q.f_app * (x - s->x);
     if (square(q.x_eq - s->x, &sq0) || square(q.x_eq - x, &sq1))
-        return refuse(err, "input", "step_size", h, 0, "makes the plant state overflow");
+        return model_refuse(err, "input", "step_size", h, 0, "makes the plant state overflow");
     w_spring = 0.5 * q.kh * (sq0 - sq1);
 
     /* the sampled 1 kHz loop at the end of the step */
@@ -383,7 +247,7 @@ int excalibur_step(const ExcaliburParams *p, const ExcaliburState *s, double f_c
     if (next != s) {
         next->n_pending = s->n_pending;
         next->oldest = s->oldest;
-        if (s->n_pending > 0) memcpy(next->f_pending, s->f_pending, (size_t)s->n_pending * sizeof s->f_pending[0]);
+        memcpy(next->f_pending, s->f_pending, sizeof s->f_pending); /* all of it: a saved state is all defined */
     }
     if (next->n_pending > 0) {
         next->f_pending[next->oldest] = f_cmd;
@@ -403,15 +267,27 @@ int excalibur_step(const ExcaliburParams *p, const ExcaliburState *s, double f_c
     return 0;
 }
 
-void excalibur_format_error(const ExcaliburError *err, char *buf, size_t size) {
-    char value[48];
-    if (err->is_integer)
-        snprintf(value, sizeof value, "%.0f", err->value);
-    else
-        passivity_repr(err->value, value, sizeof value);
-    if (strcmp(err->what, "parameter") == 0)
-        snprintf(buf, size, "parameter %s = %s is invalid: %s", err->name, value, err->requirement);
-    else
-        snprintf(buf, size, "%s %s = %s %s; the plant state was left unchanged", err->what, err->name, value,
-                 err->requirement);
+
+void model_initial_state(const ModelParams *p, ModelState *s) {
+    excalibur_initial_state(p, EXCALIBUR_DEFAULT_STEP, s);
+}
+
+void model_initial_outputs(const ModelParams *p, const ModelState *s, ModelOutputs *out) {
+    excalibur_outputs_of(p, s, out);
+}
+
+int model_step(const ModelParams *p, const ModelState *s, const ModelInputs *in, double dt, ModelState *next,
+               ModelOutputs *out, ModelError *err) {
+    return excalibur_step(p, s, in->f_cmd, dt, next, out, err);
+}
+
+const char *model_check_state(const ModelState *s, const ModelOutputs *out) {
+    /* the delay line the Python adapter's _state_from_dict accepts: its length and position in
+       range (the glue has checked the parameters; a saved state carries its own line) */
+    (void)out;
+    if (s->n_pending < 0 || s->n_pending > EXCALIBUR_MAX_DELAY_SAMPLES) return "its delay line length is out of range";
+    if (s->oldest < 0 || (s->n_pending > 0 ? s->oldest >= s->n_pending : s->oldest != 0))
+        return "its delay line position is out of range";
+    if (s->n < 0) return "its sample count is negative";
+    return NULL;
 }
