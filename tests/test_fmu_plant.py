@@ -1,5 +1,6 @@
-"""The ExcaliburWall FMU through fmpy: interface from PARAMETER_SPECS, equality with the core,
-state, reset, bad inputs and parameters, the reference result; and both FMUs in one process."""
+"""The ExcaliburWall FMUs through fmpy, the pythonfmu one and the native C one (ExcaliburWallNative)
+alike: interface from PARAMETER_SPECS, equality with the core, state, reset, bad inputs and
+parameters refused with the core's messages, the reference result; and both FMUs in one process."""
 from __future__ import annotations
 
 import dataclasses
@@ -19,6 +20,7 @@ from tdpa.fmu_src import tdpa_excalibur_core as core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
 
 NAME = "ExcaliburWall"
+NATIVE = "ExcaliburWallNative"
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE_CSV = REPO / "models" / NAME / "reference.csv"
 SPECS = {s.name: s for s in core.PARAMETER_SPECS}
@@ -52,9 +54,13 @@ PARAMETER_SETS = [
 ]
 
 
-@pytest.fixture(scope="module")
-def fmu(built_fmus) -> Path:
-    return built_fmus[NAME]
+@pytest.fixture(scope="module", params=[NAME, NATIVE])
+def fmu(built_fmus, request) -> Path:
+    """Each plant FMU: the pythonfmu one, and the native one tdpa build builds alongside."""
+    path = built_fmus[NAME].parent / f"{request.param}.fmu"
+    if not path.exists():
+        pytest.skip("no C compiler on this machine: tdpa build did not build the native plant")
+    return path
 
 
 def random_f_cmd(seed: int, n: int = 250, variable_dt: bool = False) -> list[tuple]:
@@ -133,6 +139,8 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
 
 
 def test_fmu_runs_its_bundled_core(fmu, open_fmu):
+    if fmu.stem == NATIVE:
+        pytest.skip("the native plant bundles C sources, not the Python core")
     inst = open_fmu(fmu)
     assert inst.initialize() == fmi2OK
     adapter = Path(sys.modules[NAME].__file__)
@@ -180,9 +188,10 @@ def test_get_set_and_serialised_state_round_trip(fmu, open_fmu):
 
     blob = inst.fmu.serializeFMUstate(state)
     inst.fmu.freeFMUstate(state)
-    saved_core = json.loads(blob)["core"]
-    assert set(saved_core) == {f.name for f in dataclasses.fields(core.PlantState)}
-    assert len(saved_core["f_pending"]) == 1  # the delay line is part of the state
+    if fmu.stem == NAME:  # pythonfmu's blob is JSON
+        saved_core = json.loads(blob)["core"]
+        assert set(saved_core) == {f.name for f in dataclasses.fields(core.PlantState)}
+        assert len(saved_core["f_pending"]) == 1  # the delay line is part of the state
     other = open_fmu(fmu, "other")
     assert other.initialize({"k_wall": 1.0}) == fmi2OK
     restored = other.fmu.deSerializeFMUstate(blob)
@@ -261,8 +270,11 @@ def test_non_finite_f_cmd_is_refused_and_the_state_kept(fmu, open_fmu, bad):
     before = inst.get(OUTPUTS)
     inst.set({"f_cmd": bad})
     assert inst.step(t, tail[0][1]) == fmi2Discard
-    errors = inst.error_messages()
-    assert len(errors) == 1 and f"input f_cmd = {bad!r}" in errors[0], inst.messages
+    # the core's own message (pythonfmu logs it as an error, the native glue as a discard)
+    with pytest.raises(core.PlantInputError) as why:
+        core.plant_step(params_of(parameters), core.initial_state(params_of(parameters)), f_cmd=bad, h=1e-3)
+    refusals = [text for status, _, text in inst.messages if status >= fmi2Discard]
+    assert len(refusals) == 1 and refusals[0].endswith(f"refused: {why.value}"), inst.messages
     assert inst.get(OUTPUTS) == before
     assert_same(fmu_outputs(inst, tail, t), core_outputs(parameters, seq)[45:])
 
@@ -274,7 +286,10 @@ def test_non_finite_f_cmd_is_refused_and_the_state_kept(fmu, open_fmu, bad):
 def test_bad_parameter_fails_initialisation_with_a_message(fmu, open_fmu, name, value):
     inst = open_fmu(fmu)
     assert inst.initialize({name: value}) >= fmi2Error  # fmi2Fatal from pythonfmu 0.7.0
-    assert any(f"parameter {name} = {value!r} is invalid" in m for m in inst.error_messages()), inst.messages
+    with pytest.raises(core.PlantParameterError) as why:
+        params_of({name: value})
+    assert f"parameter {name} = {value!r} is invalid" in str(why.value)
+    assert any(m.endswith(f"refused its parameters: {why.value}") for m in inst.error_messages()), inst.messages
 
 
 # --- reference results ----------------------------------------------------------------------
