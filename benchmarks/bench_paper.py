@@ -28,10 +28,6 @@ if str(REPO) not in sys.path:
 
 from benchmarks.common import LoadMonitor  # noqa: E402
 
-# the tables of tdpa paper (every file but the figures, the per-run CSVs' and maps' timing columns)
-TABLES = ("comparison.csv", "comparison.md", "metrics.json", "metric_sensitivity.csv", "metric_sensitivity.md",
-          "table1_readings.csv", "table1_readings.md", "maps.md")
-
 
 def paper(out: Path, *args: str) -> float:
     t0 = time.perf_counter()
@@ -41,25 +37,6 @@ def paper(out: Path, *args: str) -> float:
     if done.returncode != 0:
         raise RuntimeError(f"tdpa paper {' '.join(args)} failed: {(done.stdout + done.stderr)[-500:]}")
     return dt
-
-
-def compare_tables(a: Path, b: Path) -> list[str]:
-    """The tables that differ between two results folders (also the maps' metric columns)."""
-    differ = [name for name in TABLES if (a / name).read_bytes() != (b / name).read_bytes()]
-    for name in ("eps_tau_map.csv", "approach_map.csv", *(p.name for p in sorted(a.glob("fig*.csv")))):
-        if _metric_rows(a / name) != _metric_rows(b / name):
-            differ.append(name)
-    return differ
-
-
-def _metric_rows(path: Path) -> list[list[str]]:
-    """A table's rows without its timing columns (wall time, worker)."""
-    import csv
-
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
-    keep = [j for j, name in enumerate(rows[0]) if name not in ("wall_s", "worker", "run_s", "elapsed_s")]
-    return [[r[j] for j in keep] for r in rows]
 
 
 def doubled(values, log: bool = False) -> list[float]:
@@ -132,7 +109,9 @@ def main(argv=None) -> int:
                 t_py = paper(work / "py", *quick)
                 ref = work / "py" / "results"
                 print(f"tdpa paper{' --quick' if a.quick else ''} (pythonfmu FMUs) in an empty folder: {t_py:.1f} s")
-            differ = compare_tables(work / "results", ref)
+            from tdpa.results_compare import differing_tables
+
+            differ = differing_tables(work / "results", ref)
             print(f"  tables identical to the pythonfmu run: {not differ}" + (f" (differ: {differ})" if differ else ""))
         finally:
             shutil.rmtree(work, ignore_errors=True)

@@ -45,11 +45,20 @@ def _writable_dir(option: str, path: Path | str) -> Path:
     return path
 
 
-def _ensure_built(models_dir: Path, force: bool = False) -> None:
+def _ensure_built(models_dir: Path, force: bool = False, native_only: bool = False) -> None:
     from .build import build_fmus
 
     try:
-        built = build_fmus(models_dir, force=force)
+        if native_only:  # --native: the loop needs the C FMUs only
+            from .native_build import build_native
+            from .native_plant import build_native_plant
+
+            built = {}
+            for build_one in (build_native, build_native_plant):
+                if build_one(models_dir, force=force) is None:
+                    raise UsageError("--native: there is no C compiler to build the native FMUs (set CC)")
+        else:
+            built = build_fmus(models_dir, force=force)
     except OSError as err:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
@@ -113,7 +122,7 @@ def cmd_paper(args) -> int:
             raise ValueError(f"--update-readme: no such file {args.update_readme!r}")
     t0 = time.perf_counter()
     _writable_dir("--out", args.out)
-    _ensure_built(_models_dir(args))
+    _ensure_built(_models_dir(args), native_only=args.native)
     try:
         out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args),
                         progress=lambda m: print("  " + m), quick=args.quick,

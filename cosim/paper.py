@@ -663,7 +663,9 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         figures: write the four-panel figures and the overlay.
         progress: called with a short message per finished run or sweep.
         maps: also run the eps x tau map and the approach-speed x gap map (see :func:`run_maps`).
-        map_workers: Dask worker processes for the readings and maps (None: one per core; 0: serial).
+        map_workers: Dask worker processes for the readings and maps (None: one per core, or
+            serial when both FMUs are native: a run then takes about 15 ms, less than Dask's
+            cluster start and per-task cost; 0: serial).
         readings: also run Table 1's readings I1..I3.
         quick: small maps (3 x 3 and 2 x 1) and no SVG figures; every table is the full job's.
         controller: the controller FMU, "python" (pythonfmu) or "native" (C).
@@ -678,6 +680,8 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
     out_dir.mkdir(parents=True, exist_ok=True)
     from .sweep import dask_available
 
+    if map_workers is None and controller == plant == "native":
+        map_workers = 0
     background = None
     pool = None
     executors: list = []  # the executor of the sweeps, once started

@@ -207,3 +207,45 @@ def test_update_readme_pastes_every_block_and_refuses_a_quick_run(main_job, tmp_
     readme.write_text(blocks.replace("<!-- end of readings -->", ""))
     with pytest.raises(ValueError, match="'readings'"):
         update_readme(res, readme)
+
+
+def test_native_main_job_writes_the_same_tables(main_job, tmp_path):
+    """``tdpa paper --quick --native`` in another empty folder builds only the C FMUs and writes
+    every table of the pythonfmu run, byte for byte (but the sweeps' run time and worker)."""
+    from tdpa.native_build import find_compiler
+    from tdpa.results_compare import differing_tables
+
+    if find_compiler() is None:
+        pytest.skip("no C compiler on this machine: no native FMUs")
+    work, _ = main_job
+    proc = subprocess.run(_tdpa() + ["paper", "--quick", "--native"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert sorted(p.name for p in (tmp_path / "models").glob("*.fmu")) == \
+        ["ExcaliburWallNative.fmu", "PassivityControllerNative.fmu"]
+    assert differing_tables(tmp_path / "results", work / "results") == []
+    tables = [p for p in (tmp_path / "results").iterdir() if p.suffix in (".csv", ".md", ".json")]
+    assert len(tables) >= 20
+
+
+def test_table_comparison_finds_a_changed_cell_and_ignores_run_times(main_job, tmp_path):
+    import shutil
+
+    from tdpa.results_compare import differing_tables
+
+    work, _ = main_job
+    copy = tmp_path / "copy"
+    shutil.copytree(work / "results", copy)
+    assert differing_tables(copy, work / "results") == []
+    with (copy / "eps_tau_map.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    run_s = rows[0].index("run_s")
+    rows[1][run_s] = "99.0"  # how long a run took is not a result
+    with (copy / "eps_tau_map.csv").open("w", newline="") as fh:
+        csv.writer(fh, quoting=csv.QUOTE_MINIMAL).writerows(rows)
+    assert differing_tables(copy, work / "results") == []
+    rows[1][rows[0].index("bounces")] = str(int(rows[1][rows[0].index("bounces")]) + 1)
+    with (copy / "eps_tau_map.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    (copy / "metrics.json").write_text((copy / "metrics.json").read_text() + " ")
+    assert differing_tables(copy, work / "results") == ["eps_tau_map.csv", "metrics.json"]
