@@ -1,4 +1,4 @@
-"""Benchmarks of the co-simulation (issue 6): prints one table, not a test.
+"""Benchmarks of the co-simulation: prints one table, not a test.
 
     python benchmarks/bench.py            # full mode (about 5-8 minutes on 2 cores)
     python benchmarks/bench.py --quick    # smoke check (about a minute)
@@ -12,11 +12,11 @@ once a round, one process each), so a slow phase of a shared machine hits every 
 2. the FMI call floor: a hand-written loop making only the calls one Gauss-Seidel step needs
    (``fmi2SetReal``, ``fmi2DoStep``, ``fmi2GetReal`` per FMU, the raw ctypes functions on
    pre-computed value-reference arrays, status checked), no recording;
-3. ``fmpy.ssp.simulation.simulate_ssp`` on the SSP package (``tdpa.ssp.write_ssp``); fmpy has
+3. ``fmpy.ssp.simulation.simulate_ssp`` on the SSP package (``tdpa.build.ssp.write_ssp``); fmpy has
    no set-up/loop split, so its loop rate is taken from the difference of a 3 s and a 0.3 s run;
 4. libcosim via libcosimpy on the same FMUs (fixed-step, Jacobi in libcosim), ``step(3000)``
    timed after set-up;
-5. the pure-Python cores called directly (``tdpa.reference.run_reference``), no FMI.
+5. the pure-Python cores called directly (``tdpa.build.reference.run_reference``), no FMI.
 
 The peers run in fresh interpreters: fmpy's ``simulate_ssp`` and libcosim unload the FMU
 libraries when done, which a pythonfmu FMU does not survive within one process. The lines
@@ -27,7 +27,7 @@ p99.9, max; the 1 kHz real-time budget is 1000 us), the memory (RSS) of a 1-hour
 (3.6 million steps) streamed to a CSV file with ``keep_in_memory=False``, sampled by the parent
 while the run progresses, and the parallel efficiency of a sweep on 2 Dask worker processes vs 1.
 
-The native C controller (issue 9), side by side with the pythonfmu one: its ``fmi2DoStep``
+The native C controller, side by side with the pythonfmu one: its ``fmi2DoStep``
 latency in the same closed loop (target: p99.9 at least 5x below the pythonfmu controller's),
 the master's closed-loop steps/s with each controller and the same plant, and the native
 controller alone in fmusim (``$FMUSIM`` or PATH; a C host in a clean environment).
@@ -37,361 +37,69 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-from benchmarks.bench_controller import bench_native, child_controllers  # noqa: E402
-from benchmarks.bench_loop import bench_native_loop  # noqa: E402
-from benchmarks.bench_memory import report_memory  # noqa: E402
-from benchmarks.common import MARK, ChildFailed, LoadMonitor, machine_info, percentile, run_child  # noqa: E402
-
-STEP = 1e-3
-STOP = 3.0
-
-
-# ----------------------------------------------------------------------------------------------
-# child-side measurements (each runs in a fresh interpreter: python bench.py --child NAME ...)
-# ----------------------------------------------------------------------------------------------
-
-
-def _fig6_values() -> dict:
-    from tdpa.scenarios import get_scenario
-
-    return dict(get_scenario("fig6").start_values)
-
-
-def child_master(models: Path, reps: int, record: list | None = None) -> dict:
-    from tdpa.experiments import closed_loop_system
-    from tdpa.master import Master
-    from tdpa.scenarios import ORDER
-
-    sv = _fig6_values()
-    times = []
-    with Master(closed_loop_system(models)) as master:
-        master.setup()
-        master.run(stop_time=0.2, order=list(ORDER), start_values=sv)  # warm-up
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            res = master.run(stop_time=STOP, step_size=STEP, order=list(ORDER), start_values=sv, record=record)
-            times.append(time.perf_counter() - t0)
-        columns = len(res.dtype.names) - 1
-        x_end = float(res["plant.x"][-1]) if "plant.x" in res.dtype.names else None
-    return {"times": times, "steps": int(round(STOP / STEP)), "x_end": x_end, "columns": columns}
-
-
-class _RawLoop:
-    """The closed loop on raw FMI calls: the FMI call floor, and the latency probe."""
-
-    def __init__(self, models: Path, controller: str = "python"):
-        import ctypes
-
-        from fmpy import read_model_description
-        from fmpy.fmi2 import FMU2Slave
-        from tdpa.experiments import fmu_files
-        from tdpa.run import _extracted_fmu
-
-        self.ctypes = ctypes
-        self.fmus, self.vars = {}, {}
-        files = fmu_files(controller)
-        for inst in ("plant", "controller"):
-            path = str(models / files[inst])
-            md = read_model_description(path)
-            self.vars[inst] = {v.name: v for v in md.modelVariables}
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=_extracted_fmu(os.path.abspath(path)),
-                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
-            fmu.instantiate()
-            self.fmus[inst] = fmu
-        self.used = False
-
-    def vrs(self, inst, names):
-        return (self.ctypes.c_uint * len(names))(*[self.vars[inst][n].valueReference for n in names])
-
-    def initialise(self, start_values: dict, stop: float):
-        """The master's initialisation sequence (Gauss-Seidel, order plant, controller)."""
-        ct = self.ctypes
-        p, c = self.fmus["plant"], self.fmus["controller"]
-        if self.used:
-            p.reset()
-            c.reset()
-        self.used = True
-        for inst, fmu in (("plant", p), ("controller", c)):
-            fmu.setupExperiment(startTime=0.0, stopTime=stop)
-            for key, value in start_values.items():
-                i, _, var = key.partition(".")
-                if i != inst:
-                    continue
-                v = self.vars[inst][var]
-                if v.type == "Real":
-                    fmu.setReal([v.valueReference], [float(value)])
-                elif v.type == "Boolean":
-                    fmu.setBoolean([v.valueReference], [bool(value)])
-                else:
-                    fmu.setInteger([v.valueReference], [int(value)])
-        p.enterInitializationMode()
-        c.enterInitializationMode()
-        self.p_out_vr = self.vrs("plant", ["v", "f_ve", "f_hc"])
-        self.p_in_vr = self.vrs("plant", ["f_cmd"])
-        self.c_in_vr = self.vrs("controller", ["v", "f_ve", "f_hc"])
-        self.c_out_vr = self.vrs("controller", ["f_out"])
-        self.x_vr = self.vrs("plant", ["x"])
-        self.p_buf = (ct.c_double * 3)()
-        self.c_buf = (ct.c_double * 1)()
-        self.x_buf = (ct.c_double * 1)()
-        from tdpa.loops import fmi_function
-
-        self.cp, self.cc = p.component, c.component
-        calls = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
-        self.p_set, self.p_step, self.p_get = (fmi_function(p, n) for n in calls)
-        self.c_set, self.c_step, self.c_get = (fmi_function(c, n) for n in calls)
-        # initial exchange as the master does it
-        self.p_get(self.cp, self.p_out_vr, 3, self.p_buf)
-        self.c_get(self.cc, self.c_out_vr, 1, self.c_buf)
-        self.p_set(self.cp, self.p_in_vr, 1, self.c_buf)
-        self.p_get(self.cp, self.p_out_vr, 3, self.p_buf)
-        self.c_set(self.cc, self.c_in_vr, 3, self.p_buf)
-        self.c_get(self.cc, self.c_out_vr, 1, self.c_buf)
-        p.exitInitializationMode()
-        c.exitInitializationMode()
-        self.p_get(self.cp, self.p_out_vr, 3, self.p_buf)
-        self.c_get(self.cc, self.c_out_vr, 1, self.c_buf)
-
-    def loop(self, n: int, h: float = STEP) -> float:
-        """n Gauss-Seidel steps: plant set/step/get, controller set/step/get. Returns x(t_n)."""
-        cp, cc = self.cp, self.cc
-        p_set, p_step, p_get = self.p_set, self.p_step, self.p_get
-        c_set, c_step, c_get = self.c_set, self.c_step, self.c_get
-        p_in, p_out, c_in, c_out = self.p_in_vr, self.p_out_vr, self.c_in_vr, self.c_out_vr
-        pb, cb = self.p_buf, self.c_buf
-        for k in range(n):
-            t = k * h
-            if p_set(cp, p_in, 1, cb) > 1 or p_step(cp, t, h, 1) > 1 or p_get(cp, p_out, 3, pb) > 1 \
-                    or c_set(cc, c_in, 3, pb) > 1 or c_step(cc, t, h, 1) > 1 or c_get(cc, c_out, 1, cb) > 1:
-                raise RuntimeError(f"FMI call failed at step {k}")
-        self.p_get(cp, self.x_vr, 1, self.x_buf)
-        return self.x_buf[0]
-
-    def latency(self, n: int, h: float = STEP) -> tuple[list[int], list[int]]:
-        """n closed-loop steps; the wall time of each controller (and plant) fmi2DoStep in ns."""
-        clock = time.perf_counter_ns
-        cp, cc = self.cp, self.cc
-        p_set, p_step, p_get = self.p_set, self.p_step, self.p_get
-        c_set, c_step, c_get = self.c_set, self.c_step, self.c_get
-        p_in, p_out, c_in, c_out = self.p_in_vr, self.p_out_vr, self.c_in_vr, self.c_out_vr
-        pb, cb = self.p_buf, self.c_buf
-        ctrl, plant = [0] * n, [0] * n
-        for k in range(n):
-            t = k * h
-            p_set(cp, p_in, 1, cb)
-            a = clock()
-            sp = p_step(cp, t, h, 1)
-            b = clock()
-            p_get(cp, p_out, 3, pb)
-            c_set(cc, c_in, 3, pb)
-            c0 = clock()
-            sc = c_step(cc, t, h, 1)
-            c1 = clock()
-            c_get(cc, c_out, 1, cb)
-            if sp > 1 or sc > 1:
-                raise RuntimeError(f"fmi2DoStep failed at step {k}")
-            ctrl[k] = c1 - c0
-            plant[k] = b - a
-        return ctrl, plant
-
-    def close(self):
-        for fmu in self.fmus.values():
-            fmu.terminate()
-            fmu.fmi2FreeInstance(fmu.component)  # no dlclose: see cosim.master
-
-
-def child_floor(models: Path, reps: int) -> dict:
-    loop = _RawLoop(models)
-    sv = _fig6_values()
-    n = int(round(STOP / STEP))
-    loop.initialise(sv, 0.2)
-    loop.loop(200)  # warm-up
-    times = []
-    for _ in range(reps):
-        loop.initialise(sv, STOP)
-        t0 = time.perf_counter()
-        x_end = loop.loop(n)
-        times.append(time.perf_counter() - t0)
-    loop.close()
-    return {"times": times, "steps": n, "x_end": x_end}
-
-
-def child_latency(models: Path, steps: int, controller: str = "python") -> dict:
-    loop = _RawLoop(models, controller)
-    loop.initialise(_fig6_values(), steps * STEP)
-    ctrl, plant = loop.latency(steps)
-    loop.close()
-    return {"controller_ns": ctrl, "plant_ns": plant}
-
-
-def child_reference(models: Path, reps: int) -> dict:
-    from tdpa.reference import run_reference
-
-    sv = _fig6_values()
-    run_reference(sv, stop_time=0.2, step_size=STEP)
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        res = run_reference(sv, stop_time=STOP, step_size=STEP)
-        times.append(time.perf_counter() - t0)
-    return {"times": times, "steps": int(round(STOP / STEP)), "x_end": float(res["plant.x"][-1])}
-
-
-def child_core(models: Path, reps: int) -> dict:
-    """Rows 1, 1b, 2 and 5 in one process, alternating run by run, so that the machine's
-    slow and fast phases (and the process's placement) hit every row alike."""
-    from tdpa.experiments import closed_loop_system
-    from tdpa.master import Master
-    from tdpa.reference import run_reference
-    from tdpa.scenarios import ORDER
-
-    sv = _fig6_values()
-    n = int(round(STOP / STEP))
-    master = Master(closed_loop_system(models))
-    master.setup()
-    loop = _RawLoop(models)
-    times = {"master": [], "master-norecord": [], "floor": [], "reference": []}
-    out = {}
-
-    def run_master(record):
-        return master.run(stop_time=STOP, step_size=STEP, order=list(ORDER), start_values=sv, record=record)
-
-    # warm-up of every row
-    master.run(stop_time=0.2, order=list(ORDER), start_values=sv)
-    loop.initialise(sv, 0.2)
-    loop.loop(200)
-    run_reference(sv, stop_time=0.2, step_size=STEP)
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        res = run_master(None)
-        times["master"].append(time.perf_counter() - t0)
-        out["columns"] = len(res.dtype.names) - 1
-        out["x_master"] = float(res["plant.x"][-1])
-        t0 = time.perf_counter()
-        run_master(["plant.x"])
-        times["master-norecord"].append(time.perf_counter() - t0)
-        loop.initialise(sv, STOP)
-        t0 = time.perf_counter()
-        out["x_floor"] = loop.loop(n)
-        times["floor"].append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        ref = run_reference(sv, stop_time=STOP, step_size=STEP)
-        times["reference"].append(time.perf_counter() - t0)
-        out["x_reference"] = float(ref["plant.x"][-1])
-    loop.close()
-    master.close()
-    return {"times": times, "steps": n, **out}
-
-
-def child_ssp(models: Path, ssp: Path, stop: float) -> dict:
-    from fmpy.ssp.simulation import simulate_ssp
-    from tdpa.ssp import fmpy_parameter_set
-
-    pset = fmpy_parameter_set()
-    t0 = time.perf_counter()
-    res = simulate_ssp(str(ssp), stop_time=stop, step_size=STEP, parameter_set=pset)
-    dt = time.perf_counter() - t0
-    x_col = next((n for n in res.dtype.names if n.endswith("plant.x")), None)
-    return {"time": dt, "steps": len(res), "x_end": float(res[x_col][-1]) if x_col else None}
-
-
-def child_libcosim(models: Path) -> dict:
-    """One libcosim execution (one per process: libcosim loads its own copy of each FMU library
-    and unloads it with the execution, which a pythonfmu FMU does not survive twice in one
-    process). 100 warm-up steps, then ``step(3000)`` timed."""
-    from fmpy import read_model_description
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-    from libcosimpy.CosimSlave import CosimLocalSlave
-    from tdpa.experiments import FMU_FILES
-    from tdpa.scenarios import CONNECTIONS
-
-    log_output_level(CosimLogLevel.ERROR)
-    paths = {inst: str((models / f).resolve()) for inst, f in FMU_FILES.items()}
-    mds = {inst: {v.name: v for v in read_model_description(p).modelVariables} for inst, p in paths.items()}
-    n = int(round(STOP / STEP))
-    t0 = time.perf_counter()
-    ex = CosimExecution.from_step_size(step_size=int(round(STEP * 1e9)))
-    idx = {inst: ex.add_local_slave(CosimLocalSlave(fmu_path=paths[inst], instance_name=inst))
-           for inst in ("plant", "controller")}
-    for conn in CONNECTIONS:
-        src, dst = (s.strip() for s in conn.split("->"))
-        (si, sv), (di, dv) = src.split("."), dst.split(".")
-        ex.connect_real_variables(idx[si], mds[si][sv].valueReference, idx[di], mds[di][dv].valueReference)
-    for key, value in _fig6_values().items():
-        inst, var = key.split(".")
-        v = mds[inst][var]
-        if v.type == "Real":
-            ex.real_initial_value(idx[inst], v.valueReference, float(value))
-        elif v.type == "Boolean":
-            ex.boolean_initial_value(idx[inst], v.valueReference, bool(value))
-        else:
-            ex.integer_initial_value(idx[inst], v.valueReference, int(value))
-    obs = CosimObserver.create_last_value()
-    ex.add_observer(obs)
-    setup = time.perf_counter() - t0
-    if not ex.step(100):  # warm-up (initialisation happens in the first step)
-        raise RuntimeError(f"libcosim step failed: {ex.status()}")
-    t1 = time.perf_counter()
-    ok = ex.step(n)
-    t2 = time.perf_counter()
-    if not ok:
-        raise RuntimeError(f"libcosim step failed: {ex.status()}")
-    x_end = float(obs.last_real_values(idx["plant"], [mds["plant"]["x"].valueReference])[0])
-    return {"time": t2 - t1, "setup": setup, "steps": n, "x_end": x_end}
-
-
-def child_main(argv) -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--child", required=True)
-    ap.add_argument("--models", type=Path, required=True)
-    ap.add_argument("--reps", type=int, default=5)
-    ap.add_argument("--steps", type=int, default=0)
-    ap.add_argument("--stop", type=float, default=STOP)
-    ap.add_argument("--ssp", type=Path)
-    ap.add_argument("--out", type=Path)
-    ap.add_argument("--controller", default="python")
-    a = ap.parse_args(argv)
-    if a.child == "core":
-        r = child_core(a.models, a.reps)
-    elif a.child == "master":
-        r = child_master(a.models, a.reps)
-    elif a.child == "master-norecord":
-        r = child_master(a.models, a.reps, record=["plant.x"])
-    elif a.child == "floor":
-        r = child_floor(a.models, a.reps)
-    elif a.child == "reference":
-        r = child_reference(a.models, a.reps)
-    elif a.child == "ssp":
-        r = child_ssp(a.models, a.ssp, a.stop)
-    elif a.child == "libcosim":
-        r = child_libcosim(a.models)
-    elif a.child == "latency":
-        r = child_latency(a.models, a.steps, a.controller)
-    elif a.child == "controllers":
-        r = child_controllers(a.models, a.reps)
-    else:
-        raise SystemExit(f"unknown child {a.child}")
-    sys.stdout.write(MARK + json.dumps(r) + "\n")
-    sys.stdout.flush()
-    os._exit(0)  # skip interpreter teardown (peers may have unloaded FMU libraries)
-
+from bench_children import MARK, REPO, STEP, STOP, bench_fmusim, child_main
 
 # ----------------------------------------------------------------------------------------------
 # parent
 # ----------------------------------------------------------------------------------------------
+
+
+class ChildFailed(RuntimeError):
+    pass
+
+
+def run_child(name: str, models: Path, *extra: str, timeout: float = 900, on_line=None) -> dict:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", name, "--models", str(models), *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO))
+    if on_line is not None:
+        on_line("started", proc)
+    out_lines = []
+    for line in proc.stdout:
+        out_lines.append(line)
+        if on_line is not None:
+            on_line(line.strip(), proc)
+    err = proc.stderr.read()
+    rc = proc.wait(timeout=timeout)
+    for line in out_lines:
+        if line.startswith(MARK):
+            return json.loads(line[len(MARK):])
+    tail = (err or "".join(out_lines)).strip().splitlines()[-5:]
+    raise ChildFailed(f"{name}: exit status {rc}: " + " | ".join(tail))
+
+
+def machine_info() -> list[str]:
+    cpu = platform.processor() or "?"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError):
+        mem = float("nan")
+    from importlib.metadata import PackageNotFoundError, version
+
+    pk = []
+    for name in ("fmpy", "pythonfmu", "numpy", "dask", "distributed", "libcosimpy", "psutil"):
+        try:
+            pk.append(f"{name} {version(name)}")
+        except PackageNotFoundError:
+            pk.append(f"{name} (not installed)")
+    return [f"machine: {cpu}, {os.cpu_count()} cores, {mem:.0f} GiB RAM, {platform.platform()}",
+            f"python {platform.python_version()} ({platform.python_implementation()}); " + ", ".join(pk)]
 
 
 def _fmt_rate(x: float | None) -> str:
@@ -404,7 +112,7 @@ def bench_rows(models: Path, rounds: int, reps: int, notes: list[str]) -> list[d
     phase of a shared machine spreads over all rows instead of hitting one."""
     n = int(round(STOP / STEP))
     try:
-        from tdpa import ssp as ssp_mod  # the SSP package of issue 5
+        from tdpa.build import ssp as ssp_mod
         has_ssp = hasattr(ssp_mod, "write_ssp") and hasattr(ssp_mod, "fmpy_parameter_set")
         ssp_why = "" if has_ssp else "cosim/ssp.py has no write_ssp / fmpy_parameter_set"
     except ImportError as e:
@@ -491,6 +199,14 @@ def bench_rows(models: Path, rounds: int, reps: int, notes: list[str]) -> list[d
     return rows
 
 
+def percentile(sorted_vals, q):
+    if not sorted_vals:
+        return float("nan")
+    k = (len(sorted_vals) - 1) * q
+    lo, hi = int(k), min(int(k) + 1, len(sorted_vals) - 1)
+    return sorted_vals[lo] + (sorted_vals[hi] - sorted_vals[lo]) * (k - lo)
+
+
 def bench_latency(models: Path, steps: int, controller: str = "python") -> dict:
     r = run_child("latency", models, "--steps", str(steps), "--controller", controller)
     out = {}
@@ -499,6 +215,102 @@ def bench_latency(models: Path, steps: int, controller: str = "python") -> dict:
         out[key] = {"p50": percentile(v, 0.5), "p99": percentile(v, 0.99), "p99.9": percentile(v, 0.999),
                     "max": v[-1], "n": len(v), "over_budget": sum(1 for x in v if x > 1000.0)}
     return out
+
+
+def bench_native(models: Path, steps: int, python_latency: dict, reps: int) -> dict:
+    """The native controller's fmi2DoStep latency (same closed loop as the pythonfmu
+    controller's above), closed-loop steps/s with each controller, the native one alone in fmusim.
+    Prints them; returns the native latency figures (or an error)."""
+    if not (models / "PassivityControllerNative.fmu").exists():
+        print("native controller: not measured: PassivityControllerNative.fmu not built "
+              "(no C compiler?)\n")
+        return {"error": "not built"}
+    load = LoadMonitor()
+    n = bench_latency(models, steps, "native")["controller_ns"]
+    py = python_latency
+    print(f"native C controller vs pythonfmu controller, fmi2DoStep through fmpy over {n['n']:,} "
+          "closed-loop steps:")
+    print(f"  {'':<30} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9}")
+    for name, s in (("pythonfmu controller [us]", py), ("native controller [us]", n)):
+        print(f"  {name:<30} {s['p50']:>8.2f} {s['p99']:>8.2f} {s['p99.9']:>8.2f} {s['max']:>9.1f}")
+    print(f"  ratio pythonfmu / native {'':<5} {py['p50'] / n['p50']:>7.0f}x {py['p99'] / n['p99']:>7.0f}x "
+          f"{py['p99.9'] / n['p99.9']:>7.0f}x {py['max'] / n['max']:>8.0f}x")
+    try:
+        loop = run_child("controllers", models, "--reps", str(reps))
+    except ChildFailed as e:
+        print(f"  closed loop: missing: {e}")
+    else:
+        steps_run = loop["steps"]
+        print(f"closed loop through our master (fig6, {steps_run} steps, same ExcaliburWall plant, recording "
+              f"plant.x; median of {reps}):")
+        for c in ("python", "native"):
+            t = statistics.median(loop["times"][c])
+            print(f"  controller {c:<7} {steps_run / t:>10,.0f} steps/s  ({t:.3f} s/run)")
+        same = loop["x_end"]["python"] == loop["x_end"]["native"]
+        print(f"  check: both end at the same x(3 s): {same} ({loop['x_end']['native']!r} m)")
+    fs = bench_fmusim(models, reps=3)
+    if "error" in fs:
+        print(f"native controller alone in fmusim: missing: {fs['error']}")
+    else:
+        print(f"native controller alone in fmusim (clean environment, CSV row every 1 ms step): "
+              f"{fs['rate']:,.0f} steps/s (30 s run {fs['t_long']:.2f} s minus 0.3 s run "
+              f"{fs['t_short']:.2f} s, "
+              f"median of {fs['n']})")
+    print("  " + load.report().replace("of this benchmark", "of these rows"))
+    print(flush=True)
+    return n
+
+
+def bench_memory(models: Path, steps: int) -> dict:
+    import psutil
+
+    tmp = Path(tempfile.mkdtemp(prefix="tdpa-bench-mem-"))
+    out_csv = tmp / "one_hour.csv"
+    samples: list[tuple[float, int, int]] = []  # (time, rss, file bytes)
+    state = {"proc": None, "running": False}
+    stop = threading.Event()
+
+    def on_line(line, proc):
+        if line == "started":
+            state["proc"] = proc
+        elif line == "MEMORY-RUN-START":
+            state["running"] = True
+
+    def sampler():
+        while not stop.is_set():
+            proc = state["proc"]
+            if proc is not None and state["running"]:
+                try:
+                    rss = psutil.Process(proc.pid).memory_info().rss
+                    size = out_csv.stat().st_size if out_csv.exists() else 0
+                    samples.append((time.perf_counter(), rss, size))
+                except (psutil.Error, OSError):
+                    pass
+            stop.wait(0.25)
+
+    th = threading.Thread(target=sampler, daemon=True)
+    th.start()
+    try:
+        r = run_child("memory", models, "--steps", str(steps), "--out", str(out_csv), timeout=3600,
+                      on_line=on_line)
+    finally:
+        stop.set()
+        th.join()
+        shutil.rmtree(tmp, ignore_errors=True)
+    # RSS oscillates with the chunk cycle (a chunk is formatted, written, dropped): compare the
+    # lowest and highest RSS within each tenth of the run (by time; the step rate is constant)
+    windows = {}
+    if samples:
+        t_a, t_b = samples[0][0], samples[-1][0]
+        span = max(t_b - t_a, 1e-9)
+        for lo in range(10):
+            ws = [s[1] for s in samples if lo <= min(int(10 * (s[0] - t_a) / span), 9) < lo + 1]
+            windows[lo] = (min(ws), max(ws)) if ws else None
+    r["windows"] = windows
+    r["chunks"] = -(-steps // 65536)
+    r["samples"] = len(samples)
+    r["sampled_max"] = max((s[1] for s in samples), default=None)
+    return r
 
 
 def bench_parallel(models: Path, points: list[dict], stop: float) -> dict:
@@ -522,6 +334,35 @@ def bench_parallel(models: Path, points: list[dict], stop: float) -> dict:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+class LoadMonitor:
+    """CPU time used by processes outside this benchmark while it runs (the machine may be
+    shared): system-wide busy CPU time minus this process's and its children's."""
+
+    def __init__(self):
+        import resource
+
+        import psutil
+
+        self._psutil, self._resource = psutil, resource
+        self.t0 = time.perf_counter()
+        self.busy0 = self._busy()
+        self.own0 = self._own()
+
+    def _busy(self):
+        c = self._psutil.cpu_times()
+        return sum(v for k, v in c._asdict().items() if k not in ("idle", "iowait", "guest", "guest_nice"))
+
+    def _own(self):
+        r = self._resource
+        return sum(u.ru_utime + u.ru_stime for u in (r.getrusage(r.RUSAGE_SELF), r.getrusage(r.RUSAGE_CHILDREN)))
+
+    def report(self) -> str:
+        dt = time.perf_counter() - self.t0
+        other = max(0.0, (self._busy() - self.busy0) - (self._own() - self.own0))
+        return (f"other processes used {other:.0f} CPU-s during the {dt:.0f} s of this benchmark "
+                f"({other / dt:.2f} cores on average; {os.cpu_count()} cores in all)")
 
 
 def main(argv=None) -> int:
@@ -583,9 +424,39 @@ def main(argv=None) -> int:
     print("  " + lat_load.report().replace("of this benchmark", "of this measurement"))
     print(flush=True)
 
-    native = bench_native(models, lat_steps, c, 3 if quick else 6, bench_latency)
+    native = bench_native(models, lat_steps, c, reps=3 if quick else 6)
+    from bench_loop import bench_native_loop  # the all-native loop: its rows and targets
+
     bench_native_loop(models, quick=quick)
-    growth = report_memory(models, mem_steps)
+
+    mem = bench_memory(models, mem_steps)
+
+    def mib(b):
+        return "-" if b is None else f"{b / 2**20:.1f}"
+
+    hours = mem_steps * STEP / 3600
+    print(f"memory of a {mem_steps * STEP:,.0f} s simulated run ({mem_steps:,} steps, {hours:.2f} h) streamed to "
+          f"CSV (keep_in_memory=False, {mem['columns']} columns, {mem['bytes'] / 2**20:,.0f} MiB written, "
+          f"{mem['time']:.0f} s, {mem_steps / mem['time']:,.0f} steps/s):")
+    win = mem["windows"]
+    parts = []
+    for lo in range(10):
+        w_ = win.get(lo)
+        parts.append(f"{lo * 10 + 10} %: {mib(w_[0])}..{mib(w_[1])}" if w_ else f"{lo * 10 + 10} %: -")
+    print("  RSS [MiB] min..max in each tenth of the run: " + "; ".join(parts))
+    print(f"  ({mem['samples']} samples every 0.25 s over {mem['chunks']} chunks of 65,536 rows; the swing is "
+          "a chunk being formatted and written)")
+    print(f"  RSS [MiB] before the run (FMUs loaded) {mib(mem['rss_before'])}, after it {mib(mem['rss_after'])}, "
+          f"peak (ru_maxrss) {mib(mem['maxrss'])}")
+    growth = None
+    first = next((win[i] for i in range(10) if win.get(i)), None)
+    last = next((win[i] for i in range(9, -1, -1) if win.get(i)), None)
+    if first and last and first is not last and mem["chunks"] >= 20:
+        growth = (last[1] - first[1]) / 2**20
+        print(f"  growth of the per-tenth peak from the first to the last tenth: {growth:+.1f} MiB")
+    elif mem["chunks"] < 20:
+        print("  (too few chunks in this mode to judge flatness; the full mode writes 55)")
+    print(flush=True)
 
     eps, taus = sweep_axes
     points = [{"controller.eps": e, "controller.tau": t} for e in eps for t in taus]
@@ -607,7 +478,7 @@ def main(argv=None) -> int:
 
     ratio = master_t / floor
     peers = [r for r in rows if r["label"][0] in "34" and r["time"] is not None]
-    print("targets (issue 6):")
+    print("targets:")
     print(f"  master within 1.3x of the FMI call floor: {ratio:.2f}x -> {verdict(ratio <= 1.3)}")
     if peers:
         faster = all(master_t < r["time"] for r in peers)
@@ -617,7 +488,7 @@ def main(argv=None) -> int:
     print(f"  controller doStep p99.9 below 100 us: {c['p99.9']:.1f} us -> {verdict(c['p99.9'] < 100)}")
     if native.get("p99.9") is not None:
         ratio_n = c["p99.9"] / native["p99.9"]
-        print(f"  native controller doStep p99.9 at least 5x below the pythonfmu one's (issue 9): "
+        print(f"  native controller doStep p99.9 at least 5x below the pythonfmu one's: "
               f"{native['p99.9']:.2f} us vs {c['p99.9']:.1f} us, {ratio_n:.0f}x -> {verdict(ratio_n >= 5)}")
     else:
         print(f"  native controller doStep p99.9 5x below the pythonfmu one's: not measured ({native.get('error')})")

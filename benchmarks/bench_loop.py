@@ -35,14 +35,25 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
 
-from benchmarks.common import ChildFailed, LoadMonitor, run_child  # noqa: E402
+from bench import ChildFailed, LoadMonitor  # noqa: E402
 
 STEP = 1e-3
 MARK = "BENCH-RESULT "
 NATIVE = {"controller": "native", "plant": "native"}
+
+
+def run_child(name: str, models: Path, *extra: str, timeout: float = 3600) -> dict:
+    """This script's child ``name`` in a fresh interpreter; its result is the JSON after MARK."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", name, "--models", str(models), *extra]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=str(REPO))
+    for line in done.stdout.splitlines():
+        if line.startswith(MARK):
+            return json.loads(line[len(MARK):])
+    raise ChildFailed(f"{name}: exit status {done.returncode}: " + " | ".join(done.stderr.strip().splitlines()[-4:]))
 
 
 def _fig6() -> dict:
@@ -58,9 +69,45 @@ def _master(models: Path, stepping: str):
     return Master(closed_loop_system(models, **NATIVE), stepping=stepping)
 
 
+def child_memory(models: Path, steps: int) -> dict:
+    """A ``steps``-step fig6 run of the native loop streamed to CSV (``keep_in_memory=False``);
+    a thread samples this process's RSS every 0.25 s meanwhile."""
+    import threading
+
+    import psutil
+    from tdpa.loop import ORDER
+
+    proc, samples, stop = psutil.Process(), [], threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            samples.append((time.perf_counter(), proc.memory_info().rss))
+            stop.wait(0.25)
+
+    out = Path(tempfile.mkdtemp(prefix="tdpa-bench-mem-")) / "run.csv"
+    try:
+        with _master(models, "auto") as master:
+            master.run(stop_time=0.01, order=list(ORDER))
+            th = threading.Thread(target=sample, daemon=True)
+            t0 = time.perf_counter()
+            th.start()
+            master.run(stop_time=steps * STEP, step_size=STEP, order=list(ORDER), start_values=_fig6(),
+                       output_file=out, keep_in_memory=False)
+            dt = time.perf_counter() - t0
+            stop.set()
+            th.join()
+        size = out.stat().st_size
+    finally:
+        shutil.rmtree(out.parent, ignore_errors=True)
+    t_a, t_b = samples[0][0], samples[-1][0]
+    tenths = [[r for t, r in samples if min(int(10 * (t - t_a) / max(t_b - t_a, 1e-9)), 9) == i] for i in range(10)]
+    return {"time": dt, "steps": steps, "bytes": size, "samples": len(samples),
+            "first_max": max(tenths[0]), "last_max": max(tenths[-1]), "max": max(r for _, r in samples)}
+
+
 def child_master(models: Path, stop: float, reps: int) -> dict:
     """N1 and N1b alternating in one process."""
-    from tdpa.scenarios import ORDER
+    from tdpa.loop import ORDER
 
     sv = _fig6()
     masters = {s: _master(models, s) for s in ("kernel", "python")}
@@ -82,12 +129,12 @@ def child_master(models: Path, stop: float, reps: int) -> dict:
 
 def floor_plan(models: Path, stop: float, coupling: str = "gauss-seidel") -> str:
     """The C floor's plan: the master's layout of buffers, get/set groups and recorded columns
-    (:func:`tdpa.loops._layout`) and its start values, for the native loop."""
+    (:func:`tdpa.master.loops._layout`) and its start values, for the native loop."""
     from tdpa.experiments import closed_loop_system
-    from tdpa.loops import _layout
-    from tdpa.run import _extracted_fmu
-    from tdpa.scenarios import ORDER
-    from tdpa.system import Definition
+    from tdpa.loop import ORDER
+    from tdpa.master.loops import _layout
+    from tdpa.master.run import _extracted_fmu
+    from tdpa.master.system import Definition
 
     definition = Definition(closed_loop_system(models, **NATIVE))
     plan = definition.plan(stop_time=stop, step_size=STEP, start_time=0.0, coupling=coupling, order=list(ORDER),
@@ -143,8 +190,7 @@ def child_libcosim(models: Path, stop: float) -> dict:
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
-    from tdpa.experiments import fmu_files
-    from tdpa.scenarios import CONNECTIONS
+    from tdpa.loop import CONNECTIONS, fmu_files
 
     log_output_level(CosimLogLevel.ERROR)
     paths = {inst: str((models / f).resolve()) for inst, f in fmu_files(**NATIVE).items()}
@@ -177,7 +223,7 @@ def child_libcosim(models: Path, stop: float) -> dict:
 
 def child_ssp(models: Path, ssp: Path, stop: float) -> dict:
     from fmpy.ssp.simulation import simulate_ssp
-    from tdpa.ssp import fmpy_parameter_set
+    from tdpa.build.ssp import fmpy_parameter_set
 
     t0 = time.perf_counter()
     res = simulate_ssp(str(ssp), stop_time=stop, step_size=STEP, parameter_set=fmpy_parameter_set())
@@ -198,6 +244,8 @@ def child_main(argv) -> int:
         r = child_libcosim(a.models, a.stop)
     elif a.child == "ssp":
         r = child_ssp(a.models, a.ssp, a.stop)
+    elif a.child == "memory":
+        r = child_memory(a.models, int(a.stop))
     else:
         raise SystemExit(f"unknown child {a.child}")
     sys.stdout.write(MARK + json.dumps(r) + "\n")
@@ -207,8 +255,8 @@ def child_main(argv) -> int:
 
 def bench_native_loop(models: Path, *, quick: bool) -> dict:
     """Measure and print the rows and targets; returns the figures (or ``{"error": ...}``)."""
-    from tdpa.experiments import fmu_files
-    from tdpa.ssp import write_ssp
+    from tdpa.build.ssp import write_ssp
+    from tdpa.loop import fmu_files
 
     files = fmu_files(**NATIVE)
     missing = [f for f in files.values() if not (models / f).exists()]
@@ -222,7 +270,6 @@ def bench_native_loop(models: Path, *, quick: bool) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="tdpa-bench-native-"))
     samples = {k: [] for k in ("kernel", "python", "floor", "libcosim", "ssp-full", "ssp-short")}
     errors, x_end, cols = {}, {}, None
-    script = Path(__file__).resolve()
     try:
         exe = build_floor(tmp)
         plan_file = tmp / "plan.txt"
@@ -230,14 +277,11 @@ def bench_native_loop(models: Path, *, quick: bool) -> dict:
         ssp = write_ssp(tmp / "HapticLoopNative.ssp", models_dir=models, fmu_files=files)
         for _ in range(rounds):
             for key, call in (
-                    ("master", lambda: run_child("master", models, "--stop", str(stop), "--reps", str(reps),
-                                                 script=script)),
+                    ("master", lambda: run_child("master", models, "--stop", str(stop), "--reps", str(reps))),
                     ("floor", lambda: run_floor(exe, plan_file)),
-                    ("libcosim", lambda: run_child("libcosim", models, "--stop", str(stop), script=script)),
-                    ("ssp-full", lambda: run_child("ssp", models, "--ssp", str(ssp), "--stop", str(stop / 10),
-                                                   script=script)),
-                    ("ssp-short", lambda: run_child("ssp", models, "--ssp", str(ssp), "--stop", str(stop / 100),
-                                                    script=script))):
+                    ("libcosim", lambda: run_child("libcosim", models, "--stop", str(stop))),
+                    ("ssp-full", lambda: run_child("ssp", models, "--ssp", str(ssp), "--stop", str(stop / 10))),
+                    ("ssp-short", lambda: run_child("ssp", models, "--ssp", str(ssp), "--stop", str(stop / 100)))):
                 try:
                     r = call()
                 except (ChildFailed, subprocess.SubprocessError, OSError) as e:
@@ -300,6 +344,19 @@ def bench_native_loop(models: Path, *, quick: bool) -> dict:
     return {"times": t, "steps": n, "targets": targets}
 
 
+def bench_native_memory(models: Path, steps: int) -> dict:
+    """Print the RSS of a ``steps``-step native-loop run streamed to CSV; target: growth under 50 MB."""
+    r = run_child("memory", models, "--stop", str(steps))
+    growth = r["last_max"] - r["first_max"]
+    print(f"memory of a {steps:,}-step all-native fig6 run streamed to CSV (keep_in_memory=False, "
+          f"{r['bytes'] / 2**20:,.0f} MiB written, {r['time']:.0f} s, {steps / r['time']:,.0f} steps/s):")
+    print(f"  RSS peak in the first tenth {r['first_max'] / 2**20:.1f} MiB, in the last tenth "
+          f"{r['last_max'] / 2**20:.1f} MiB, overall {r['max'] / 2**20:.1f} MiB ({r['samples']} samples)")
+    print(f"  target: RSS growth under 50 MB over the run: {growth / 1e6:+.1f} MB -> "
+          f"{'met' if growth < 50e6 else 'NOT met'}", flush=True)
+    return {**r, "growth": growth}
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if "--child" in argv:
@@ -307,11 +364,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs and fewer rounds")
     ap.add_argument("--models", type=Path, default=REPO / "models", help="folder of the FMUs (built if missing)")
+    ap.add_argument("--memory-steps", type=int, default=0,
+                    help="also the RSS of a run this long streamed to CSV (10000000: the 10^7-step target)")
     a = ap.parse_args(argv)
     from tdpa.build import build_fmus
 
     build_fmus(a.models)
     bench_native_loop(a.models.resolve(), quick=a.quick)
+    if a.memory_steps:
+        bench_native_memory(a.models.resolve(), a.memory_steps)
     return 0
 
 

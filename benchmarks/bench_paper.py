@@ -23,10 +23,11 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
 
-from benchmarks.common import LoadMonitor  # noqa: E402
+from bench import LoadMonitor  # noqa: E402
 
 
 def paper(out: Path, *args: str) -> float:

@@ -15,7 +15,7 @@
  *   column BUFFER INDEX                     a recorded column
  *   order INST...                           the coupling order
  *   run N_STEPS NH DEN gauss-seidel|jacobi  steps of NH / DEN s from t = 0, t_k = (k NH) / DEN
- *                                           (tdpa.system.TimeGrid's decimal grid)
+ *                                           (tdpa.master.system.TimeGrid's decimal grid)
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>

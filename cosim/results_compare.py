@@ -2,7 +2,7 @@
 
 Every table ``tdpa paper`` writes (``*.csv``, ``*.md``, ``*.json``) is compared byte for byte,
 except a sweep table's columns that say how the run went rather than what it gave (its wall time
-``run_s`` and ``worker``, :data:`tdpa.sweep_table.TRAILING_COLUMNS` but ``error``): the pythonfmu
+``run_s`` and ``worker``, :data:`tdpa.sweep.table.TRAILING_COLUMNS` but ``error``): the pythonfmu
 and the native FMUs' runs must agree in everything else. Figures are not compared.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from .sweep_table import TRAILING_COLUMNS
+from tdpa.sweep.table import TRAILING_COLUMNS
 
 __all__ = ["TABLE_SUFFIXES", "differing_tables"]
 

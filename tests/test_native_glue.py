@@ -21,7 +21,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.validation import validate_fmu
 from tdpa import build, native_build
-from tdpa.native_model import NativeModelError, header_text, model_token
+from tdpa.build.native_model import NativeModelError, header_text, model_token
 
 TESTS = Path(__file__).resolve().parent
 sys.path.insert(0, str(TESTS / "native_gain"))

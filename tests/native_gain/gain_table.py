@@ -2,7 +2,7 @@
 
 ``y = clip(s k 2**exponent u, -y_max, y_max)`` with ``s = -1`` when ``invert``, and the sums a
 state must carry (``y_integral = sum y dt``, ``steps``). Built by the same code as the controller
-(:func:`tdpa.native_build.build_native_model`) from this table and ``model.c`` next to it;
+(:func:`tdpa.build.native.build_native_model`) from this table and ``model.c`` next to it;
 :func:`gain_step` is the Python reference the tests compare with.
 """
 from __future__ import annotations
@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from tdpa.build.native_model import Field, NativeModel
 from tdpa.fmu_src.tdpa_passivity_core import ParamSpec
-from tdpa.native_model import Field, NativeModel
 
 PARAMETER_SPECS = (
     ParamSpec("k", "1", 2.0, "Real", "Gain", "any finite value"),

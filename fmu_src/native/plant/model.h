@@ -4,7 +4,7 @@
  * A line-for-line mirror of that module (its docstring gives the equations and the sign
  * convention). Same operations in the same order and the same libm calls (tanh, exp, sqrt, pow),
  * so with IEEE doubles, round-to-nearest and no contraction (-ffp-contract=off) every result is
- * the same double as CPython's; tests/test_native_plant_model.py holds the two bit-equal. The
+ * the same double as CPython's; tests/fmus/test_native_plant_model.py holds the two bit-equal. The
  * parameters, state, inputs and outputs (ModelParams, ModelState, ModelInputs, ModelOutputs) and
  * the parameters' defaults and ranges are generated from the core's tables into model_table.h;
  * no FMI here.
