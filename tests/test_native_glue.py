@@ -20,7 +20,9 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.validation import validate_fmu
-from tdpa import build, native_build
+from tdpa import build
+from tdpa.build import common
+from tdpa.build import native as native_build
 from tdpa.build.native_model import NativeModelError, header_text, model_token
 
 TESTS = Path(__file__).resolve().parent
@@ -189,7 +191,7 @@ def _load(path: Path, name: str):
 
 def test_a_changed_default_and_range_in_the_table_reach_every_place(tmp_path, monkeypatch, open_fmu):
     copy = tmp_path / "fmu_src"
-    shutil.copytree(build.SRC_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(common.SRC_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
     core_file = copy / "tdpa_passivity_core.py"
     text = core_file.read_text()
     old_eps = 'ParamSpec("eps", "N", 0.2, "Real"'
@@ -197,7 +199,10 @@ def test_a_changed_default_and_range_in_the_table_reach_every_place(tmp_path, mo
     assert text.count(old_eps) == 1 and text.count(old_tau) == 1
     core_file.write_text(text.replace(old_eps, 'ParamSpec("eps", "N", 0.35, "Real"')
                          .replace(old_tau, 'Sec. III: 10 samples at 1 kHz", 0.002)'))
-    monkeypatch.setattr(build, "SRC_DIR", copy)
+    from tdpa.build import fmus
+
+    for module in (common, fmus):  # the adapters' folder, where each build step reads it
+        monkeypatch.setattr(module, "SRC_DIR", copy)
     monkeypatch.setattr(native_build, "NATIVE_DIR", copy / "native")
     # the core's validation
     core = _load(core_file, "_edited_passivity_core")

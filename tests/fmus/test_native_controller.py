@@ -1009,7 +1009,7 @@ def test_build_says_one_line_without_a_compiler(tmp_path, monkeypatch):
 
 
 def test_build_hash_covers_the_sources_and_the_interface(tmp_path, monkeypatch):
-    from tdpa import build
+    from tdpa.build import common as build
 
     base = native_build.native_source_hash()
     copy = tmp_path / "fmu_src"
