@@ -53,7 +53,7 @@ def doubled(values, log: bool = False) -> list[float]:
 
 
 def map_points(scale: int, quick: bool) -> tuple[list[dict], list[dict]]:
-    from tdpa import paper as pp
+    from tdpa import paper_maps as pp
     from tdpa.scenarios import eps_of
 
     eps = list(pp.QUICK_EPS_FRACTIONS if quick else pp.EPS_MAP_FRACTIONS)
