@@ -69,9 +69,15 @@ class _RawLoop:
         for inst in ("plant", "controller"):
             path = str(models / files[inst])
             md = read_model_description(path)
+            slave = FMU2Slave
+            if md.fmiVersion == "3.0":  # the FMI 3 controller, through the master's adapter
+                from tdpa.master.fmi3 import Fmi3Slave, as_fmi2_types
+
+                as_fmi2_types(md)
+                slave = Fmi3Slave
             self.vars[inst] = {v.name: v for v in md.modelVariables}
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=_extracted_fmu(os.path.abspath(path)),
-                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
+            fmu = slave(guid=md.guid, unzipDirectory=_extracted_fmu(os.path.abspath(path)),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
             fmu.instantiate()
             self.fmus[inst] = fmu
         self.used = False
@@ -116,6 +122,9 @@ class _RawLoop:
         calls = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
         self.p_set, self.p_step, self.p_get = (fmi_function(p, n) for n in calls)
         self.c_set, self.c_step, self.c_get = (fmi_function(c, n) for n in calls)
+        self.c_step_extra = ()  # FMI 3: fmi3DoStep itself, with its out-arguments
+        if hasattr(c, "raw_do_step"):
+            self.c_step, self.c_step_extra = c.raw_do_step()
         # initial exchange as the master does it
         self.p_get(self.cp, self.p_out_vr, 3, self.p_buf)
         self.c_get(self.cc, self.c_out_vr, 1, self.c_buf)
@@ -134,11 +143,11 @@ class _RawLoop:
         p_set, p_step, p_get = self.p_set, self.p_step, self.p_get
         c_set, c_step, c_get = self.c_set, self.c_step, self.c_get
         p_in, p_out, c_in, c_out = self.p_in_vr, self.p_out_vr, self.c_in_vr, self.c_out_vr
-        pb, cb = self.p_buf, self.c_buf
+        pb, cb, extra = self.p_buf, self.c_buf, self.c_step_extra
         for k in range(n):
             t = k * h
             if p_set(cp, p_in, 1, cb) > 1 or p_step(cp, t, h, 1) > 1 or p_get(cp, p_out, 3, pb) > 1 \
-                    or c_set(cc, c_in, 3, pb) > 1 or c_step(cc, t, h, 1) > 1 or c_get(cc, c_out, 1, cb) > 1:
+                    or c_set(cc, c_in, 3, pb) > 1 or c_step(cc, t, h, 1, *extra) > 1 or c_get(cc, c_out, 1, cb) > 1:
                 raise RuntimeError(f"FMI call failed at step {k}")
         self.p_get(cp, self.x_vr, 1, self.x_buf)
         return self.x_buf[0]
@@ -150,7 +159,7 @@ class _RawLoop:
         p_set, p_step, p_get = self.p_set, self.p_step, self.p_get
         c_set, c_step, c_get = self.c_set, self.c_step, self.c_get
         p_in, p_out, c_in, c_out = self.p_in_vr, self.p_out_vr, self.c_in_vr, self.c_out_vr
-        pb, cb = self.p_buf, self.c_buf
+        pb, cb, extra = self.p_buf, self.c_buf, self.c_step_extra
         ctrl, plant = [0] * n, [0] * n
         for k in range(n):
             t = k * h
@@ -161,7 +170,7 @@ class _RawLoop:
             p_get(cp, p_out, 3, pb)
             c_set(cc, c_in, 3, pb)
             c0 = clock()
-            sc = c_step(cc, t, h, 1)
+            sc = c_step(cc, t, h, 1, *extra)
             c1 = clock()
             c_get(cc, c_out, 1, cb)
             if sp > 1 or sc > 1:
@@ -349,7 +358,9 @@ def child_controllers(models: Path, reps: int) -> dict:
     from tdpa.master import Master
 
     sv = _fig6_values()
-    masters = {c: Master(closed_loop_system(models, controller=c)) for c in ("python", "native")}
+    controllers = ("python", "native", "fmi3") if (models / "PassivityControllerFMI3.fmu").exists() else \
+        ("python", "native")
+    masters = {c: Master(closed_loop_system(models, controller=c)) for c in controllers}
     times = {c: [] for c in masters}
     x_end = {}
     for m in masters.values():
@@ -366,13 +377,13 @@ def child_controllers(models: Path, reps: int) -> dict:
     return {"times": times, "steps": int(round(STOP / STEP)), "x_end": x_end}
 
 
-def bench_fmusim(models: Path, reps: int) -> dict:
-    """The native controller alone in fmusim (a C host, clean environment): wall time of a 30 s and
-    a 0.3 s run at 1 ms (CSV output every step); the loop rate is from their difference."""
+def bench_fmusim(models: Path, reps: int, name: str = "PassivityControllerNative") -> dict:
+    """The native controller ``name`` alone in fmusim (a C host, clean environment): wall time of a
+    30 s and a 0.3 s run at 1 ms (CSV output every step); the loop rate is from their difference."""
     fmusim = os.environ.get("FMUSIM") or shutil.which("fmusim")
     if not fmusim:
         return {"error": "fmusim not found (set FMUSIM or put ../shared/tools/fmi-hosts/bin on PATH)"}
-    fmu = models / "PassivityControllerNative.fmu"
+    fmu = models / f"{name}.fmu"
     if not fmu.exists():
         return {"error": f"{fmu} not built (no C compiler?)"}
     env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp")}

@@ -13,11 +13,14 @@ EPILOG = """examples:
   tdpa paper --out /tmp/paper         the same into another folder
   tdpa paper --quick                  a smoke run: every table, small parameter maps
   tdpa paper --update-readme README.md   the main job, then README's generated tables and figures
+  tdpa teleop                         two-port TDPA teleoperation study (table and figures in results/teleop)
   tdpa list                           the named scenarios
   tdpa run fig6 --plot                one scenario, its metrics, CSV and four-panel figure
   tdpa run fig5 --set plant.k_wall=70e3 --set controller.pairing=1
   tdpa run fig4 --coupling jacobi --stop-time 5
   tdpa run fig6 --controller native     the same run with the native C controller FMU
+  tdpa run fig6 --controller fmi3       ... with the native C controller as an FMI 3.0 FMU
+  tdpa multiaxis                      the multi-axis study (3-axis Excalibur, blocks): results/multiaxis/
   tdpa run fig6 --plant native --controller native   both FMUs native C (no Python in the loop's FMUs)
   tdpa paper --native                 the main job on the native C FMUs (the same tables)
   tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
@@ -45,8 +48,11 @@ def _writable_dir(option: str, path: Path | str) -> Path:
     return path
 
 
-def _ensure_built(models_dir: Path, force: bool = False, native_only: bool = False) -> None:
+def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: bool = False,
+                  multiaxis: bool = False, native_only: bool = False) -> None:
     from tdpa.build import build_fmus
+    from tdpa.build.multiaxis import build_multiaxis_fmus
+    from tdpa.teleop_models import build_teleop_fmus
 
     try:
         if native_only:  # --native: the loop needs the C FMUs only
@@ -60,15 +66,19 @@ def _ensure_built(models_dir: Path, force: bool = False, native_only: bool = Fal
                 if build_one(models_dir, force=force) is None:
                     raise UsageError("--native: there is no C compiler to build the native FMUs (set CC)")
         else:
-            built = build_fmus(models_dir, force=force)
+            built = build_fmus(models_dir, force=force, names=names)
+        if teleop:
+            built.update(build_teleop_fmus(models_dir, force=force))
+        if multiaxis:
+            built.update(build_multiaxis_fmus(models_dir, force=force))
     except OSError as err:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    for native_name in ("PassivityControllerNative", "ExcaliburWallNative"):  # built when there is a C compiler
-        native = models_dir / f"{native_name}.fmu"
-        if native.exists():
-            print(f"  {native.stem}: {native}")
+    natives = ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu", "ExcaliburWallNative.fmu")
+    for native in natives:  # built with a C compiler
+        if (models_dir / native).exists():
+            print(f"  {native[:-4]}: {models_dir / native}")
     for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
         if (models_dir / package).exists():
             print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
@@ -92,15 +102,16 @@ def _fmus(args) -> dict[str, str]:
 
 
 def _add_controller_option(p) -> None:
-    p.add_argument("--controller", choices=("python", "native"), default="python",
-                   help="controller FMU: python (pythonfmu, default) or native (C, same numbers)")
+    p.add_argument("--controller", choices=("python", "native", "fmi3"), default="python",
+                   help="controller FMU: python (pythonfmu, default), native (C, FMI 2.0) or fmi3 (C, FMI 3.0); "
+                        "same numbers")
     p.add_argument("--plant", choices=("python", "native"), default="python",
                    help="plant FMU: python (pythonfmu, default) or native (C, same numbers)")
 
 
 def cmd_build(args) -> int:
     print(f"building FMUs into {args.models}/")
-    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force)
+    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force, teleop=True, multiaxis=True)
     return 0
 
 
@@ -141,6 +152,42 @@ def cmd_paper(args) -> int:
         written = update_readme(Path(args.out), Path(args.update_readme))
         print(f"pasted the tables into {args.update_readme} and copied {len(written) - 1} files "
               "into docs/figures/")
+    return 0
+
+
+MULTIAXIS_EPILOG = """examples:
+  tdpa multiaxis                       every geometry x PO variant, 3 s each: table and figures in results/multiaxis/
+  tdpa multiaxis --geometries face,edge --stop-time 1
+  tdpa multiaxis --update-readme README.md   the full study, then README's multi-axis table and figures
+"""
+
+
+def cmd_multiaxis(args) -> int:
+    from tdpa.multiaxis import GEOMETRIES
+    from tdpa.multiaxis_study import run_study, update_readme
+
+    geometries = tuple(GEOMETRIES) if args.geometries is None else tuple(
+        g.strip() for g in args.geometries.split(",") if g.strip())
+    unknown = [g for g in geometries if g not in GEOMETRIES]
+    if unknown or not geometries:
+        raise ValueError(f"--geometries {args.geometries!r}: unknown geometry {unknown[0] if unknown else '(none)'!r}"
+                         f" (known: {', '.join(GEOMETRIES)})")
+    if not (args.stop_time > 0 and args.stop_time <= 60):
+        raise ValueError(f"--stop-time {args.stop_time!r}: must be > 0 and <= 60 s")
+    if args.update_readme is not None:
+        if not Path(args.update_readme).is_file():
+            raise ValueError(f"--update-readme: no such file {args.update_readme!r}")
+        if geometries != tuple(GEOMETRIES) or args.stop_time != 3.0:
+            raise ValueError("--update-readme needs the full study: drop --geometries and --stop-time")
+    t0 = time.perf_counter()
+    out = _writable_dir("--out", args.out)
+    _ensure_built(_models_dir(args), multiaxis=True)
+    rows = run_study(_models_dir(args), out, stop_time=args.stop_time, geometries=geometries, progress=print)
+    print(f"wrote {len(rows)} rows to {out}/multiaxis_table.csv and .md, {len(geometries)} figures, "
+          f"in {time.perf_counter() - t0:.1f} s")
+    if args.update_readme:
+        written = update_readme(out, Path(args.update_readme))
+        print(f"pasted the table into {args.update_readme} and copied {len(written) - 1} figures into docs/figures/")
     return 0
 
 
@@ -271,16 +318,38 @@ CHECK_EPILOG = """examples:
   tdpa check my_controller.fmu --map v=velocity,f_ve=F_env,f_hc=F_hc,f_out=F_cmd
   tdpa check my_controller.fmu --configs pc,reset,clip --rtol 1e-12 --json > report.json
   tdpa check models/PassivityControllerNative.fmu --configs auto,time --checks numbers,lifecycle
+  tdpa check variant.fmu --checks model_description,passivity,bad_input --assume reset_enabled=true
+  tdpa check --two-port models/TwoPortController.fmu
 
 Exit status: 0 when no check failed, 1 when one did, 2 on a usage error.
 """
+
+
+def _check_two_port(args) -> int:
+    """The two-port kit (tdpa.kit.twoport) on one two-port TDPA controller FMU."""
+    from tdpa.kit.twoport import format_twoport_report, is_two_port, run_twoport_kit
+
+    if not is_two_port(args.fmu):
+        raise ValueError(f"--two-port: {args.fmu} lacks the two-port variables (inputs v, f, E_peer_recv; "
+                         "parameters side, pc_enabled; outputs f_out, v_out, E_in, E_undelivered)")
+    print(f"tdpa check --two-port {args.fmu}", flush=True)
+    report = run_twoport_kit(args.fmu)
+    print(format_twoport_report(report))
+    return 0 if report.passed else 1
 
 
 def cmd_check(args) -> int:
     """The conformance kit (tdpa.kit) on one controller FMU."""
     from tdpa.kit import CHECK_NAMES, Options, format_report, parse_configs, parse_map, report_json, run_kit
     from tdpa.kit.report import format_result
+    from tdpa.kit.runner import parse_assume
 
+    if not Path(args.fmu).is_file():
+        raise ValueError(f"no FMU file at {args.fmu}")
+    from tdpa.kit.twoport import is_two_port
+
+    if args.two_port or is_two_port(args.fmu):
+        return _check_two_port(args)
     names, groups = parse_map(args.map), parse_configs(args.configs)
     checks = tuple(c.strip() for c in args.checks.split(",") if c.strip()) if args.checks else None
     unknown = [c for c in checks or () if c not in CHECK_NAMES]
@@ -288,7 +357,7 @@ def cmd_check(args) -> int:
         raise ValueError(f"--checks: unknown check(s) {', '.join(unknown)}; known: {', '.join(CHECK_NAMES)}")
     if not Path(args.fmu).is_file():
         raise ValueError(f"no FMU file at {args.fmu}")
-    options = Options(rtol=args.rtol, atol=args.atol, configs=groups)
+    options = Options(rtol=args.rtol, atol=args.atol, configs=groups, assume=parse_assume(args.assume))
     if not args.json:
         print(f"tdpa check {args.fmu}", flush=True)
     progress = None if args.json else (lambda r: print("\n".join(format_result(r, verbose=args.verbose)),
@@ -296,6 +365,28 @@ def cmd_check(args) -> int:
     report = run_kit(args.fmu, names=names, options=options, checks=checks, progress=progress)
     print(report_json(report) if args.json else format_report(report).splitlines()[-1])
     return 0 if report.passed else 1
+
+
+def cmd_teleop(args) -> int:
+    """The teleoperation study: two-port TDPA over a delayed channel, with and without it."""
+    from tdpa.teleop import format_table, study, teleop_files
+
+    models_dir = _writable_dir("--models", _models_dir(args))
+    out = _writable_dir("--out", args.out)
+    print(f"building FMUs into {models_dir}/")
+    _ensure_built(models_dir, names=("ExcaliburWall",), teleop=True)
+    print(f"running the teleoperation study into {out}/")
+    path = models_dir / teleop_files(args.controller)["master_pc"]
+    if not path.exists():
+        raise ValueError(f"--controller {args.controller}: {path} was not built (tdpa build needs a C compiler for it)")
+    rows, written = study(models_dir, out, controller=args.controller, progress=lambda r: print(
+        f"  {r['case']:>24}  TDPA {r['tdpa']:>3}: settles {r['settles']:>3}, peak {r['peak_force_N']:7.1f} N, "
+        f"invariant {r['invariant']}", flush=True))
+    print(format_table(rows), end="")
+    for path in written:
+        print(f"  wrote {path}")
+    # with TDPA the invariant must hold in every run (without it, its violation is the finding)
+    return 1 if any(r["invariant"] != "holds" and r["tdpa"] == "on" for r in rows) else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -375,6 +466,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_controller_option(p)
     p.set_defaults(func=cmd_sweep)
 
+    p = add("teleop", help="bilateral teleoperation over a delayed channel: two-port TDPA on and off",
+            epilog="examples:\n  tdpa teleop\n  tdpa teleop --out /tmp/teleop --controller native",
+            formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="results/teleop", help="output folder (default: results/teleop)")
+    p.add_argument("--controller", choices=("python", "native"), default="python",
+                   help="two-port controller FMU: python (pythonfmu, default) or native (C, same numbers)")
+    p.set_defaults(func=cmd_teleop)
+    p = add("multiaxis", help="the multi-axis study: the M-port PO on the 3-axis Excalibur and its blocks",
+            epilog=MULTIAXIS_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="results/multiaxis", help="output folder (default: results/multiaxis)")
+    p.add_argument("--geometries", default=None, metavar="NAME,...",
+                   help="face, oblique, edge, corner, slide (default: all)")
+    p.add_argument("--stop-time", type=float, default=3.0, help="run length in s (default 3)")
+    p.add_argument("--update-readme", metavar="README", default=None,
+                   help="then paste the table into README's multi-axis block and copy the figures into docs/figures/")
+    p.set_defaults(func=cmd_multiaxis)
+
     p = sub.add_parser("check", help="conformance kit: is a controller FMU correct and well behaved?",
                        epilog=CHECK_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("fmu", help="the controller FMU to check")
@@ -389,7 +497,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rtol", type=float, default=0.0,
                    help="relative tolerance of the numbers check (default 0: exact)")
     p.add_argument("--atol", type=float, default=0.0, help="absolute tolerance of the numbers check (default 0)")
+    p.add_argument("--assume", default=None, metavar="PARAMETER=VALUE,...",
+                   help="parameters the FMU does not expose, with the values it has built in, "
+                        "e.g. reset_enabled=true,pairing=0")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--two-port", action="store_true",
+                   help="the two-port TDPA kit (found by its variables without this option too)")
     p.add_argument("-v", "--verbose", action="store_true", help="also the details of the checks that pass")
     p.set_defaults(func=cmd_check)
     return parser

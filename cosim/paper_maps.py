@@ -265,7 +265,8 @@ def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "model
 
     Runs on local Dask worker processes when dask is installed (``workers``: their number,
     default one per core, at most 4; 0: serial), else serially. ``quick``: 3 x 3 and 2 x 1 grids.
-    ``controller``, ``plant``: the controller and plant FMUs, "python" (pythonfmu) or "native" (C).
+    ``controller``: the controller FMU, "python" (pythonfmu), "native" (C, FMI 2.0) or "fmi3" (C, FMI 3.0).
+    ``plant``: the plant FMU, "python" (pythonfmu) or "native" (C).
 
     Returns:
         ``{"eps_tau": {...}, "approach": {...}, "paths": [...], "markdown": str, "executor": str}``

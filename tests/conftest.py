@@ -7,6 +7,7 @@ import pytest
 from fmpy import extract, read_model_description
 from tdpa.build import build_fmus
 from tdpa.kit.driver import call, instantiate_logged
+from tdpa.master.fmi3 import as_fmi2_types
 
 
 @pytest.fixture(scope="session")
@@ -15,8 +16,19 @@ def built_fmus(tmp_path_factory) -> dict[str, Path]:
     return build_fmus(tmp_path_factory.mktemp("fmus"), force=True)
 
 
+@pytest.fixture(scope="session")
+def teleop_fmus(built_fmus) -> Path:
+    """The session's build folder with the teleoperator's FMUs (two-port controller, channel, slave) added."""
+    from tdpa.teleop_models import build_teleop_fmus
+
+    models = built_fmus["ExcaliburWall"].parent
+    build_teleop_fmus(models, force=True)
+    return models
+
+
 class FmuInstance:
-    """One co-simulation instance driven through ``fmpy.fmi2.FMU2Slave``, variables by name.
+    """One co-simulation instance driven through ``fmpy.fmi2.FMU2Slave`` (FMI 3.0:
+    :class:`tdpa.master.fmi3.Fmi3Slave`, the same calls), variables by name.
 
     Log messages the FMU sends (logging is on) are collected in ``messages`` as
     ``(status, category, text)``.
@@ -27,6 +39,8 @@ class FmuInstance:
     def __init__(self, fmu_path: Path, instance_name: str = "instance", logging_on: bool = True):
         fmu_path = Path(fmu_path)
         self.md = read_model_description(str(fmu_path))
+        if self.md.fmiVersion == "3.0":  # driven through the same calls (tdpa.master.fmi3)
+            as_fmi2_types(self.md)
         self.variables = {v.name: v for v in self.md.modelVariables}
         if fmu_path not in self._unzipped:
             self._unzipped[fmu_path] = extract(str(fmu_path))
@@ -36,7 +50,8 @@ class FmuInstance:
         self.fmu, self._callbacks = instantiate_logged(
             guid=self.md.guid, unzip_dir=self.unzip_dir, model_identifier=self.md.coSimulation.modelIdentifier,
             instance_name=instance_name, logging_on=logging_on,
-            on_log=lambda status, category, text: self.messages.append((status, category, text)))
+            on_log=lambda status, category, text: self.messages.append((status, category, text)),
+            fmi_version=self.md.fmiVersion)
         self._freed = False
 
     def vr(self, name: str) -> int:
@@ -82,7 +97,8 @@ class FmuInstance:
     call = staticmethod(call)
 
     def error_messages(self) -> list[str]:
-        return [text for status, _, text in self.messages if status >= 3]
+        """What the FMU logged with fmi2Discard or worse."""
+        return [text for status, _, text in self.messages if status >= 2]
 
     def free(self) -> None:
         if not self._freed:
@@ -106,3 +122,11 @@ def open_fmu():
     yield _open
     for inst in instances:
         inst.free()
+
+
+@pytest.fixture(scope="session")
+def built_multiaxis_fmus(built_fmus) -> dict[str, Path]:
+    """``{name: path}`` of the two 3-axis FMUs, freshly built into the session's build folder."""
+    from tdpa.build.multiaxis import build_multiaxis_fmus
+
+    return build_multiaxis_fmus(next(iter(built_fmus.values())).parent, force=True)

@@ -34,8 +34,9 @@ fmpy 0.3.32 needs these workarounds, applied here:
   ``InitialUnknown`` here, so ``fmpy validate`` finds no problem.
 
 The container declares only the platforms every embedded FMU has a binary for
-(:func:`container_platforms`: x86_64-linux and x86_64-windows; fmpy also ships darwin binaries
-of the container, which could not load the children). Its parameters and outputs carry the units
+(:func:`container_platforms`: x86_64-linux, the one platform the pythonfmu FMUs keep a binary
+for; fmpy also ships Windows and darwin binaries of the container, which could not load the
+children). Its parameters and outputs carry the units
 of the variables they map to.
 
 The FMU carries ``resources/build_hash.txt`` (a hash of this module and of both FMU files), so
@@ -49,7 +50,10 @@ import uuid
 import zipfile
 from pathlib import Path
 
+from tdpa.build import fmu_docs
 from tdpa.build.common import HASH_ENTRY, ZIP_DATE, FmuBuildError, atomic_output, stored_hash, xml_literal
+from tdpa.build.fmu_docs import DOC_ENTRY, container_documentation
+from tdpa.build.model_structure import PROJECT_VERSION
 from tdpa.build.ssp import fig6_parameters
 from tdpa.loop import CONNECTIONS, FMU_FILES, ORDER
 from tdpa.scenarios import STOP_TIME_S
@@ -111,7 +115,7 @@ def child_platforms(fmu: Path | str) -> set[str]:
 
 def container_platforms(models_dir: Path | str = "models") -> set[str]:
     """The FMI 3 platforms the container can run on: those every embedded FMU has a binary for
-    (fmpy ships its container binary for four; pythonfmu 0.7.0 children have linux64, win64)."""
+    (fmpy ships its container binary for four; the pythonfmu children keep linux64 only)."""
     common = set.intersection(*(child_platforms(p) for p in _fmu_paths(Path(models_dir)).values()))
     return {_FMI3_PLATFORM[p] for p in common if p in _FMI3_PLATFORM}
 
@@ -122,6 +126,7 @@ def container_hash(models_dir: Path | str = "models") -> str:
 
     h = hashlib.sha256(f"fmpy {fmpy.__version__}\n".encode())
     h.update(Path(__file__).read_bytes() + b"\0")
+    h.update(Path(fmu_docs.__file__).read_bytes() + b"\0")  # documentation/index.html
     h.update(repr(sorted(fig6_parameters().items())).encode() + b"\0")
     for name, p in _fmu_paths(Path(models_dir)).items():
         h.update(name.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
@@ -197,6 +202,7 @@ def _configuration(models_dir: Path):
     md = ModelDescription(
         fmiVersion="3.0",
         modelName="HapticLoop",
+        version=PROJECT_VERSION,
         instantiationToken=token,
         description="Haptic wall contact with time domain passivity control (Kim & Hannaford 2001): "
                     "ExcaliburWall + PassivityController in an fmpy container (Jacobi coupling, "
@@ -253,6 +259,9 @@ def build_container(path: Path | str = Path("models") / CONTAINER_NAME, *,
                     zout.writestr(info, zin.read(item.filename), compress_type=zipfile.ZIP_DEFLATED)
                 zout.writestr(zipfile.ZipInfo(HASH_ENTRY, ZIP_DATE), digest + "\n",
                               compress_type=zipfile.ZIP_DEFLATED)
+                docs = container_documentation(config.modelDescription, step_size_s=STEP_SIZE_S,
+                                               connections=CONNECTIONS)
+                zout.writestr(zipfile.ZipInfo(DOC_ENTRY, ZIP_DATE), docs, compress_type=zipfile.ZIP_DEFLATED)
             problems = validate_fmu(partial)
             if problems:
                 raise FmuBuildError(f"{path.name} failed validation:\n  " + "\n  ".join(problems))

@@ -5,15 +5,28 @@ rebuilds an FMU (the FMU build hash covers what goes into the FMUs only).
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
-from tdpa.build.common import FMU_NAMES, load_adapter
-from tdpa.build.native import CFLAGS, NATIVE_NAME, c_files, controller_model, start_text, start_values
+from tdpa.build.common import FMU_NAMES, MULTIAXIS_FMU_NAMES, TELEOP_FMU_NAMES, load_adapter
+from tdpa.build.fmu_docs import markdown_html
+from tdpa.build.multiaxis_readmes import multiaxis_readme_text
+from tdpa.build.native_facts import (
+    BUILD_DESCRIPTION_OPTIONS,
+    FMI2_TARGETS,
+    NATIVE_NAME,
+    c_files,
+    controller_model,
+    start_text,
+    start_values,
+)
 from tdpa.build.native_model import fmi_ranges
 from tdpa.build.reference_results import controller_reference_case, plant_reference_case
+from tdpa.build.targets import target_flags
+from tdpa.build.teleop_readmes import readme_text as teleop_readme_text
 from tdpa.fmu_src import tdpa_excalibur_core as plant_core
 
-__all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes"]
+__all__ = ["controller_readme_text", "plant_readme_text", "native_readme_text", "write_readmes", "documentation_html"]
 
 
 def _cell(text) -> str:
@@ -50,7 +63,7 @@ def controller_readme_text() -> str:
     """models/PassivityController/readme.md: equations, the variable table (from the adapter) and
     the parameter table (from the core's PARAMETER_SPECS)."""
     adapter = load_adapter("PassivityController")
-    specs = adapter._core.SPEC_BY_NAME
+    specs = adapter.CORE.SPEC_BY_NAME
     rows = []
     for name, kind, causality, unit, description in adapter.VARIABLES:
         start = _fmt(specs[name].default) if causality == "parameter" else \
@@ -91,20 +104,29 @@ def controller_readme_text() -> str:
         "",
         "## Parameters",
         "",
-        *_parameter_table(adapter._core.PARAMETER_SPECS),
+        *_parameter_table(adapter.CORE.PARAMETER_SPECS),
+        "",
+        "## Sampling",
+        "",
+        "The controller is a sampled system designed for 1 kHz: run it with a communication step of",
+        "1 ms (the default experiment: 0.5 s at 1 ms). Each step is one sample with `dT` = the step, so",
+        "another step changes the PO's `dT` and the number of samples the reset rule waits; the FMU then",
+        "logs one warning, whatever the logging level. Its inputs must be the plant's samples at the",
+        "same communication points.",
         "",
         "## Behaviour",
         "",
         "- A NaN or infinite input, an input beyond 1e100 in magnitude, or a sample whose state or",
         "  outputs would not be finite: the step returns `fmi2Discard`, logs an error naming the",
-        "  variable and its value (with logging on) and leaves the state unchanged.",
+        "  variable and its value and leaves the state unchanged.",
         "- `currentCommunicationPoint` must be the instance's time (the start time, then the end of the",
-        "  last accepted step) to a relative 1e-9; otherwise `fmi2Discard` naming both times.",
+        "  last accepted step) to a relative 1e-9; otherwise `fmi2Error` naming both times.",
         "- One warning is logged when the step size differs from 1 ms: `tau` and the PO's `dT` follow it.",
+        "- Errors and warnings are logged whether or not logging is on.",
         "- Invalid parameters (`eps < 0`, `tau < 0`, `f_max <= 0`, `v_min < 0`, `a_max < 0`, unknown",
         "  `pairing`, `reset_mode`, `reset_signal` or `reset_order`): `fmi2ExitInitializationMode` logs",
-        "  the parameter and value and fails (`fmi2Fatal`: pythonfmu 0.7.0 maps every Python exception",
-        "  to fatal); the instance stays in initialisation mode.",
+        "  the parameter and value and fails (`fmi2Error`); the instance stays in initialisation mode,",
+        "  and valid values may be set and tried again.",
         "- FMU state get/set/serialise covers all variables, the time and the whole PO/PC state; a state",
         "  of another model or version, or with any bad field, is refused whole, nothing overwritten.",
         "- `fmi2Reset` returns to the state after instantiation (parameters at their start values);",
@@ -171,20 +193,26 @@ def plant_readme_text() -> str:
                      f"| {_cell(s.source)} |")
     lines += [
         "",
+        "## Sampling",
+        "",
+        "The device runs its controller at 1 kHz: communicate at 1 ms (the default experiment: 0.5 s at",
+        "1 ms). A step up to 10 ms is integrated exactly as asked; above it the FMU logs one warning,",
+        "whatever the logging level, because a sampled wall that coarse no longer stands for the device.",
+        "",
         "## Behaviour",
         "",
         "- A NaN or infinite `f_cmd`, a step longer than the RK4 sub-steps can integrate",
         "  (`max_step_size`: their step times the fastest eigenvalue of the plant, friction at its",
         "  steepest, within 2.5; 43 ms with the defaults) or one whose state or outputs would not be",
         "  finite: the step returns `fmi2Discard`, logs an error naming the variable and its value",
-        "  (with logging on) and leaves the state unchanged.",
+        "  and leaves the state unchanged.",
         "- `currentCommunicationPoint` must be the instance's time (the start time, then the end of the",
-        "  last accepted step) to a relative 1e-9; otherwise `fmi2Discard` naming both times.",
+        "  last accepted step) to a relative 1e-9; otherwise `fmi2Error` naming both times.",
         "- One warning is logged for a step above 10 ms, where the sampled wall no longer stands for",
         "  the 1 kHz device.",
         "- Invalid parameters (the ranges are in the table; the integers are bounded so that memory and",
         "  time per step stay bounded): `fmi2ExitInitializationMode` logs the parameter, its value and",
-        "  the requirement, and fails (`fmi2Fatal`); the instance stays in initialisation mode. Reals",
+        "  the requirement, and fails (`fmi2Error`); the instance stays in initialisation mode. Reals",
         "  have lower bounds only: an extreme finite value is caught by the step's finiteness check.",
         "- FMU state get/set/serialise covers all variables, the time and the whole plant state",
         "  (the delay line is a ring buffer, saved in order); a state of another model or version, or",
@@ -199,6 +227,17 @@ def plant_readme_text() -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _target_commands(model) -> list[str]:
+    """The compile command of each FMI 2.0 platform the native FMU ``model`` ships."""
+    files = " ".join(f"sources/{n}" for n in c_files(model))
+    lines = []
+    for t in FMI2_TARGETS:
+        lines += [f"{t.compilers[0]} {' '.join(target_flags(t))} -I <fmpy>/c-code -I sources \\",
+                  f"    -o binaries/{t.fmi2_platform}/{NATIVE_NAME}{t.library_suffix} {files} {' '.join(t.libraries)}"
+                  .rstrip()]
+    return lines
 
 
 def native_readme_text() -> str:
@@ -258,7 +297,6 @@ def native_readme_text() -> str:
                                      f"{start_text(kind, lo)} .. {start_text(kind, hi)}")
         lines.append(f"| `{name}` | {vr} | {causality} | {kind} | {_unit_cell(kind, unit)} | "
                      f"{start_text(kind, starts.get(name, 0.0))} | {rng} | {_cell(description)} |")
-    flags = " ".join(CFLAGS)
     lines += [
         "",
         "## Exactness",
@@ -269,6 +307,14 @@ def native_readme_text() -> str:
         "performs the same IEEE 754 double operations in the same order (`v * f2 * dT` is `(v * f2) * dT`",
         "in both), and it is compiled without fast-math and without FMA contraction (`-ffp-contract=off`).",
         "A compiler that contracts `a * b + c` into one fused multiply-add, or `-ffast-math`, breaks it.",
+        "",
+        "## Sampling",
+        "",
+        "The controller is a sampled system designed for 1 kHz: run it with a communication step of",
+        "1 ms (the default experiment: 0.5 s at 1 ms). Each step is one sample with `dT` = the step, so",
+        "another step changes the PO's `dT` and the number of samples the reset rule waits; the FMU then",
+        "logs one warning, whatever the logging level. Its inputs must be the plant's samples at the",
+        "same communication points.",
         "",
         "## Behaviour",
         "",
@@ -285,28 +331,37 @@ def native_readme_text() -> str:
         "  layout is fixed (magic `TDPAPCN`, layout version 1, total size, GUID, fields, FNV-1a checksum);",
         "  a foreign, truncated or corrupt blob is refused with `fmi2Error` and the reason.",
         "- `fmi2Reset`: as after `fmi2Instantiate`, parameters back to their start values.",
-        "- Messages reach the host's logger only with logging on; categories `logStatusWarning`,",
-        "  `logStatusDiscard`, `logStatusError`.",
+        "- Every message is a warning, a discard or an error, and reaches the host's logger whether or",
+        "  not logging is on; categories `logStatusWarning`, `logStatusDiscard`, `logStatusError`.",
         "",
         "## Build",
         "",
-        "`tdpa build` compiles it with the machine's C compiler (`$CC`, else `gcc`, else `cc`), the FMI 2.0",
-        "headers taken from fmpy's `c-code` folder:",
+        "`tdpa build` compiles it for each platform whose compiler is present (`tdpa.build.targets`), all with",
+        "the same floating-point flags, the FMI 2.0 headers taken from fmpy's `c-code` folder:",
         "",
         "```sh",
-        f"gcc {flags} -I <fmpy>/c-code -I sources \\",
-        f"    -o binaries/linux64/{NATIVE_NAME}.so {' '.join('sources/' + n for n in c_files(model))} -lm",
+        *_target_commands(model),
         "```",
         "",
-        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs.",
+        "Without a C compiler `tdpa build` says so in one line and builds the other FMUs; without the",
+        "MinGW-w64 cross compiler it ships linux64 only and says so in one line.",
+        "`tests/hosts/test_platforms.py` runs each binary through a C test driver (natively, under Wine) and an",
+        "aarch64 Linux build of `sources/` under QEMU, every output bit-equal to the Python core's.",
+        "",
+        "`sources/buildDescription.xml` states the options the outputs' bit-exactness depends on,",
+        f"`compilerOptions=\"{' '.join(BUILD_DESCRIPTION_OPTIONS)}\"` (a tool adds its own `-fPIC -shared`",
+        "and may add CPU options such as `-march=haswell`: with these the doubles stay the same;",
+        "without `-ffp-contract=off` such a build contracts into fused multiply-adds and they do not).",
         "",
         "## On another platform",
         "",
         "The FMU is also a source FMU (`sources/` with `buildDescription.xml`, and `SourceFiles` in",
-        "modelDescription.xml). Compile the `.c` files with the FMI 2.0 headers on the include path",
-        "into `binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
-        "contraction (`-ffp-contract=off` for gcc/clang, `/fp:precise` for MSVC; on 32-bit x86 also",
-        "`-msse2 -mfpmath=sse`, so no x87 extended precision), or let fmpy do it:",
+        "modelDescription.xml): macOS (`darwin64`) and any other platform build it from there. Compile the",
+        "`.c` files with the FMI 2.0 headers on the include path into",
+        "`binaries/<platform>/" + NATIVE_NAME + ".<so|dll|dylib>`, keeping IEEE doubles and no FMA",
+        "contraction (`-ffp-contract=off` for gcc/clang, which contract by default on arm64 such as Apple",
+        "silicon; `/fp:precise` for MSVC; on 32-bit x86 also `-msse2 -mfpmath=sse`, so no x87 extended",
+        "precision), or let fmpy do it:",
         "",
         "```python",
         "from fmpy import extract",
@@ -323,7 +378,7 @@ def native_readme_text() -> str:
 def native_plant_readme_text() -> str:
     """models/ExcaliburWallNative/readme.md: the C plant, its variable table (from its model table),
     exactness, behaviour and build."""
-    from tdpa.build.native_plant import PLANT_NATIVE_NAME, plant_model
+    from tdpa.build.native_facts import CFLAGS, PLANT_NATIVE_NAME, plant_model
 
     model = plant_model()
     starts = start_values(model)
@@ -403,3 +458,14 @@ def write_readmes(out_dir: Path | str = "models", *, names=None) -> dict[str, Pa
               "PassivityControllerNative": native_readme_text, "ExcaliburWallNative": native_plant_readme_text}
     names = FMU_NAMES if names is None else tuple(names)
     return {n: _write_if_changed(Path(out_dir) / n / "readme.md", makers[n]()) for n in names}
+
+
+def documentation_html(name: str) -> bytes:
+    """``documentation/index.html`` of the FMU ``name``: its readme as an HTML page, UTF-8."""
+    makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text,
+              NATIVE_NAME: native_readme_text,
+              **{n: functools.partial(teleop_readme_text, n) for n in TELEOP_FMU_NAMES},
+              **{n: functools.partial(multiaxis_readme_text, n) for n in MULTIAXIS_FMU_NAMES}}
+    if name not in makers:
+        raise ValueError(f"no readme for {name!r}; known: {', '.join(makers)}")
+    return markdown_html(makers[name](), f"{name}: model documentation").encode("utf-8")

@@ -34,8 +34,9 @@ __all__ = [
 INPUTS = ("v", "f_ve", "f_hc", "f_reset_noise")
 OUTPUTS = tuple(f.name for f in dataclasses.fields(core.PassivityOutputs))
 PARAMETERS = tuple(f.name for f in dataclasses.fields(core.PassivityParams))
-# without these the kit cannot say anything about the algorithm
-REQUIRED = ("v", "f_ve", "f_out", "E_obs")
+# the port: without these the kit cannot say anything about the algorithm (the passivity check
+# needs nothing more; E_obs and the other outputs are compared where the FMU has them)
+REQUIRED = ("v", "f_ve", "f_out")
 
 _UNITS = {"v": "m/s", "f_ve": "N", "f_hc": "N", "f_reset_noise": "N", "f_out": "N", "E_obs": "J",
           "alpha": "N.s/m", "f_pc": "N", "E_pc": "J", "E_undelivered": "J", "eps": "N", "tau": "s",
@@ -195,17 +196,25 @@ def scenario_sequences(stop_time_s: float = 0.8) -> tuple[Sequence, ...]:
     return tuple(seqs)
 
 
-def core_run(params: core.PassivityParams, samples, state=None) -> list:
+def core_run(params: core.PassivityParams, samples, state=None, fixed_step: float | None = None) -> list:
     """The reference core over ``samples``: a list of output dicts, or, at a sample the core
-    refuses, the :class:`core.PassivityInputError` in its place (and the state kept)."""
+    refuses, the :class:`core.PassivityInputError` in its place (and the state kept).
+
+    ``fixed_step``: the FMU's FMI 3 ``fixedInternalStepSize``. A sample of ``dt`` = n fixed
+    steps is then n core samples of the fixed step with the inputs held (all refused if one is),
+    the outputs those after the last: what such an FMU computes for a communication step."""
     state = core.initial_state() if state is None else state
     outs = []
     for s in samples:
+        n, dt = (1, s.dt) if fixed_step is None else (max(1, round(s.dt / fixed_step)), fixed_step)
         try:
-            state, o = core.passivity_step(params, state, v=s.v, f_ve=s.f_ve, f_hc=s.f_hc, dt=s.dt,
-                                           f_reset_noise=s.f_reset_noise)
+            new = state
+            for _ in range(n):
+                new, o = core.passivity_step(params, new, v=s.v, f_ve=s.f_ve, f_hc=s.f_hc, dt=dt,
+                                             f_reset_noise=s.f_reset_noise)
         except core.PassivityInputError as err:
             outs.append(err)
             continue
+        state = new
         outs.append(dataclasses.asdict(o))
     return outs

@@ -4,8 +4,9 @@ Every check drives fresh instances through :class:`tdpa.kit.driver.Instance` and
 sees against the reference core (:mod:`tdpa.kit.cases`), against the FMU's own undisturbed runs
 (bad input, state, lifecycle: so a wrong equation fails ``numbers`` alone) or against a fact of
 the FMI standard.
-``model_description`` reads the FMU's XML only; the others load the FMU and run, one check per
-process (:mod:`tdpa.kit.runner`), so an FMU that crashes fails that check and nothing else.
+``model_description`` (:mod:`tdpa.kit.interface`) reads the FMU's XML only; the others load the
+FMU and run, one check per process (:mod:`tdpa.kit.runner`), so an FMU that crashes fails that
+check and nothing else.
 """
 from __future__ import annotations
 
@@ -19,22 +20,24 @@ from fmpy.fmi2 import fmi2OK
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 from . import cases
-from .cases import CONFIGS, INTERFACE, PARAMETERS, REQUIRED, Config, Sample
+from .cases import PARAMETERS, Config, Sample
 from .driver import FmuFacts, Instance, status_name
 
-__all__ = ["CHECK_NAMES", "DESCRIPTIONS", "Result", "Options", "Kit", "model_description", "CHECKS"]
+__all__ = ["CHECK_NAMES", "DESCRIPTIONS", "Result", "Options", "Kit", "CHECKS"]
 
 PASS, FAIL, SKIP = "pass", "fail", "skip"
 
 DESCRIPTIONS = {
     "model_description": "the required variables exist with the core's causality, variability, type and unit",
     "numbers": "outputs equal the reference core sample by sample, in every supported configuration",
-    "passivity": "with the PC on and no clipping, E_obs(n) + f_pc(n) v(n) dT >= -tol at every sample",
+    "passivity": "the port's energy, from v, f_ve, f_hc and f_out alone, stays above its bound: the PC pays the "
+                 "debt since the last reset up to what f_max/a_max let through; reported values agree with it",
     "bad_input": "NaN, inf and overflowing inputs are refused (non-OK) and a good retry continues undisturbed",
     "bad_parameters": "invalid parameters are refused at initialisation; the valid limits are accepted",
     "state": "get/set and serialise/deserialise FMU state reproduce the continuation bit for bit",
     "lifecycle": "fmi2Reset gives a fresh run, two instances do not interact, illegal calls give non-OK",
-    "step_sizes": "at dT = 1 ms and 2 ms the reset waits round(tau/dT) samples, and outputs equal the core",
+    "step_sizes": "at dT = 1 ms and 2 ms the reset waits round(tau/dT) samples, and outputs equal the core "
+                  "(FMI 3 with a fixedInternalStepSize: whole fixed steps with the inputs held)",
 }
 CHECK_NAMES = tuple(DESCRIPTIONS)
 
@@ -59,7 +62,11 @@ class Options:
 
     rtol: float = 0.0
     atol: float = 0.0
-    passivity_tol_J: float = 1e-12  # plus 1e-9 of the sample's energies
+    passivity_tol_J: float = 1e-12  # J, absolute tolerance of the port's energy bound (tdpa.kit.oracle)
+    passivity_rtol: float = 1e-9  # of the energy through the account since the last reset, and of the forces
+    # parameters the FMU does not expose, with the values it has built in (e.g. reset_enabled=True
+    # for an FMU whose reset rule is always on); the core and the oracle use them
+    assume: dict | None = None
     configs: tuple | None = None  # group names asked for; None: every group the FMU has variables for
     random_samples: int = 300  # per random sequence
     scenario_time_s: float = 0.8  # of each fig4/5/6 recording: the approach and the first bounces
@@ -74,86 +81,7 @@ class _Failure(Exception):
         self.mismatch = mismatch
 
 
-# ---------------------------------------------------------------------------------------------
-# what the kit knows before loading the FMU
-
-
-def model_description(fmu_path: str, names: dict, md=None) -> tuple[Result, dict]:
-    """The ``model_description`` check; also returns ``{kit name: fmpy ModelVariable}`` of the
-    variables found (empty when the FMU cannot be read)."""
-    from fmpy import read_model_description
-
-    try:
-        md = md or read_model_description(fmu_path)
-    except Exception as err:  # a zip or XML error: the FMU is unusable, say why in one line
-        return Result("model_description", FAIL, f"cannot read the model description: {err}"), {}
-    unknown = sorted(set(names) - set(INTERFACE))
-    problems = []
-    if unknown:
-        problems.append(f"--map names no variable the kit knows: {', '.join(unknown)} "
-                        f"(known: {', '.join(INTERFACE)})")
-    if md.fmiVersion != "2.0" or md.coSimulation is None:
-        problems.append(f"not an FMI 2.0 co-simulation FMU (fmiVersion {md.fmiVersion!r}, "
-                        f"co-simulation {'yes' if md.coSimulation else 'no'})")
-    by_name = {v.name: v for v in md.modelVariables}
-    found, absent = {}, []
-    for kit_name, (causality, kind, unit) in INTERFACE.items():
-        fmu_name = names.get(kit_name, kit_name)
-        var = by_name.get(fmu_name)
-        label = kit_name if fmu_name == kit_name else f"{kit_name} (as {fmu_name})"
-        if var is None:
-            (problems if kit_name in REQUIRED else absent).append(
-                f"required variable {label} is missing" if kit_name in REQUIRED else kit_name)
-            continue
-        if var.causality != causality or var.type != kind:
-            # the kit cannot drive it as that variable: judged, then treated as absent
-            problems.append(f"{label}: {var.causality} {var.type}, expected {causality} {kind}")
-            continue
-        found[kit_name] = var
-        allowed = {"input": ("continuous", "discrete"), "parameter": ("fixed", "tunable"),
-                   "output": ("continuous", "discrete") if kind == "Real" else ("discrete",)}[causality]
-        if var.variability not in allowed:
-            problems.append(f"{label}: variability {var.variability}, expected {' or '.join(allowed)}")
-        got_unit = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
-        if unit is not None and got_unit != unit:
-            problems.append(f"{label}: unit {got_unit!r}, expected {unit!r}")
-    result_ok = not problems
-    summary = (f"{len(found)} of {len(INTERFACE)} kit variables found with the core's causality, "
-               f"variability, type and unit" + (f"; absent (their configurations are skipped): "
-                                                f"{', '.join(absent)}" if absent else ""))
-    if not result_ok:
-        return Result("model_description", FAIL, problems[0], details=problems[1:]), found
-    return Result("model_description", PASS, summary), found
-
-
-def covered_groups(found: set, asked) -> set:
-    """The configuration groups to cover: ``asked`` (``None`` or ``"auto"`` in it: every group
-    the FMU has the variables for, opt-in ones excepted), always with ``base``."""
-    groups = {"base"}
-    if asked is None or "auto" in asked:
-        groups |= {g for g, needs in cases.GROUPS.items() if g not in cases.OPT_IN_GROUPS and set(needs) <= found}
-    return groups | (set(asked or ()) - {"auto"})
-
-
-def select_configs(found: set, asked) -> tuple[list[Config], list[str]]:
-    """The configurations to run and the problems with ``asked`` (group names the FMU lacks
-    variables for)."""
-    problems = []
-    groups = covered_groups(found, asked)
-    if asked is not None:
-        for g in asked:
-            if g == "auto":
-                continue
-            if g not in cases.GROUPS:
-                problems.append(f"unknown configuration group {g!r} (known: {', '.join(cases.GROUPS)})")
-            else:
-                missing = [n for n in cases.GROUPS[g] if n not in found]
-                if missing:
-                    problems.append(f"configuration group {g} needs variable(s) {', '.join(missing)}, "
-                                    f"which the FMU lacks")
-    chosen = [c for c in CONFIGS if set(c.groups) <= groups
-              and set(c.overrides) <= found and (not c.noise or "f_reset_noise" in found)]
-    return chosen, problems
+CheckFailure = _Failure  # its public name, for the checks of other modules (tdpa.kit.strict)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -195,9 +123,18 @@ class Kit:
             inst.free()
         self._instances.clear()
 
+    def params(self, config: Config) -> core.PassivityParams:
+        """The configuration's parameters as the FMU has them: its overrides over the core's
+        defaults, and the values the FMU has built in (``Options.assume``)."""
+        return dataclasses.replace(config.params(), **(self.options.assume or {})).validate()
+
+    def describe(self, config: Config) -> str:
+        built_in = ", ".join(f"{k}={v}" for k, v in (self.options.assume or {}).items() if k not in config.overrides)
+        return config.describe() + (f" with built-in {built_in}" if built_in else "")
+
     def parameters(self, config: Config | core.PassivityParams) -> dict:
         """Values of every parameter the FMU has, from the configuration (core defaults elsewhere)."""
-        params = config.params() if isinstance(config, Config) else config
+        params = self.params(config) if isinstance(config, Config) else config
         return {n: getattr(params, n) for n in PARAMETERS if n in self.has}
 
     def adapt(self, samples) -> tuple[Sample, ...]:
@@ -207,6 +144,11 @@ class Kit:
 
     def inputs(self, s: Sample) -> dict:
         return {k: v for k, v in s.inputs().items() if k in self.has}
+
+    def reference(self, params, samples) -> list:
+        """The core over ``samples`` as this FMU steps (:func:`tdpa.kit.cases.core_run`; an FMI 3
+        FMU with a fixedInternalStepSize takes whole fixed steps with the inputs held)."""
+        return cases.core_run(params, samples, fixed_step=self.facts.fixed_step)
 
     def start(self, config, label: str = "kit") -> Instance:
         inst = self.open(label)
@@ -289,7 +231,7 @@ def numbers(kit: Kit) -> Result:
     total = 0
     seqs_per_config = 0
     for i, cfg in enumerate(kit.configs):
-        params = cfg.params()
+        params = kit.params(cfg)
         seqs = [cases.random_sequence(1000 + 17 * i + k, opt.random_samples, eps=params.eps, noise=cfg.noise,
                                       with_hc="f_hc" in kit.has) for k in range(2)]
         # one closed-loop recording each, in turn; fig5, fig4, fig6 first meet their own
@@ -307,7 +249,7 @@ def numbers(kit: Kit) -> Result:
                     f"{k} = {_fmt(got[k])}, core {_fmt(initial[k])}" for k in differs[:3]),
                     dict(config=cfg.describe(), sequence="outputs after fmi2ExitInitializationMode",
                          expected=_subset(initial, got), actual=got, differs=differs))
-            kit.compare(cases.core_run(params, samples), kit.run(inst, samples), samples,
+            kit.compare(kit.reference(params, samples), kit.run(inst, samples), samples,
                         config=cfg, sequence=seq.name, inst=inst)
             inst.free()
             total += len(samples)
@@ -318,57 +260,14 @@ def numbers(kit: Kit) -> Result:
                   details=["configurations: " + ", ".join(c.name for c in kit.configs)])
 
 
-_PASSIVE_GROUPS = {"base", "reset", "pairing", "reset_mode", "reset_signal", "reset_order", "noise"}
-
-
 def passivity(kit: Kit) -> Result:
-    configs = [c for c in kit.configs if set(c.groups) <= _PASSIVE_GROUPS]
-    if not configs:
-        return Result("passivity", SKIP, "no configuration with the PC on and no clipping")
-    unclipped = {"f_max": 1e6} if "f_max" in kit.has else {}
-    judged = skipped_v0 = skipped_clip = 0
-    opt = kit.options
-    for i, cfg in enumerate(configs):
-        params = dataclasses.replace(cfg.params(), **unclipped)
-        seqs = [cases.random_sequence(3000 + 11 * i, opt.random_samples, eps=params.eps, noise=cfg.noise,
-                                      with_hc="f_hc" in kit.has, v_nonzero=True)]
-        seqs.append(cases.scenario_sequences(opt.scenario_time_s)[i % 3])
-        for seq in seqs:
-            samples = kit.adapt(seq.samples)
-            probe(f"passivity: {cfg.name} on {seq.name}")
-            inst = kit.start(params)
-            outs = kit.run(inst, samples)
-            for n, (s, o) in enumerate(zip(samples, outs, strict=True)):
-                where = dict(config=f"{cfg.describe()} with f_max = {params.f_max:g}", sequence=seq.name,
-                             sample=n, inputs=kit.inputs(s) | {"dT": s.dt})
-                if isinstance(o, int):
-                    raise _Failure(f"{seq.name}, sample {n}: fmi2DoStep gave {status_name(o)}: "
-                                   f"{inst.last_error() or 'no message'}", dict(where, actual=status_name(o)))
-                if s.v == 0.0:
-                    skipped_v0 += 1  # no damping can act on a device at rest
-                    continue
-                # the PC force delivered, as the core defines it, when the FMU does not publish it
-                f_pc = o["f_pc"] if "f_pc" in o else o["f_out"] - core._clip(s.f_ve + s.f_hc, params.f_max)
-                if abs(o["f_out"]) >= params.f_max:
-                    skipped_clip += 1
-                    continue
-                dissipated = f_pc * s.v * s.dt
-                after = o["E_obs"] + dissipated
-                tol = opt.passivity_tol_J + 1e-9 * max(abs(o["E_obs"]), abs(dissipated))
-                judged += 1
-                if after < -tol:
-                    raise _Failure(
-                        f"{seq.name}, sample {n}: E_obs + f_pc v dT = {after!r} J < -{tol:.3g} J "
-                        f"(E_obs = {o['E_obs']!r} J, f_pc = {f_pc!r} N)",
-                        dict(where, expected=f"E_obs + f_pc v dT >= -{tol:.3g} J",
-                             actual={"E_obs": o["E_obs"], "f_pc": f_pc, "E_obs + f_pc v dT": after}))
-            inst.free()
-    notes = [f"configurations: {', '.join(c.name for c in configs)}"]
-    if skipped_clip:
-        notes.append(f"{skipped_clip} clipped samples not judged (the FMU has no f_max parameter to lift)")
-    return Result("passivity", PASS, f"{judged} samples in {len(configs)} configurations, PO after the PC's "
-                  f"dissipation >= -({opt.passivity_tol_J:g} J + 1e-9 |E|); {skipped_v0} samples with v = 0 "
-                  f"not judged", details=notes)
+    """The port judged by the oracle (:mod:`tdpa.kit.passivity`)."""
+    from .passivity import judge_kit_runs
+
+    outcome = judge_kit_runs(kit, probe)
+    if outcome.status == FAIL:
+        raise _Failure(outcome.summary, outcome.mismatch)
+    return Result("passivity", outcome.status, outcome.summary, details=outcome.details)
 
 
 def _bad_input_probes(kit: Kit) -> list[tuple[str, dict]]:
@@ -386,7 +285,7 @@ def _bad_input_probes(kit: Kit) -> list[tuple[str, dict]]:
 
 def bad_input(kit: Kit) -> Result:
     cfg = _pick(kit, "reset", "defaults")
-    params = cfg.params()
+    params = kit.params(cfg)
     seq = cases.random_sequence(41, 80, eps=params.eps, with_hc="f_hc" in kit.has)
     samples = kit.adapt(seq.samples)
     head, tail = samples[:40], samples[40:]
@@ -399,7 +298,7 @@ def bad_input(kit: Kit) -> Result:
     tried = []
     for label, bad in _bad_input_probes(kit):
         bad_sample = dataclasses.replace(tail[0], **bad)
-        refused = cases.core_run(params, head + (bad_sample,))[-1]
+        refused = kit.reference(params, head + (bad_sample,))[-1]
         if not isinstance(refused, core.PassivityInputError):
             continue  # the core takes it: not a bad input
         probe(f"bad_input: {label}")
@@ -484,7 +383,7 @@ def state(kit: Kit) -> Result:
     if not f.can_get_set_state:
         return Result("state", SKIP, "the FMU does not declare canGetAndSetFMUstate")
     cfg = _pick(kit, "clip_reset", "held_reset", "reset", "defaults")
-    params = cfg.params()
+    params = kit.params(cfg)
     seq = cases.random_sequence(77, 160, eps=params.eps, with_hc="f_hc" in kit.has)
     samples = kit.adapt(seq.samples)
     head, tail = samples[:80], samples[80:]
@@ -534,7 +433,7 @@ def lifecycle(kit: Kit) -> Result:
     done = []
     cfg_a = _pick(kit, "reset_eps0.5_tau5ms", "reset", "defaults")
     cfg_b = _pick(kit, "held", "clip_f_max20", "pc_off", "defaults")
-    pa, pb = cfg_a.params(), cfg_b.params()
+    pa, pb = kit.params(cfg_a), kit.params(cfg_b)
     sa = kit.adapt(cases.random_sequence(51, 120, eps=pa.eps, with_hc="f_hc" in kit.has).samples)
     sb = kit.adapt(cases.random_sequence(52, 120, eps=pb.eps, with_hc="f_hc" in kit.has).samples)
 
@@ -633,15 +532,19 @@ def lifecycle(kit: Kit) -> Result:
 
 
 def step_sizes(kit: Kit) -> Result:
-    if "reset" not in kit.groups or not {"reset_enabled", "eps", "tau"} <= kit.has:
+    built_in = kit.options.assume or {}
+    if "reset" not in kit.groups or not {"eps", "tau"} <= kit.has or not (
+            "reset_enabled" in kit.has or built_in.get("reset_enabled")):
         return Result("step_sizes", SKIP, "the FMU has no reset rule the kit can configure (reset_enabled, eps, tau)")
     judged = [n for n in ("reset_active", "reset_count") if n in kit.has]
     if not judged:
         return Result("step_sizes", SKIP, "the FMU publishes neither reset_active nor reset_count")
-    facts = []
+    facts, held, exact_at_fixed = [], [], set()
+    fixed = kit.facts.fixed_step
     for dt in (1e-3, 2e-3):
         for tau in (0.01, 0.006):
-            params = core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau).validate()
+            params = dataclasses.replace(core.PassivityParams(reset_enabled=True, eps=0.2, tau=tau),
+                                         **built_in).validate()
             # contact (the PO moves), then a quiet stretch long enough for the reset, twice; then
             # the random blocks, whose quiet stretches are of every length
             rnd = cases.random_sequence(61, 150, eps=0.2, dt=dt, with_hc="f_hc" in kit.has).samples
@@ -655,7 +558,7 @@ def step_sizes(kit: Kit) -> Result:
             outs = kit.run(inst, samples)
             _all_ok(outs, inst, label)
             inst.free()
-            core_outs = cases.core_run(params, samples)
+            core_outs = kit.reference(params, samples)
             # the quiet sample at which the core's reset first fires (round(tau/dT) at a fixed dT)
             want = [bool(o["reset_active"]) for o in core_outs[15:40]].index(True) + 1
             fired = [bool(o["reset_active"]) if "reset_active" in o else None for o in outs[15:40]]
@@ -671,18 +574,34 @@ def step_sizes(kit: Kit) -> Result:
             kit.compare(expected, [{k: o[k] for k in judged} for o in outs], samples, config=config,
                         sequence=f"contact, quiet and random blocks at dT = {dt * 1e3:g} ms", inst=inst)
             facts.append(f"{label}: reset after {want} quiet samples")
+            # an FMU with a fixed internal step: a longer step is whole fixed steps with the inputs
+            # held, every output; judged only where the same sequence at the fixed step is exact,
+            # so that a wrong equation stays the numbers check's
+            if fixed is not None and dt == fixed:
+                try:
+                    kit.compare(core_outs, outs, samples, config=config, sequence="")
+                    exact_at_fixed.add(tau)
+                except _Failure:
+                    pass
+            elif fixed is not None and tau in exact_at_fixed:
+                kit.compare(core_outs, outs, samples, config=config, inst=inst,
+                            sequence=f"{round(dt / fixed)} fixed internal steps with the inputs held per step")
+                held.append(label)
     return Result("step_sizes", PASS, "; ".join(facts[::2]) + f" (and at tau = 6 ms); {', '.join(judged)} "
-                  f"equal the core's sample by sample at both steps")
+                  f"equal the core's sample by sample at both steps"
+                  + (f"; every output equals whole fixed steps of {fixed * 1e3:g} ms with the inputs held "
+                     f"({len(held)} runs)" if held else ""))
 
 
 CHECKS = {"numbers": numbers, "passivity": passivity, "bad_input": bad_input, "bad_parameters": bad_parameters,
           "state": state, "lifecycle": lifecycle, "step_sizes": step_sizes}
 
 
-def run_check(name: str, kit: Kit) -> Result:
-    """Run one FMU-loading check; a :class:`_Failure` becomes a failed result."""
+def run_check(name: str, kit: Kit, table: dict | None = None) -> Result:
+    """Run one FMU-loading check of ``table`` (default :data:`CHECKS`; every check of the kit:
+    :data:`tdpa.kit.registry.CHECKS`); a :class:`_Failure` becomes a failed result."""
     try:
-        return CHECKS[name](kit)
+        return (CHECKS if table is None else table)[name](kit)
     except _Failure as fail:
         return Result(name, FAIL, fail.summary, mismatch=fail.mismatch)
     except Exception as err:  # fmpy or the FMU misbehaving in a way the check did not foresee

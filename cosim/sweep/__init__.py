@@ -208,7 +208,7 @@ def run_sweep(points: Sequence[Mapping], *, out: Path | str, scenario: Scenario 
         label: the progress bar's label.
         fmu_files: ``{instance: FMU file}`` of the loop (default:
             :func:`tdpa.loop.loop_fmu_files` of ``models_dir``, ``controller`` and ``plant``).
-        controller: the controller FMU when ``fmu_files`` is not given, "python" or "native".
+        controller: the controller FMU when ``fmu_files`` is not given, "python", "native" or "fmi3".
         plant: the plant FMU when ``fmu_files`` is not given, "python" or "native".
 
     Raises:

@@ -24,6 +24,8 @@ from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK, fmi2Warning
 from fmpy.validation import validate_fmu
 from tdpa.build import common as files
 from tdpa.build import native as native_build
+from tdpa.build import native_facts
+from tdpa.build.model_structure import SMALLEST_POSITIVE
 from tdpa.fmu_src import tdpa_passivity_core as core
 
 NATIVE = "PassivityControllerNative"
@@ -197,8 +199,9 @@ def test_start_values_are_what_the_instance_reports(native, open_fmu):
     assert {v.name: v for v in md.modelVariables}["a_max"].start == repr(core.A_MAX_NO_CAP)
 
 
-BOUNDS = [  # (parameter, lowest valid value, a value just below it)
-    ("eps", 0.0, -5e-324), ("tau", 0.0, -5e-324), ("f_max", 5e-324, 0.0), ("v_min", 0.0, -5e-324),
+BOUNDS = [  # (parameter, lowest valid value, a value just below it); f_max > 0 declares the smallest
+    # positive normal double (a subnormal min breaks C++ parsers), the core refuses 0
+    ("eps", 0.0, -5e-324), ("tau", 0.0, -5e-324), ("f_max", SMALLEST_POSITIVE, 0.0), ("v_min", 0.0, -5e-324),
     ("a_max", 0.0, -5e-324), ("pairing", 0, -1), ("reset_mode", 0, -1), ("reset_signal", 0, -1),
     ("reset_order", 0, -1),
 ]
@@ -338,42 +341,8 @@ def test_variable_step_warns_once_and_follows_the_step(native, open_fmu):
 
 # --- FMU state, reset, instances -------------------------------------------------------------
 
-def test_get_set_free_state_reproduces_the_continuation(native, open_fmu):
-    config = CONFIGS[45]
-    head, tail = random_inputs(seed=1, n=150), random_inputs(seed=2, n=150)
-    drv = open_native(open_fmu, native, config)
-    state, _, _ = run_both(drv, config, head)
-    saved = drv.fmu.getFMUstate()
-    _, _, first = run_both(drv, config, tail, t0=150 * DT, state=state)
-    drv.fmu.setFMUstate(saved)
-    _, _, again = run_both(drv, config, tail, t0=150 * DT, state=state)
-    assert again == first
-    # fmi2GetFMUstate on a state it gave out overwrites that state in place
-    assert drv.raw("fmi2GetFMUstate", ctypes.byref(saved)) == fmi2OK
-    after = drv.outputs()
-    drv.fmu.setFMUstate(saved)
-    assert drv.outputs() == after == first[-1]
-    drv.fmu.freeFMUstate(saved)
-    assert saved.value is None  # fmi2FreeFMUstate sets the pointer to NULL
-
-
-def test_serialised_state_continues_in_a_fresh_instance(native, open_fmu):
-    config = CONFIGS[30]
-    head, tail = random_inputs(seed=11, n=120), random_inputs(seed=12, n=120)
-    a = open_native(open_fmu, native, config, start_time=2.0, name="a")
-    state, _, _ = run_both(a, config, head, t0=2.0)
-    st = a.fmu.getFMUstate()
-    blob = a.fmu.serializeFMUstate(st)
-    a.fmu.freeFMUstate(st)
-    _, _, first = run_both(a, config, tail, t0=2.0 + 120 * DT, state=state)
-    b = Driver(open_fmu(native, "b"))  # instantiated only: parameters, time and mode come with the state
-    st = b.fmu.deSerializeFMUstate(blob)
-    b.fmu.setFMUstate(st)
-    b.fmu.freeFMUstate(st)
-    _, _, again = run_both(b, config, tail, t0=2.0 + 120 * DT, state=state)
-    assert again == first
-    assert b.fmu.serializeFMUstate(b.fmu.getFMUstate()) == a.fmu.serializeFMUstate(a.fmu.getFMUstate())
-
+# The state round trip, reset and two instances of every controller FMU are the conformance
+# kit's (tests/fmus/test_kit.py); here: what only the native FMU's blob format and glue claim.
 
 def _fnv1a(data: bytes) -> int:
     h = 14695981039346656037
@@ -447,25 +416,6 @@ def test_set_state_refuses_a_pointer_that_is_not_a_state(native, open_fmu):
     assert drv.raw("fmi2FreeFMUstate", ctypes.byref(ptr)) == fmi2Error
 
 
-def test_reset_gives_a_fresh_run(native, open_fmu):
-    config = CONFIGS[55]
-    seq = random_inputs(seed=31, n=150)
-    drv = open_native(open_fmu, native, config)
-    _, _, first = run_both(drv, config, seq[:70])
-    drv.fmu.reset()  # mid-run
-    defaults = core.PassivityParams()
-    for name in ("eps", "tau", "pairing", "reset_enabled", "f_max", "a_max", "reset_order"):
-        assert drv.inst.get([name])[name] == getattr(defaults, name)
-    assert drv.outputs() == dataclasses.asdict(core.initial_outputs(core.initial_state()))
-    assert drv.inst.initialize(config) == fmi2OK
-    _, _, again = run_both(drv, config, seq[:70])
-    assert again == first
-    drv.fmu.terminate()
-    drv.fmu.reset()  # after terminate
-    assert drv.inst.initialize(config) == fmi2OK
-    run_both(drv, config, seq)
-
-
 def test_time_mismatch_is_an_error_with_both_times(native, open_fmu):
     config = {"reset_enabled": True}
     seq = random_inputs(seed=41, n=60)
@@ -500,19 +450,21 @@ def test_native_and_pythonfmu_controllers_in_one_process(native, built_fmus, ope
     assert c.outputs() == b.outputs()
 
 
-def test_logging_only_when_on_and_by_category(native, open_fmu):
+def test_refusals_are_logged_with_logging_off(native, open_fmu):
     drv = open_native(open_fmu, native, {}, logging_on=False)
     drv.set_inputs(float("nan"), 0.0, 0.0, 0.0)
     assert drv.step(0.0, DT) == fmi2Discard
     assert drv.step(1.0, DT) == fmi2Error
-    assert drv.inst.messages == []
+    # errors, discards and warnings reach the host whatever fmi2SetDebugLogging says
+    assert [(s, c, m.split(":")[0]) for s, c, m in drv.inst.messages] == [
+        (fmi2Discard, "logStatusDiscard", f"{NATIVE} step at t = 0.0 s refused"),
+        (fmi2Error, "logStatusError", f"{NATIVE}")]
+    assert "input v = nan is not a finite number" in drv.inst.messages[0][2]
+    assert "currentCommunicationPoint = 1.0 s" in drv.last_message()
     cats = (ctypes.c_char_p * 1)(b"logStatusDiscard")
-    assert drv.raw("fmi2SetDebugLogging", 1, 1, cats) == fmi2OK
+    assert drv.raw("fmi2SetDebugLogging", 0, 1, cats) == fmi2OK
     assert drv.step(0.0, DT) == fmi2Discard
-    assert drv.step(1.0, DT) == fmi2Error  # logStatusError still off
-    assert [(c, m.split(":")[0]) for _, c, m in drv.inst.messages] == [
-        ("logStatusDiscard", f"{NATIVE} step at t = 0.0 s refused")]
-    assert "input v = nan is not a finite number" in drv.last_message()
+    assert len(drv.inst.messages) == 3
     bad = (ctypes.c_char_p * 1)(b"logNoSuchThing")
     assert drv.raw("fmi2SetDebugLogging", 1, 0, None) == fmi2OK
     assert drv.raw("fmi2SetDebugLogging", 1, 1, bad) == fmi2Error
@@ -1009,13 +961,13 @@ def test_build_says_one_line_without_a_compiler(tmp_path, monkeypatch):
 
 
 def test_build_hash_covers_the_sources_and_the_interface(tmp_path, monkeypatch):
-    from tdpa.build import common as build
+    from tdpa.build import common
 
     base = native_build.native_source_hash()
     copy = tmp_path / "fmu_src"
-    shutil.copytree(build.SRC_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    monkeypatch.setattr(build, "SRC_DIR", copy)
-    monkeypatch.setattr(native_build, "NATIVE_DIR", copy / "native")
+    shutil.copytree(common.SRC_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(common, "SRC_DIR", copy)
+    monkeypatch.setattr(native_facts, "NATIVE_DIR", copy / "native")
     assert native_build.native_source_hash() == base  # the copy is the same
     core_file = copy / "tdpa_passivity_core.py"
     text = core_file.read_text()
@@ -1065,28 +1017,22 @@ def test_the_readme_states_the_subnormal_damping_rule():
         assert rule in text, rule
 
 
-def test_readme_prose_is_not_in_the_build_hash(native, tmp_path, monkeypatch):
-    """Editing the readme's prose rewrites the readme and leaves the FMU alone: no prose line is
-    among the hash inputs (no whole Python file is), and a changed readme text keeps the hash."""
-    from tdpa.build import readmes
+def test_readme_is_the_documentation_the_fmu_carries(native, monkeypatch):
+    """documentation/index.html is the readme (equations, variables with units, sampling, the
+    compiler flags), so the readme is among the hash inputs and an edit to it rebuilds the FMU;
+    no whole Python file is hashed."""
+    from tdpa.build import fmu_docs, readmes
 
+    with zipfile.ZipFile(native) as z:
+        page = z.read(fmu_docs.DOC_ENTRY).decode()
+    assert page == readmes.documentation_html(NATIVE).decode()
+    for fact in ("<h2>Equations", "<h2>Sampling", "-ffp-contract=off", "<td>m/s</td>", "<td>N.s/m</td>"):
+        assert fact in page, fact
     parts = native_build.hash_inputs()
-    blob = b"\n".join(data for _, data in parts)
-    prose = [line.strip() for line in readmes.native_readme_text().splitlines()
-             if len(line.strip()) > 30 and not line.startswith("|")]  # the table rows come from the XML's data
-    assert len(prose) > 40
-    assert [line for line in prose if line.encode() in blob] == []
     assert not [name for name, _ in parts if name.endswith(".py")]
-    assert b"def native_readme_text" not in blob
     base = native_build.native_source_hash()
     monkeypatch.setattr(readmes, "native_readme_text", lambda: "# PassivityControllerNative\n\nedited prose\n")
-    assert native_build.native_source_hash() == base
-    shutil.copy(native, tmp_path / native.name)
-    stamp = (tmp_path / native.name).stat().st_mtime_ns
-    assert native_build.build_native(tmp_path) == tmp_path / native.name
-    assert (tmp_path / native.name).stat().st_mtime_ns == stamp  # not rebuilt
-    readmes.write_readmes(tmp_path, names=(NATIVE,))
-    assert (tmp_path / NATIVE / "readme.md").read_text() == "# PassivityControllerNative\n\nedited prose\n"
+    assert native_build.native_source_hash() != base
     # what shapes the FMU does change the hash: the code that writes it
     monkeypatch.setattr(native_build, "_FMU_SHAPING", native_build._FMU_SHAPING[:-1])
     assert native_build.native_source_hash() != base

@@ -15,7 +15,7 @@ import subprocess
 import numpy as np
 import pytest
 from tdpa.build import native as native_build
-from tdpa.build import native_model, native_plant, reference
+from tdpa.build import native_facts, native_model, native_plant, reference
 from tdpa.build import reference_results as build
 from tdpa.fmu_src import tdpa_excalibur_core as core
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
@@ -54,7 +54,7 @@ def compile_model(out):
     if cc is None:
         pytest.skip("no C compiler on this machine")
     flags = [f for f in native_build.CFLAGS if f != "-fvisibility=hidden"]
-    src = native_build.NATIVE_DIR
+    src = native_facts.NATIVE_DIR
     (out.parent / native_model.GENERATED_HEADER).write_text(native_model.header_text(native_plant.plant_model()))
     subprocess.run([cc, *flags, "-I", str(out.parent), "-I", str(src), "-I", str(src / "plant"), "-o", str(out),
                     str(src / "plant" / "model.c"), str(src / "glue_core.c"), "-lm"], check=True, capture_output=True,

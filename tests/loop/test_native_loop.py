@@ -93,7 +93,7 @@ def test_fmusim_runs_the_plant_as_the_core_does(models, tmp_path):
 def test_interface_is_the_pythonfmu_plants(models):
     """Same variables as the pythonfmu plant; start values the core's exactly (pythonfmu writes
     16 significant digits: the initial measured velocity 0.19999999999999965 as ...97)."""
-    from tdpa.build.native import start_values
+    from tdpa.build.native_facts import start_values
     from tdpa.build.native_plant import plant_model
 
     nat, py = (read_model_description(str(models / f)) for f in (f"{PLANT}.fmu", "ExcaliburWall.fmu"))
@@ -103,8 +103,10 @@ def test_interface_is_the_pythonfmu_plants(models):
         assert (a.name, a.valueReference, a.causality, a.variability, a.type, a.unit, a.description) == \
                (b.name, b.valueReference, b.causality, b.variability, b.type, b.unit, b.description)
         conv = {"Real": float, "Integer": int, "Boolean": lambda s: s in ("true", "1")}[a.type]
-        assert conv(a.start) == starts.get(a.name, 0.0), a.name
-        assert abs(conv(a.start) - conv(b.start)) <= 1e-15 * abs(conv(a.start)), a.name
+        if a.start is not None:
+            assert conv(a.start) == starts.get(a.name, 0.0), a.name
+        if a.start is not None and b.start is not None:  # (an output calculated at init has none)
+            assert abs(conv(a.start) - conv(b.start)) <= 1e-15 * abs(conv(a.start)), a.name
         assert (a.min, a.max) == (b.min, b.max), a.name
     assert not nat.coSimulation.needsExecutionTool and py.coSimulation.needsExecutionTool
     assert nat.guid != py.guid

@@ -1,5 +1,5 @@
 """The model-independent native FMI glue (fmu_src/native/): a second model, the gain of
-tests/native_gain/, built by the same build code from its own table and model.c, behaves as its
+tests/fmus/native_gain/, built by the same build code from its own table and model.c, behaves as its
 Python reference through fmpy and fmuCheck and keeps its FMU state; and one parameter table per
 core drives everything: a default and a range changed in the controller core's PARAMETER_SPECS
 reach the core's validation, both model descriptions, the generated C header, the native
@@ -20,8 +20,7 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Discard, fmi2Error, fmi2OK
 from fmpy.validation import validate_fmu
-from tdpa import build
-from tdpa.build import common
+from tdpa.build import common, fmus, native_facts
 from tdpa.build import native as native_build
 from tdpa.build.native_model import NativeModelError, header_text, model_token
 
@@ -94,7 +93,7 @@ def test_the_gain_interface_is_its_table(gain):
     assert [v.valueReference for v in md.modelVariables] == list(range(len(gain_table.VARIABLES)))
     var = {v.name: v for v in md.modelVariables}
     assert (var["k"].start, var["y_max"].min, var["exponent"].min, var["exponent"].max) == \
-           ("2.0", "5e-324", "-8", "8")
+           ("2.0", "2.2250738585072014e-308", "-8", "8")
     assert md.guid == model_token(gain_table.native_model())
     assert validate_fmu(str(gain)) == []
 
@@ -199,11 +198,9 @@ def test_a_changed_default_and_range_in_the_table_reach_every_place(tmp_path, mo
     assert text.count(old_eps) == 1 and text.count(old_tau) == 1
     core_file.write_text(text.replace(old_eps, 'ParamSpec("eps", "N", 0.35, "Real"')
                          .replace(old_tau, 'Sec. III: 10 samples at 1 kHz", 0.002)'))
-    from tdpa.build import fmus
-
-    for module in (common, fmus):  # the adapters' folder, where each build step reads it
-        monkeypatch.setattr(module, "SRC_DIR", copy)
-    monkeypatch.setattr(native_build, "NATIVE_DIR", copy / "native")
+    monkeypatch.setattr(common, "SRC_DIR", copy)
+    monkeypatch.setattr(fmus, "SRC_DIR", copy)
+    monkeypatch.setattr(native_facts, "NATIVE_DIR", copy / "native")
     # the core's validation
     core = _load(core_file, "_edited_passivity_core")
     try:
@@ -216,7 +213,9 @@ def test_a_changed_default_and_range_in_the_table_reach_every_place(tmp_path, mo
     assert str(err.value) == "parameter tau = 0.001 is invalid: must be >= 0.002 s"
     # both FMUs' model descriptions
     out = tmp_path / "models"
-    paths = build.build_fmus(out, names=("PassivityController",), force=True)
+    from tdpa.build.project import build_fmus
+
+    paths = build_fmus(out, names=("PassivityController",), force=True)
     native = out / "PassivityControllerNative.fmu"
     for fmu in (paths["PassivityController"], native):
         var = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
