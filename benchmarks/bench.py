@@ -438,6 +438,9 @@ def main(argv=None) -> int:
     print(flush=True)
 
     native = bench_native(models, lat_steps, c, reps=3 if quick else 6)
+    from bench_loop import bench_native_loop  # the all-native loop: its rows and targets
+
+    bench_native_loop(models, quick=quick)
 
     mem = bench_memory(models, mem_steps)
 

@@ -34,10 +34,10 @@ def loop_system(fmu_files: Mapping[str, Path | str],
 
 def closed_loop_system(models_dir: Path | str,
                        start_values: Mapping[str, object] | None = None, *,
-                       controller: str = "python") -> System:
-    """The two-FMU loop of the paper on the FMUs in ``models_dir`` with the controller FMU
-    chosen by ``controller`` (see :func:`loop_system`)."""
-    return loop_system(loop_fmu_files(models_dir, controller), start_values)
+                       controller: str = "python", plant: str = "python") -> System:
+    """The two-FMU loop of the paper on the FMUs in ``models_dir`` with the controller and plant
+    FMUs chosen by ``controller`` and ``plant`` (see :func:`loop_system`)."""
+    return loop_system(loop_fmu_files(models_dir, controller, plant), start_values)
 
 
 def x_wall_of(start_values: Mapping[str, object]) -> float:
@@ -74,7 +74,8 @@ def run_on(master: Master, scenario: Scenario, *, record: Sequence[str] | None =
 def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
                  overrides: Mapping[str, object] | None = None, coupling: str | None = None,
                  stop_time: float | None = None, record: Sequence[str] | None = None,
-                 output_file: Path | str | None = None, controller: str = "python") -> ScenarioRun:
+                 output_file: Path | str | None = None, controller: str = "python",
+                 plant: str = "python") -> ScenarioRun:
     """Run one scenario through the master.
 
     Args:
@@ -87,6 +88,7 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         output_file: also write the result as an fmpy-style CSV here.
         controller: a key of :data:`tdpa.loop.CONTROLLER_FILES` ("python": the pythonfmu
             controller, "native": the C one, "fmi3": the C one as FMI 3.0).
+        plant: a key of :data:`tdpa.loop.PLANT_FILES` ("python" or "native").
     """
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}
@@ -97,5 +99,5 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
     sc = sc.with_values(overrides or {}, **changes)
     # the FMUs log only refusals (bad parameter or input), so logging costs nothing per step and
     # a refusal's reason reaches the user in the error message
-    with Master(loop_system(loop_fmu_files(models_dir, controller)), debug_logging=True) as master:
+    with Master(loop_system(loop_fmu_files(models_dir, controller, plant)), debug_logging=True) as master:
         return run_on(master, sc, record=record, output_file=output_file)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["INSTANCES", "CONNECTIONS", "ORDER", "FMU_FILES", "CONTROLLER_FILES", "fmu_files",
+__all__ = ["INSTANCES", "CONNECTIONS", "ORDER", "FMU_FILES", "CONTROLLER_FILES", "PLANT_FILES", "fmu_files",
            "loop_fmu_files", "METRIC_INPUTS"]
 
 # the instances, named as in the start values ("controller.eps", "plant.k_wall")
@@ -38,6 +38,7 @@ FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "Passiv
 CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu",
                                     "native": "PassivityControllerNative.fmu",
                                     "fmi3": "PassivityControllerFMI3.fmu"}
+PLANT_FILES: dict[str, str] = {"python": "ExcaliburWall.fmu", "native": "ExcaliburWallNative.fmu"}  # --plant
 
 # what tdpa.metrics.run_metrics reads; recording only these keeps a sweep run cheap (the metrics
 # are the same)
@@ -47,16 +48,18 @@ METRIC_INPUTS: tuple[str, ...] = (
 )
 
 
-def fmu_files(controller: str = "python") -> dict[str, str]:
-    """:data:`FMU_FILES` with the controller FMU chosen by ``controller`` (a key of
-    :data:`CONTROLLER_FILES`)."""
-    if controller not in CONTROLLER_FILES:
-        raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLER_FILES)}")
-    return {**FMU_FILES, "controller": CONTROLLER_FILES[controller]}
+def fmu_files(controller: str = "python", plant: str = "python") -> dict[str, str]:
+    """:data:`FMU_FILES` with the controller and plant FMUs chosen by ``controller`` (a key of
+    :data:`CONTROLLER_FILES`) and ``plant`` (a key of :data:`PLANT_FILES`)."""
+    for what, choice, table in (("controller", controller, CONTROLLER_FILES), ("plant", plant, PLANT_FILES)):
+        if choice not in table:
+            raise ValueError(f"unknown {what} {choice!r}; choose one of {', '.join(table)}")
+    return {**FMU_FILES, "controller": CONTROLLER_FILES[controller], "plant": PLANT_FILES[plant]}
 
 
-def loop_fmu_files(models_dir: Path | str = "models", controller: str = "python") -> dict[str, Path]:
-    """``{instance: FMU file}`` of the loop in ``models_dir``, in coupling order, with the
-    controller FMU chosen by ``controller`` (:func:`fmu_files`)."""
-    files = fmu_files(controller)
+def loop_fmu_files(models_dir: Path | str = "models", controller: str = "python",
+                   plant: str = "python") -> dict[str, Path]:
+    """``{instance: FMU file}`` of the loop in ``models_dir``, in coupling order, with the FMUs
+    chosen by ``controller`` and ``plant`` (:func:`fmu_files`)."""
+    files = fmu_files(controller, plant)
     return {name: Path(models_dir) / files[name] for name in ORDER}

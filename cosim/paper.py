@@ -83,7 +83,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
               runs: tuple[str, ...] = PAPER_RUNS, figures: bool = True,
               progress: Callable[[str], None] | None = None, maps: bool = True,
               map_workers: int | None = None, readings: bool = True, quick: bool = False,
-              controller: str = "python") -> dict:
+              controller: str = "python", plant: str = "python") -> dict:
     """Run the paper's experiments and write every artefact into ``out_dir``.
 
     Args:
@@ -98,10 +98,13 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         figures: write the four-panel figures and the overlay.
         progress: called with a short message per finished run or sweep.
         maps: also run the eps x tau map and the approach-speed x gap map (see :func:`run_maps`).
-        map_workers: Dask worker processes for the readings and maps (None: one per core; 0: serial).
+        map_workers: Dask worker processes for the readings and maps (None: one per core, or
+            serial when both FMUs are native: a run then takes about 15 ms, less than Dask's
+            cluster start and per-task cost; 0: serial).
         readings: also run Table 1's readings I1..I3.
         quick: small maps (3 x 3 and 2 x 1) and no SVG figures; every table is the full job's.
         controller: the controller FMU, "python" (pythonfmu), "native" (C, FMI 2.0) or "fmi3" (C, FMI 3.0).
+        plant: the plant FMU, "python" (pythonfmu) or "native" (C).
 
     Returns:
         ``{"runs": {name: ScenarioRun}, "rows": [ComparisonRow], "markdown": str,
@@ -112,6 +115,8 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
     out_dir.mkdir(parents=True, exist_ok=True)
     from tdpa.sweep import dask_available
 
+    if map_workers is None and controller == plant == "native":
+        map_workers = 0
     background = None
     pool = None
     executors: list = []  # the executor of the sweeps, once started
@@ -122,7 +127,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         if abort.is_set():
             raise RuntimeError("the main job stopped")
         return run_sweeps(out_dir, models_dir, executors[0], say, maps=maps, readings=readings, quick=quick,
-                       abort=abort, controller=controller)
+                       abort=abort, controller=controller, plant=plant)
 
     if (maps or readings) and map_workers != 0 and dask_available():
         # the worker processes run the metric-only sweeps while this process runs the main runs
@@ -137,7 +142,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             run = by_key.get(key)
             if run is None:  # table1-good is fig6: the same start values, run once
                 run = by_key[key] = run_scenario(SCENARIOS[name], models_dir=models_dir,
-                                                 controller=controller)
+                                                 controller=controller, plant=plant)
             done[name] = run
             csv_path = out_dir / f"{name}.csv"
             write_csv(csv_path, run.result)
@@ -173,7 +178,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         elif maps or readings:  # no Dask: the sweeps run serially, after the main runs
             executors.append(map_executor(0, say))
             sweeps = run_sweeps(out_dir, models_dir, executors[0], say, maps=maps, readings=readings,
-                             quick=quick, controller=controller)
+                             quick=quick, controller=controller, plant=plant)
         else:
             sweeps = {}
     except BaseException:

@@ -86,7 +86,8 @@ def _map_axes(quick: bool) -> tuple[list[float], list[float], list[float], list[
 
 
 def run_sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings: bool, quick: bool,
-            abort: threading.Event | None = None, controller: str = "python") -> dict:
+            abort: threading.Event | None = None, controller: str = "python",
+            plant: str = "python") -> dict:
     """The metric-only runs, on ``executor``: the readings (I1..I3 x cells) and the two maps."""
     out: dict = {}
     if readings:
@@ -98,7 +99,7 @@ def run_sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings
                 pts.append({"scenario": cell, "controller.reset_signal": 0, "controller.reset_order": 0,
                             "plant.reset_noise": 0.0, **values})
         res = sweep_robust(pts, executor, say, abort, out=out_dir / "table1_readings_runs.csv",
-                            models_dir=models_dir, controller=controller)
+                            models_dir=models_dir, controller=controller, plant=plant)
         say(f"readings: {res.total} runs {res.executor} in {res.wall_s:.1f} s")
         out["readings"] = res
     if maps:
@@ -107,10 +108,10 @@ def run_sweeps(out_dir: Path, models_dir, executor, say, *, maps: bool, readings
         app_points = [{"scenario": s, "plant.v_approach": v, "plant.gap": g}
                       for s in ("fig5", "fig6") for v in v_values for g in gap_values]
         eps = sweep_robust(eps_points, executor, say, abort, out=out_dir / "eps_tau_map.csv",
-                            scenario="fig6", models_dir=models_dir, controller=controller)
+                            scenario="fig6", models_dir=models_dir, controller=controller, plant=plant)
         say(f"eps x tau map: {eps.total} fig6 runs {eps.executor} in {eps.wall_s:.1f} s")
         app = sweep_robust(app_points, executor, say, abort, out=out_dir / "approach_map.csv",
-                            scenario="fig5", models_dir=models_dir, controller=controller)
+                            scenario="fig5", models_dir=models_dir, controller=controller, plant=plant)
         say(f"approach map: {app.total} fig5/fig6 runs {app.executor} in {app.wall_s:.1f} s")
         out["eps_tau"], out["approach"] = eps, app
     return out
@@ -251,7 +252,7 @@ def maps_summary(eps_tau: Mapping, approach: Mapping) -> str:
 def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "models",
              workers: int | None = None,
              progress: Callable[[str], None] | None = None, quick: bool = False,
-             controller: str = "python") -> dict:
+             controller: str = "python", plant: str = "python") -> dict:
     """The two parameter maps of the main job, written into ``out_dir``.
 
     1. ``eps_tau_map.csv`` and ``eps_tau_map-{bounces,pc_onset,free_motion_pc,settled}.png``: the
@@ -265,6 +266,7 @@ def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "model
     Runs on local Dask worker processes when dask is installed (``workers``: their number,
     default one per core, at most 4; 0: serial), else serially. ``quick``: 3 x 3 and 2 x 1 grids.
     ``controller``: the controller FMU, "python" (pythonfmu), "native" (C, FMI 2.0) or "fmi3" (C, FMI 3.0).
+    ``plant``: the plant FMU, "python" (pythonfmu) or "native" (C).
 
     Returns:
         ``{"eps_tau": {...}, "approach": {...}, "paths": [...], "markdown": str, "executor": str}``
@@ -276,7 +278,7 @@ def run_maps(*, out_dir: Path | str = "results", models_dir: Path | str = "model
     executor = map_executor(workers, say)
     try:
         res = run_sweeps(out_dir, models_dir, executor, say, maps=True, readings=False, quick=quick,
-                      controller=controller)
+                      controller=controller, plant=plant)
         where = executor.describe()
     finally:
         executor.close()

@@ -41,7 +41,7 @@ from tdpa.build.common import (
     stored_hash,
 )
 from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
-from tdpa.build.model_structure import PROJECT_VERSION
+from tdpa.build.model_structure import PROJECT_VERSION, declare_structure
 from tdpa.build.native_facts import (
     BUILD_DESCRIPTION_OPTIONS,
     CFLAGS,
@@ -202,6 +202,8 @@ def model_description_xml(model: NativeModel | None = None) -> bytes:
     outs = ET.SubElement(ms, "Outputs")
     for index in outputs:
         ET.SubElement(outs, "Unknown", index=str(index), dependencies="")  # computed in fmi2DoStep only
+    if model.calculated:  # outputs the parameters set at initialisation (the plant's start position)
+        declare_structure(root, dict(model.calculated))
     return xml_bytes(root)
 
 

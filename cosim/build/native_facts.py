@@ -12,12 +12,13 @@ from pathlib import Path
 from tdpa import fmu_src
 from tdpa.build import targets
 from tdpa.build.common import load_adapter
+from tdpa.build.model_structure import initial_dependencies
 from tdpa.build.native_model import GENERATED_HEADER, Field, NativeModel, header_text
 
 __all__ = ["NATIVE_NAME", "NATIVE_FMI3_NAME", "NATIVE_DIR", "CFLAGS", "FMI2_TARGETS", "FMI3_TARGETS",
            "BUILD_DESCRIPTION_OPTIONS", "LOG_CATEGORIES",
            "NativeBuildError", "controller_adapter", "controller_model", "glue_files", "fmu_sources", "c_files",
-           "start_text", "start_values"]
+           "start_text", "start_values", "PLANT_NATIVE_NAME", "plant_model"]
 
 NATIVE_NAME = "PassivityControllerNative"
 NATIVE_FMI3_NAME = "PassivityControllerFMI3"
@@ -117,3 +118,45 @@ def start_values(model: NativeModel) -> dict[str, object]:
     starts = {s.name: s.default for s in model.parameters}
     starts.update(model.output_starts)
     return starts
+
+
+# the native plant (tdpa.build.native_plant builds it): its model table
+PLANT_NATIVE_NAME = "ExcaliburWallNative"
+PLANT_NATIVE_FMI3_NAME = "ExcaliburWallFMI3"
+PLANT_LOG_CATEGORIES = (
+    ("logStatusWarning", "Warnings (fmi2Warning): a communication step above 10 ms, once."),
+    ("logStatusDiscard", "Refused steps (fmi2Discard): a non-finite f_cmd or step, a step too long for the RK4 "
+                         "sub-steps, or a result that would not be finite."),
+    ("logStatusError", "Refused calls (fmi2Error): call sequence, value reference, time, parameters, state."),
+)
+_PLANT_STATE_REALS = ("x", "v", "x_meas", "v_meas", "f_applied", "E_actuator", "W_hand", "D_damping", "D_friction")
+
+
+def plant_model() -> NativeModel:
+    """The plant as a native model (the core the adapter bundles, from the source folder)."""
+    adapter = load_adapter("ExcaliburWall")
+    core = adapter.CORE
+    cls = adapter.ExcaliburWall
+    exp = cls.default_experiment
+    kinds = {"float": "Real", "bool": "Boolean"}
+    p = core.ExcaliburParams()
+    rule, h_warn = cls.STEP_WARNING
+    return NativeModel(
+        identifier=PLANT_NATIVE_NAME, identifier_fmi3=PLANT_NATIVE_FMI3_NAME, state_magic="TDPAEWN",
+        description=cls.description + " (native C99 implementation)", author=cls.author,
+        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
+        variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
+        state_fields=(*(Field(n, "Real") for n in _PLANT_STATE_REALS), Field("n", "Int64"),
+                      Field("n_pending", "Integer"), Field("oldest", "Integer"),
+                      Field("f_pending", "Real", core.MAX_DELAY_SAMPLES)),
+        output_fields=tuple(Field(f.name, kinds[str(f.type)]) for f in dataclasses.fields(core.PlantOutputs)),
+        source_dir=NATIVE_DIR / "plant", model_files=("model.c", "model.h"),
+        output_starts=dataclasses.asdict(core.outputs_of(p, core.initial_state(p, adapter.DEFAULT_STEP))),
+        unchanged="the plant state was left unchanged",
+        # the adapter's warning: once, for a step above 10 ms (tdpa_fmi_glue.CheckedSlave._warn_step_size)
+        nominal_step=h_warn, step_warning_above=rule == "above",
+        step_warning=(f"is above {h_warn!r} s, where the sampled loop no longer stands for the device's "
+                      f"{1.0 / h_warn:g} Hz controller"),
+        log_categories=PLANT_LOG_CATEGORIES,
+        calculated=initial_dependencies(adapter),  # as the pythonfmu plant declares them
+    ).check()
