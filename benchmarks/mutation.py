@@ -141,7 +141,8 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, help="scratch folder to use and keep (default: a temporary one)")
     ap.add_argument("--recheck", type=Path, metavar="DIR",
                     help="a folder kept by an earlier run: copy the tests anew and run its mutants that "
-                         "were not killed again (after adding tests)")
+                         "were not killed again (after adding tests; mutmut reruns every mutant when the "
+                         "tests changed, so this takes as long as a full run)")
     args = ap.parse_args(argv)
     if shutil.which("mutmut") is None:
         sys.exit("mutmut is not installed: pip install mutmut")
