@@ -140,10 +140,9 @@ def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
 
 
-def test_fmu_runs_its_bundled_core(fmu, open_fmu):
-    if fmu.stem == NATIVE:
-        pytest.skip("the native plant bundles C sources, not the Python core")
-    inst = open_fmu(fmu)
+def test_pythonfmu_plant_runs_its_bundled_core(built_fmus, open_fmu):
+    """The pythonfmu plant runs the core it carries (the native one carries C sources)."""
+    inst = open_fmu(built_fmus[NAME])
     assert inst.initialize() == fmi2OK
     adapter = Path(sys.modules[NAME].__file__)
     assert adapter.parent.name == "resources"
