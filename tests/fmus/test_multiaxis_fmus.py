@@ -8,55 +8,14 @@ import math
 import numpy as np
 import pytest
 from fmpy.fmi2 import fmi2Discard, fmi2OK
+from multiaxis_cases import AXES, PLANT_F_CMD, H, controller_core_rows, controller_inputs
 from tdpa import multiaxis
-from tdpa.build.reference_results import controller_reference_case
-from tdpa.fmu_src import tdpa_excalibur3_core as p3
-from tdpa.fmu_src import tdpa_multiaxis_core as ma
 from tdpa.master import simulate_system
-
-AXES = ("x", "y", "z")
-H = 1e-3
-CASE = controller_reference_case()
-N = len(CASE["v"])
 
 
 @pytest.fixture(scope="module")
 def models(built_multiaxis_fmus):
     return built_multiaxis_fmus["PassivityController3"].parent
-
-
-def controller_inputs() -> dict[str, list[float]]:
-    """Three different axis signals: the one-port reference case, reversed, and scaled."""
-    seqs = {"x": (CASE["v"], CASE["f_ve"], CASE["f_hc"]),
-            "y": (CASE["v"][::-1], CASE["f_ve"][::-1], CASE["f_hc"][::-1]),
-            "z": ([0.5 * x for x in CASE["v"]], [0.5 * x for x in CASE["f_ve"]], CASE["f_hc"])}
-    return {f"{n}_{a}": seqs[a][j] for a in AXES for j, n in enumerate(("v", "f_ve", "f_hc"))}
-
-
-def controller_core_rows(parameters: dict) -> dict[str, np.ndarray]:
-    params = ma.MultiAxisParams(**parameters).validate()
-    state = ma.initial_state(params, 3)
-    rows = [ma.initial_outputs(state).as_fmu_outputs()]
-    cols = controller_inputs()
-    for n in range(N):
-        state, out = ma.multiaxis_step(params, state, dt=H, **{k: [cols[f"{k}_{a}"][n] for a in AXES]
-                                                               for k in ("v", "f_ve", "f_hc")})
-        rows.append(out.as_fmu_outputs())
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
-
-
-PLANT_F_CMD = {a: [s * 30.0 * math.sin(2.0 * math.pi * 8.0 * k * H) for k in range(300)]
-               for a, s in zip(AXES, (1.0, -0.5, 7.0), strict=True)}  # z beyond f_max
-
-
-def plant_core_rows(parameters: dict) -> dict[str, np.ndarray]:
-    p = p3.Excalibur3Params(**parameters).validate()
-    s = p3.initial_state(p, H)
-    rows = [p3.outputs_of(p, s).as_fmu_outputs()]
-    for k in range(300):
-        s, out = p3.plant3_step(p, s, f_cmd=[PLANT_F_CMD[a][k] for a in AXES], h=H)
-        rows.append(out.as_fmu_outputs())
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
 @pytest.mark.parametrize("scenario", ["corner/per-axis-reset", "slide/summed-reset"])
