@@ -72,10 +72,16 @@ def isolated_imports(*module_names: str) -> Iterator[None]:
     """
     saved_path = list(sys.path)
     saved = {n: sys.modules.pop(n) for n in module_names if n in sys.modules}
+    # compile the sources as they are now: a .pyc written within the same second for a file of
+    # the same size would pass Python's (mtime, size) check and bring back the old code
+    saved_bytecode = sys.dont_write_bytecode, sys.pycache_prefix
+    sys.dont_write_bytecode = True
+    sys.pycache_prefix = os.path.join(tempfile.gettempdir(), f"tdpa-build-no-bytecode-{os.getpid()}")
     importlib.invalidate_caches()
     try:
         yield
     finally:
+        sys.dont_write_bytecode, sys.pycache_prefix = saved_bytecode
         sys.path[:] = saved_path
         for n in module_names:
             sys.modules.pop(n, None)

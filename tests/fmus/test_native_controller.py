@@ -971,10 +971,15 @@ def test_build_hash_covers_the_sources_and_the_interface(tmp_path, monkeypatch):
     assert native_build.native_source_hash() == base  # the copy is the same
     core_file = copy / "tdpa_passivity_core.py"
     text = core_file.read_text()
+    stamp = core_file.stat().st_mtime_ns
     assert text.count('actuator limit", 0.0)') == 1
+    # each edit keeps the file's size and time stamp, as an edit within the same second does:
+    # the build must read the source, not a cached .pyc that passes Python's (mtime, size) check
     core_file.write_text(text.replace('actuator limit", 0.0)', 'actuator limit", 0.1)'))
+    os.utime(core_file, ns=(stamp, stamp))
     assert native_build.native_source_hash() != base  # a range in the core's table
     core_file.write_text(text)
+    os.utime(core_file, ns=(stamp, stamp))
     assert native_build.native_source_hash() == base
     model_c = copy / "native" / "controller" / "model.c"
     model_c.write_text(model_c.read_text() + "\n/* changed */\n")
