@@ -19,7 +19,7 @@ N3. libcosim via libcosimpy on the same FMUs (fixed step; libcosim steps all sla
 N4. ``fmpy.ssp.simulation.simulate_ssp`` on ``HapticLoopNative.ssp``; its loop time is the
     difference of a full and a tenth-length call.
 
-Targets (issue 20): N1 within 1.5x of N2; N1 at least 3x faster than N3.
+Targets: N1 within 1.5x of N2; N1 at least 3x faster than N3.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The main job and the parameter maps on the native FMUs, timed (issue 20's targets):
+"""The main job and the parameter maps on the native FMUs, timed against their targets:
 
     python benchmarks/bench_paper.py            # tdpa paper --native in a fresh folder, the maps
     python benchmarks/bench_paper.py --quick    # smaller maps
