@@ -27,6 +27,7 @@ import inspect
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import Callable
 from xml.etree import ElementTree as ET
 
 from tdpa.build import targets
@@ -307,6 +308,29 @@ _FMU_SHAPING = (fmu_sources, compilers_here, compiler_parts, compile_library, zi
                 targets.compile, targets.target_flags)
 
 
+def build_when_stale(identifier: str, out_dir: Path | str, platforms, *, digest: Callable[[str], str],
+                     write: Callable[[str, Path, str], None], force: bool = False, say=print,
+                     say_skipped: bool = True) -> Path | None:
+    """``out_dir/<identifier>.fmu``, written by ``write(cc, dest, digest)`` unless its stored
+    hash is ``digest(cc)`` (or ``force``): the one up-to-date rule of the native FMUs, FMI 2.0
+    and 3.0. Without a C compiler ``say`` gets one line and the result is None; with
+    ``say_skipped`` one line names the ``platforms`` this machine has no compiler for."""
+    cc = find_compiler()
+    if cc is None:
+        say(f"  {identifier}: not built: no C compiler found (set CC or install gcc); the rest is built")
+        return None
+    skipped = skipped_platforms_line(identifier, platforms) if say_skipped else ""
+    if skipped:
+        say(skipped)
+    dest = Path(out_dir) / f"{identifier}.fmu"
+    wanted = digest(cc)
+    if not force and stored_hash(dest) == wanted:
+        return dest
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    write(cc, dest, wanted)
+    return dest
+
+
 def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print,
                        say_skipped: bool = True) -> Path | None:
     """Build ``out_dir/<identifier>.fmu`` of ``model`` (FMI 2.0) unless up to date, for every
@@ -318,20 +342,10 @@ def build_native_model(model: NativeModel, out_dir: Path | str, *, force: bool =
         NativeBuildError: the model's table is inconsistent, or the compiler failed.
         tdpa.build.common.FmuBuildError: fmpy's validation found fault with the FMU.
     """
-    cc = find_compiler()
-    if cc is None:
-        say(f"  {model.identifier}: not built: no C compiler found (set CC or install gcc); the rest is built")
-        return None
-    skipped = skipped_platforms_line(model.identifier) if say_skipped else ""
-    if skipped:
-        say(skipped)
-    dest = Path(out_dir) / f"{model.identifier}.fmu"
-    digest = native_source_hash(cc, model)
-    if not force and stored_hash(dest) == digest:
-        return dest
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    _write_fmu(cc, model, dest, digest)
-    return dest
+    return build_when_stale(model.identifier, out_dir, FMI2_TARGETS,
+                            digest=lambda cc: native_source_hash(cc, model),
+                            write=lambda cc, dest, digest: _write_fmu(cc, model, dest, digest),
+                            force=force, say=say, say_skipped=say_skipped)
 
 
 def build_native(out_dir: Path | str = "models", *, force: bool = False, say=print,

@@ -20,12 +20,13 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from tdpa.build import targets
-from tdpa.build.common import HASH_ENTRY, ZIP_DATE, FmuBuildError, atomic_output, stored_hash
+from tdpa.build.common import HASH_ENTRY, ZIP_DATE, FmuBuildError, atomic_output
 from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
 from tdpa.build.model_structure import PROJECT_VERSION
 from tdpa.build.native import (
     build_description_xml,
     build_native,
+    build_when_stale,
     compile_library,
     compiler_parts,
     compilers_here,
@@ -200,20 +201,10 @@ def build_native_model3(model: NativeModel, out_dir: Path | str, *, force: bool 
         NativeBuildError: the model's table is inconsistent, or the compiler failed.
         tdpa.build.common.FmuBuildError: fmpy's validation found fault with the FMU.
     """
-    cc = find_compiler()
-    if cc is None:
-        say(f"  {model.identifier_fmi3}: not built: no C compiler found (set CC or install gcc); the rest is built")
-        return None
-    skipped = skipped_platforms_line(model.identifier_fmi3, FMI3_TARGETS) if say_skipped else ""
-    if skipped:
-        say(skipped)
-    dest = Path(out_dir) / f"{model.identifier_fmi3}.fmu"
-    digest = _digest(cc, model)
-    if not force and stored_hash(dest) == digest:
-        return dest
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    _write_fmu3(cc, model, dest, digest)
-    return dest
+    return build_when_stale(model.identifier_fmi3, out_dir, FMI3_TARGETS,
+                            digest=lambda cc: _digest(cc, model),
+                            write=lambda cc, dest, digest: _write_fmu3(cc, model, dest, digest),
+                            force=force, say=say, say_skipped=say_skipped)
 
 
 def build_native3(out_dir: Path | str = "models", *, force: bool = False, say=print,
