@@ -19,8 +19,9 @@ series PC acting along the velocity vector. One sample ``n``:
    dissipation the PC delivered in the previous sample; ``held`` pairing:
    ``E(n) = E(n-1) + (sum_i f_out_i(n-1) v_i(n)) dT``.
 3. Reset rule of the one-port core on the norm of the force vector: quiet when
-   ``|f_r + f_reset_noise| < eps`` (Euclidean norm; ``f_r`` is ``f_ve`` or ``f_ve + f_hc`` per
-   ``reset_signal``), for ``tau``; ``zero`` / ``credit_only`` modes, ``reset_order`` as there.
+   ``|f_r + f_reset_noise| < eps`` (the Euclidean norm of ``_norm``, which C computes to the
+   same double; ``f_r`` is ``f_ve`` or ``f_ve + f_hc`` per ``reset_signal``), for ``tau``;
+   ``zero`` / ``credit_only`` modes, ``reset_order`` as there.
 4. ``a(n) = -E(n) / (dT |v(n)|^2)`` if the PC is on, ``E(n) < 0`` and ``|v(n)| > v_min``; else 0;
    capped at ``a_max``, with the one-port core's floating-point guards (``DBL_MIN``).
 5. ``f_out_i = clip(f2_i + a v_i, -f_max, f_max)`` per axis (each axis has its own actuator). The
@@ -43,7 +44,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 try:  # part of the tdpa package
@@ -82,53 +83,26 @@ PassivityParameterError = one_port.PassivityParameterError
 PassivityInputError = one_port.PassivityInputError
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One controller parameter: name (the FMU variable and the params field), FMI type, unit,
-    default, meaning and the valid range the one-port core's ``validate()`` enforces (the tests
-    hold the two equal from both sides of every bound)."""
-
-    name: str
-    kind: str  # "Real", "Integer" or "Boolean"
-    unit: str
-    default: float
-    description: str
-    minimum: float | None = None  # inclusive lower bound, None: any finite value
-    strict_min: bool = False  # lower bound is exclusive
-    maximum: float | None = None  # inclusive upper bound, None: any finite value
-
-
 _ONE_PORT_DEFAULTS = one_port.PassivityParams()
-# the one-port parameters keep their meaning, per axis or over the sum; their defaults are the
-# one-port core's: (name, kind, unit, description, minimum, strict_min, maximum)
-_ONE_PORT_ROWS = (
-    ("pc_enabled", "Boolean", "1", "Enable the passivity controller (off: observe only)", None, False, None),
-    ("reset_enabled", "Boolean", "1", "Enable the Kim & Hannaford reset rule", None, False, None),
-    ("eps", "Real", "N", "Reset rule force threshold on the norm of the force vector (per axis: its component)",
-     0.0, False, None),
-    ("tau", "Real", "s", "Reset rule duration (N = round(tau/dT) samples)", 0.0, False, None),
-    ("pairing", "Integer", "1", "PO force/velocity pairing: 0 paper (f(n) v(n)), 1 held (f_out(n-1) v(n))",
-     0, False, 1),
-    ("reset_mode", "Integer", "1", "Reset mode: 0 zero (E = 0, the paper), 1 credit_only (E = min(E, 0))",
-     0, False, 1),
-    ("f_max", "Real", "N", "Actuator force limit of each axis, the output components are clipped to",
-     0.0, True, None),
-    ("v_min", "Real", "m/s", "The PC is off for |v| <= v_min (per axis: |v_i|)", 0.0, False, None),
-    ("a_max", "Real", "N.s/m", "Cap on the PC damping (default: no cap)", 0.0, False, None),
-    ("reset_signal", "Integer", "1", "Force the reset rule tests: 0 f_ve (the paper), 1 f_ve + f_hc", 0, False, 1),
-    ("reset_order", "Integer", "1", "When the reset applies: 0 after the PO update (the paper), 1 before it",
-     0, False, 1),
-)
-# The one place the M-port controller's parameters are named, typed and given a default.
-PARAMETER_SPECS: tuple[ParamSpec, ...] = tuple(
-    ParamSpec(name, kind, unit, getattr(_ONE_PORT_DEFAULTS, name), description, lo, strict, hi)
-    for name, kind, unit, description, lo, strict, hi in _ONE_PORT_ROWS
+# the one-port parameters keep their name, default, range, messages and source; these say what
+# they mean on M ports (the others read as on one port)
+_M_PORT_DESCRIPTIONS = {
+    "eps": "Reset rule force threshold on the norm of the force vector (per axis: its component)",
+    "f_max": "Actuator force limit of each axis, the output components are clipped to",
+    "v_min": "The PC is off for |v| <= v_min (per axis: |v_i|)",
+}
+_ONE_PORT_NAMES = tuple(s.name for s in one_port.PARAMETER_SPECS)
+# The one place the M-port controller's parameters are named, typed and given a default and a
+# range: the one-port core's specs (its ParamSpec, so the same messages), then po_mode.
+PARAMETER_SPECS: tuple[one_port.ParamSpec, ...] = tuple(
+    replace(s, description=_M_PORT_DESCRIPTIONS.get(s.name, s.description)) for s in one_port.PARAMETER_SPECS
 ) + (
-    ParamSpec("po_mode", "Integer", "1", PO_SUMMED,
-              "0 summed: one PO over all axes, PC along the velocity vector (Eq. 2); 1 per_axis: one PO/PC per axis",
-              0, False, 1),
+    one_port.ParamSpec(
+        "po_mode", "1", PO_SUMMED, "Integer",
+        "0 summed: one PO over all axes, PC along the velocity vector (Eq. 2); 1 per_axis: one PO/PC per axis",
+        "Kim & Hannaford 2001, Eqs. 1-2 (summed); per_axis: the per-subspace choice of public multi-DOF TDPA code",
+        PO_SUMMED, False, PO_PER_AXIS, ("summed", "per_axis")),
 )
-_ONE_PORT_NAMES = tuple(name for name, *_ in _ONE_PORT_ROWS)
 
 
 @dataclass(frozen=True)
@@ -274,6 +248,25 @@ def _sum(values) -> float:
     return total
 
 
+def _norm(x) -> float:
+    """The Euclidean norm of the components ``x``, scaled by the largest magnitude ``s``:
+    ``s * sqrt(sum_i (x_i / s)^2)``, summed left to right (0 when every component is 0). Each
+    step is one correctly rounded IEEE operation, so C computes the same double; no square
+    overflows or, for the largest component, underflows; and a single non-zero component gives its
+    magnitude exactly (``x / s = +-1``), the one-port core's ``abs``."""
+    s = 0.0
+    for xi in x:
+        if abs(xi) > s:
+            s = abs(xi)
+    if s == 0.0:
+        return 0.0
+    total = 0.0
+    for xi in x:
+        r = xi / s
+        total = total + r * r
+    return s * math.sqrt(total)
+
+
 def _vector(name: str, values, m: int) -> list:
     try:
         n = len(values)
@@ -366,7 +359,7 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
     f2 = [f_ve[i] + f_hc[i] for i in range(m)]
     # 3. (tested first: reset_order may apply it before step 2) the reset rule on the force norm
     f_r = f_ve if p1.reset_signal == one_port.RESET_SIGNAL_F_VE else f2
-    quiet = math.hypot(*[f_r[i] + noise[i] for i in range(m)]) < p1.eps
+    quiet = _norm([f_r[i] + noise[i] for i in range(m)]) < p1.eps
     quiet_time = state.quiet_time[0] + dt if quiet else 0.0
     fire = p1.reset_enabled and quiet and quiet_time >= p1.tau - 0.5 * dt - 1e-12 * max(p1.tau, dt)
     E = state.E_obs[0]
@@ -383,7 +376,7 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
 
     # 4. PC damping along the velocity vector
     a = 0.0
-    speed = math.hypot(*v)
+    speed = _norm(v)
     if p1.pc_enabled and E < 0.0 and speed != 0.0 and speed > p1.v_min:
         den = _sum([dt * v[i] * v[i] for i in range(m)])
         a = -E / den if den >= one_port.DBL_MIN else p1.a_max
