@@ -1,4 +1,5 @@
-"""The readmes of the 3-axis FMUs (``PassivityController3``, ``ExcaliburBlocks``),
+"""The readmes of the 3-axis FMUs (``PassivityController3``, its native C twin
+``PassivityController3Native``, ``ExcaliburBlocks``),
 ``models/<name>/readme.md`` and the FMUs' ``documentation/index.html``: the core's docstring (its
 equations and the contact model) and the variable table from the adapter, with the start values
 from the core's parameter table."""
@@ -8,12 +9,20 @@ import inspect
 
 from tdpa.build.common import load_adapter
 
-__all__ = ["multiaxis_readme_text"]
+__all__ = ["MULTIAXIS_NATIVE_NAME", "multiaxis_readme_text"]
+
+MULTIAXIS_NATIVE_NAME = "PassivityController3Native"
 
 _TITLES = {
     "PassivityController3": ("M-port passivity observer/controller over the 3 axes of a haptic device, as an FMI "
                              "2.0 co-simulation FMU (pythonfmu). Each `fmi2DoStep` takes one sample with "
                              "`dT` = the communication step size."),
+    MULTIAXIS_NATIVE_NAME: (
+        "The PassivityController3 in C99 (`fmu_src/native/multiaxis/model.c`, a line-for-line mirror of "
+        "`tdpa_multiaxis_core.py`) on the project's model-independent native FMI 2.0 glue (`fmu_src/native/`), "
+        "as an FMI 2.0 co-simulation source FMU with binaries for linux64 and, where MinGW-w64 is installed, "
+        "win64. Same variables, value references, parameters, messages and results as the pythonfmu FMU, bit "
+        "for bit; it can save, restore and serialise its FMU state."),
     "ExcaliburBlocks": ("The 3 axes of the Excalibur haptic device with a hand, a haptic controller and virtual "
                         "Lego-like blocks, as an FMI 2.0 co-simulation FMU (pythonfmu). Each `fmi2DoStep` "
                         "integrates over the given communication step with `f_cmd_*` held."),
@@ -28,7 +37,7 @@ def _start(value) -> str:
 
 def multiaxis_readme_text(name: str) -> str:
     """The readme of the 3-axis FMU ``name``."""
-    adapter = load_adapter(name)
+    adapter = load_adapter("PassivityController3" if name == MULTIAXIS_NATIVE_NAME else name)
     starts = {s.name: _start(s.default) for s in adapter._core.PARAMETER_SPECS}
     lines = [f"# {name}", "", _TITLES[name], "", "## Model", "", "```", inspect.getdoc(adapter._core), "```", "",
              "## Variables", "", "| Variable | Causality | Type | Unit | Start | Description |",

@@ -43,6 +43,7 @@ from tdpa.build.common import (
 )
 from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
 from tdpa.build.model_structure import PROJECT_VERSION, declare_structure
+from tdpa.build.multiaxis_readmes import MULTIAXIS_NATIVE_NAME
 from tdpa.build.native_facts import (
     BUILD_DESCRIPTION_OPTIONS,
     CFLAGS,
@@ -230,10 +231,10 @@ def build_description_xml(model: NativeModel | None = None, fmi_version: int = 2
 
 
 def documentation(model: NativeModel) -> bytes:
-    """``documentation/index.html`` of the FMU: the model's readme (the controller's:
+    """``documentation/index.html`` of the FMU: the model's readme (the controllers':
     :func:`tdpa.build.readmes.documentation_html`; another model's: its description)."""
-    if model.identifier == NATIVE_NAME:
-        return documentation_html(NATIVE_NAME)
+    if model.identifier in (NATIVE_NAME, MULTIAXIS_NATIVE_NAME):
+        return documentation_html(model.identifier)
     return markdown_html(f"# {model.identifier}\n\n{model.description}\n", model.identifier).encode()
 
 

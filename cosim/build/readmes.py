@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tdpa.build.common import FMU_NAMES, MULTIAXIS_FMU_NAMES, TELEOP_FMU_NAMES, load_adapter
 from tdpa.build.fmu_docs import markdown_html
-from tdpa.build.multiaxis_readmes import multiaxis_readme_text
+from tdpa.build.multiaxis_readmes import MULTIAXIS_NATIVE_NAME, multiaxis_readme_text
 from tdpa.build.native_facts import (
     BUILD_DESCRIPTION_OPTIONS,
     FMI2_TARGETS,
@@ -458,7 +458,8 @@ def documentation_html(name: str) -> bytes:
     makers = {"PassivityController": controller_readme_text, "ExcaliburWall": plant_readme_text,
               NATIVE_NAME: native_readme_text,
               **{n: functools.partial(teleop_readme_text, n) for n in TELEOP_FMU_NAMES},
-              **{n: functools.partial(multiaxis_readme_text, n) for n in MULTIAXIS_FMU_NAMES}}
+              **{n: functools.partial(multiaxis_readme_text, n)
+                 for n in (*MULTIAXIS_FMU_NAMES, MULTIAXIS_NATIVE_NAME)}}
     if name not in makers:
         raise ValueError(f"no readme for {name!r}; known: {', '.join(makers)}")
     return markdown_html(makers[name](), f"{name}: model documentation").encode("utf-8")

@@ -1,0 +1,197 @@
+"""The native C 3-axis controller equals the M-port core bit for bit (summed and per-axis PO,
+reset, clipping, both pairings, floating-point edges, refused samples), refuses what the core
+refuses with the core's words, restores a serialised state, and passes the kit's M-port checks,
+which fail a native mutant whose PO leaves out the z axis."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+import shutil
+
+import pytest
+from fmpy.fmi2 import fmi2Discard, fmi2OK
+from tdpa.build.multiaxis import MULTIAXIS_NATIVE_NAME, multiaxis_native_model
+from tdpa.build.native import build_native_model
+from tdpa.fmu_src import tdpa_multiaxis_core as ma
+from tdpa.kit.multiport import run_multiport_kit
+
+AXES = ("x", "y", "z")
+INPUTS = ("v", "f_ve", "f_hc", "f_reset_noise")
+H = 1e-3
+
+
+@pytest.fixture(scope="module")
+def native(built_multiaxis_fmus):
+    if MULTIAXIS_NATIVE_NAME not in built_multiaxis_fmus:
+        pytest.skip("no C compiler: tdpa build did not build the native 3-axis controller")
+    return built_multiaxis_fmus[MULTIAXIS_NATIVE_NAME]
+
+
+def _outputs(fmu) -> list[str]:
+    return [v.name for v in fmu.md.modelVariables if v.causality == "output"]
+
+
+def _sequence(seed: int, n: int):
+    """Random 3-axis samples: mostly moderate, with zeros, signed zeros, subnormals, tiny and
+    limit-sized values, some refused (NaN, inf, beyond 1e100), quiet stretches for the reset,
+    motion along one axis, and stretches where the environment generates energy (f_ve against
+    v) so that the PC acts."""
+    rng = random.Random(seed)
+    generating = False
+    v_prev = {a: 0.0 for a in AXES}
+    quiet_scale = 1e-3
+    edges = [0.0, -0.0, 5e-324, -5e-324, 1e-160, -1e-300, 1e100, -1e100]
+    bad = [math.nan, math.inf, -math.inf, 1.0000000000000002e100]
+    quiet = 0
+    for _ in range(n):
+        if quiet == 0 and rng.random() < 0.03:
+            quiet = rng.randint(5, 30)
+            quiet_scale = rng.choice([1e-3, 1e-163])  # the latter's squares underflow
+        if rng.random() < 0.02:
+            generating = not generating
+        sample = {}
+        for name in INPUTS:
+            scale = {"v": 0.4, "f_ve": 60.0, "f_hc": 2.0, "f_reset_noise": 0.1}[name]
+            for a in AXES:
+                x = rng.uniform(-scale, scale)
+                if name == "v":  # a velocity varies smoothly, so the held pairing sees the work
+                    x = v_prev[a] = max(-scale, min(scale, v_prev[a] + 0.1 * x))
+                elif quiet:
+                    x *= quiet_scale
+                if rng.random() < 0.03:
+                    x = rng.choice(edges)
+                if generating and name == "f_ve":
+                    x += -150.0 * sample[f"v_{a}"]
+                sample[f"{name}_{a}"] = x
+        if rng.random() < 0.05:  # along x only
+            sample.update({f"{n}_{a}": 0.0 for n in INPUTS for a in ("y", "z")})
+        if rng.random() < 0.01:
+            sample[rng.choice(list(sample))] = rng.choice(bad)
+        quiet = max(0, quiet - 1)
+        yield sample
+
+
+def _same(got, want) -> bool:
+    return got == want and math.copysign(1.0, got) == math.copysign(1.0, want)
+
+
+CONFIGS = [
+    {},
+    {"po_mode": 1},
+    {"reset_enabled": True, "eps": 0.5, "tau": 0.003},
+    {"po_mode": 1, "reset_enabled": True, "eps": 0.5, "tau": 0.003, "reset_mode": 1, "reset_order": 1},
+    {"f_max": 20.0, "reset_enabled": True, "reset_signal": 1, "eps": 0.5},
+    {"po_mode": 1, "f_max": 20.0, "pairing": 1, "v_min": 0.05},
+    {"pairing": 1, "a_max": 30.0, "v_min": 0.1, "reset_enabled": True, "eps": 1e-160},
+    {"pc_enabled": False, "po_mode": 1, "reset_enabled": True, "tau": 0.0},
+]
+
+
+@pytest.mark.parametrize("parameters", CONFIGS, ids=lambda p: ",".join(f"{k}={v}" for k, v in p.items()) or "defaults")
+def test_native_equals_the_core_bit_for_bit(native, open_fmu, parameters):
+    fmu = open_fmu(native)
+    assert fmu.initialize(parameters) == fmi2OK
+    outputs = _outputs(fmu)
+    params = ma.MultiAxisParams(**parameters).validate()
+    state = ma.initial_state(params, 3)
+    assert fmu.get(outputs) == ma.initial_outputs(state).as_fmu_outputs()
+    refused = resets = clipped = active = 0
+    k = 0
+    for sample in _sequence(len(parameters) + 11 * parameters.get("po_mode", 0), 1200):
+        fmu.set(sample)
+        vectors = {n: [sample[f"{n}_{a}"] for a in AXES] for n in INPUTS}
+        try:
+            state, out = ma.multiaxis_step(params, state, dt=H, **vectors)
+        except ma.PassivityInputError as err:
+            assert fmu.step(k * H, H) == fmi2Discard
+            assert str(err) in fmu.messages[-1][2], (str(err), fmu.messages[-1])
+            refused += 1
+            continue
+        assert fmu.step(k * H, H) == fmi2OK, fmu.messages[-3:]
+        k += 1
+        got, want = fmu.get(outputs), out.as_fmu_outputs()
+        assert all(_same(float(got[n]), float(want[n])) for n in outputs), (k, got, want)
+        resets += out.reset_active
+        clipped += any(abs(f) == params.f_max for f in out.f_out)
+        active += any(a != 0.0 for a in out.alpha)
+    assert refused > 3
+    assert active > 50 or not params.pc_enabled
+    assert resets > 0 or not params.reset_enabled
+    assert clipped > 10 or params.f_max == 200.0
+
+
+@pytest.mark.parametrize("name, value", [("po_mode", 2), ("pairing", -1), ("eps", -0.1), ("f_max", 0.0),
+                                         ("tau", math.inf)])
+def test_native_refuses_parameters_with_the_cores_words(native, open_fmu, name, value):
+    fmu = open_fmu(native)
+    assert fmu.initialize({name: value}) != fmi2OK
+    with pytest.raises(ma.PassivityParameterError) as err:
+        ma.MultiAxisParams(**{name: value}).validate()
+    assert any(str(err.value) in m for m in fmu.error_messages()), (str(err.value), fmu.error_messages())
+
+
+@pytest.mark.parametrize("name, value, requirement", [("f_ve_y", math.nan, "is not a finite number"),
+                                                      ("f_reset_noise_z", -1e101, "is beyond the input limit")])
+def test_a_bad_input_is_refused_naming_the_axis_and_changes_nothing(native, open_fmu, name, value, requirement):
+    fmu = open_fmu(native)
+    assert fmu.initialize({"po_mode": 1}) == fmi2OK
+    samples = list(_sequence(3, 40))
+    for k, sample in enumerate(samples[:20]):
+        fmu.set({n: (x if math.isfinite(x) and abs(x) <= 1e100 else 0.0) for n, x in sample.items()})
+        assert fmu.step(k * H, H) == fmi2OK
+    before = fmu.get(_outputs(fmu))
+    fmu.set({name: value})
+    assert fmu.step(20 * H, H) == fmi2Discard
+    assert f"input {name} = {value!r} {requirement}" in fmu.error_messages()[-1]
+    assert fmu.get(_outputs(fmu)) == before
+
+
+def test_a_serialised_state_restores_the_continuation_bit_for_bit(native, open_fmu):
+    samples = [{n: (x if math.isfinite(x) and abs(x) <= 1e100 else 0.0) for n, x in s.items()}
+               for s in _sequence(5, 120)]
+    parameters = {"po_mode": 1, "reset_enabled": True, "eps": 0.5}
+
+    def run(fmu, lo, hi):
+        rows = []
+        for k in range(lo, hi):
+            fmu.set(samples[k])
+            assert fmu.step(k * H, H) == fmi2OK
+            rows.append(fmu.get(_outputs(fmu)))
+        return rows
+
+    first = open_fmu(native, "first")
+    assert first.initialize(parameters) == fmi2OK
+    run(first, 0, 60)
+    blob = first.fmu.serializeFMUstate(first.fmu.getFMUstate())
+    want = run(first, 60, 120)
+    second = open_fmu(native, "second")
+    assert second.initialize(parameters) == fmi2OK
+    second.fmu.setFMUstate(second.fmu.deSerializeFMUstate(blob))
+    assert run(second, 60, 120) == want
+
+
+def test_native_passes_the_kits_m_port_checks(native):
+    report = run_multiport_kit(native, samples=40)
+    assert report.passed, [(r.check, r.summary) for r in report.results]
+    assert set(report.configs) >= {"summed", "per-axis", "per-axis-reset", "summed-clip"}
+
+
+# the summed PO's power leaves out the last axis (z); the PC still acts along all three
+PO_DROPS_Z = ("        E = E + sum_of(terms, m) * dt + s->D_prev[j];",
+              "        E = E + sum_of(terms, m > 1 ? m - 1 : m) * dt + s->D_prev[j]; /* mutant */")
+
+
+def test_the_kit_fails_a_native_mutant_whose_po_drops_an_axis(native, tmp_path):
+    model = multiaxis_native_model()
+    src = tmp_path / "multiaxis"
+    shutil.copytree(model.source_dir, src)
+    text = (src / "model.c").read_text()
+    assert text.count(PO_DROPS_Z[0]) == 1, "the mutation no longer applies"
+    (src / "model.c").write_text(text.replace(*PO_DROPS_Z))
+    fmu = build_native_model(dataclasses.replace(model, source_dir=src), tmp_path, say=lambda line: None)
+    report = run_multiport_kit(fmu, samples=40, checks=("mport_model_description", "mport_numbers",
+                                                        "mport_passivity"))
+    assert set(report.failed()) == {"mport_numbers", "mport_passivity"}, [(r.check, r.summary)
+                                                                           for r in report.results]
+    assert "sum of the ports" in report.result("mport_passivity").summary
