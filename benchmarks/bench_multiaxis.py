@@ -29,11 +29,12 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="1 s runs, 3 repetitions")
     args = parser.parse_args(argv)
 
-    from tdpa import multiaxis, reference
-    from tdpa.build import build_fmus
+    from tdpa import multiaxis
+    from tdpa.build import build_fmus, reference
     from tdpa.experiments import closed_loop_system
     from tdpa.master import simulate_system
-    from tdpa.scenarios import ORDER, get_scenario
+    from tdpa.loop import ORDER
+    from tdpa.scenarios import get_scenario
 
     models = Path(args.models)
     build_fmus(models)

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import random
 import shutil
 
 import pytest
 from fmpy.fmi2 import fmi2Discard, fmi2OK
+from multiaxis_cases import random_samples
 from tdpa.build.multiaxis import MULTIAXIS_NATIVE_NAME, multiaxis_native_model
 from tdpa.build.native import build_native_model
 from tdpa.fmu_src import tdpa_multiaxis_core as ma
@@ -30,46 +30,6 @@ def native(built_multiaxis_fmus):
 
 def _outputs(fmu) -> list[str]:
     return [v.name for v in fmu.md.modelVariables if v.causality == "output"]
-
-
-def _sequence(seed: int, n: int):
-    """Random 3-axis samples: mostly moderate, with zeros, signed zeros, subnormals, tiny and
-    limit-sized values, some refused (NaN, inf, beyond 1e100), quiet stretches for the reset,
-    motion along one axis, and stretches where the environment generates energy (f_ve against
-    v) so that the PC acts."""
-    rng = random.Random(seed)
-    generating = False
-    v_prev = {a: 0.0 for a in AXES}
-    quiet_scale = 1e-3
-    edges = [0.0, -0.0, 5e-324, -5e-324, 1e-160, -1e-300, 1e100, -1e100]
-    bad = [math.nan, math.inf, -math.inf, 1.0000000000000002e100]
-    quiet = 0
-    for _ in range(n):
-        if quiet == 0 and rng.random() < 0.03:
-            quiet = rng.randint(5, 30)
-            quiet_scale = rng.choice([1e-3, 1e-163])  # the latter's squares underflow
-        if rng.random() < 0.02:
-            generating = not generating
-        sample = {}
-        for name in INPUTS:
-            scale = {"v": 0.4, "f_ve": 60.0, "f_hc": 2.0, "f_reset_noise": 0.1}[name]
-            for a in AXES:
-                x = rng.uniform(-scale, scale)
-                if name == "v":  # a velocity varies smoothly, so the held pairing sees the work
-                    x = v_prev[a] = max(-scale, min(scale, v_prev[a] + 0.1 * x))
-                elif quiet:
-                    x *= quiet_scale
-                if rng.random() < 0.03:
-                    x = rng.choice(edges)
-                if generating and name == "f_ve":
-                    x += -150.0 * sample[f"v_{a}"]
-                sample[f"{name}_{a}"] = x
-        if rng.random() < 0.05:  # along x only
-            sample.update({f"{n}_{a}": 0.0 for n in INPUTS for a in ("y", "z")})
-        if rng.random() < 0.01:
-            sample[rng.choice(list(sample))] = rng.choice(bad)
-        quiet = max(0, quiet - 1)
-        yield sample
 
 
 def _same(got, want) -> bool:
@@ -98,7 +58,7 @@ def test_native_equals_the_core_bit_for_bit(native, open_fmu, parameters):
     assert fmu.get(outputs) == ma.initial_outputs(state).as_fmu_outputs()
     refused = resets = clipped = active = 0
     k = 0
-    for sample in _sequence(len(parameters) + 11 * parameters.get("po_mode", 0), 1200):
+    for sample in random_samples(len(parameters) + 11 * parameters.get("po_mode", 0), 1200):
         fmu.set(sample)
         vectors = {n: [sample[f"{n}_{a}"] for a in AXES] for n in INPUTS}
         try:
@@ -136,7 +96,7 @@ def test_native_refuses_parameters_with_the_cores_words(native, open_fmu, name, 
 def test_a_bad_input_is_refused_naming_the_axis_and_changes_nothing(native, open_fmu, name, value, requirement):
     fmu = open_fmu(native)
     assert fmu.initialize({"po_mode": 1}) == fmi2OK
-    samples = list(_sequence(3, 40))
+    samples = list(random_samples(3, 40))
     for k, sample in enumerate(samples[:20]):
         fmu.set({n: (x if math.isfinite(x) and abs(x) <= 1e100 else 0.0) for n, x in sample.items()})
         assert fmu.step(k * H, H) == fmi2OK
@@ -149,7 +109,7 @@ def test_a_bad_input_is_refused_naming_the_axis_and_changes_nothing(native, open
 
 def test_a_serialised_state_restores_the_continuation_bit_for_bit(native, open_fmu):
     samples = [{n: (x if math.isfinite(x) and abs(x) <= 1e100 else 0.0) for n, x in s.items()}
-               for s in _sequence(5, 120)]
+               for s in random_samples(5, 120)]
     parameters = {"po_mode": 1, "reset_enabled": True, "eps": 0.5}
 
     def run(fmu, lo, hi):

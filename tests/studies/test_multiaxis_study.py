@@ -82,7 +82,7 @@ def test_readme_has_the_study_block_and_its_figures():
 
 
 def test_the_committed_readmes_are_the_generated_ones():
-    for name in ("PassivityController3", "ExcaliburBlocks"):
+    for name in ("PassivityController3", "ExcaliburBlocks", multiaxis_readmes.MULTIAXIS_NATIVE_NAME):
         assert (REPO / "models" / name / "readme.md").read_text() == multiaxis_readmes.multiaxis_readme_text(name)
 
 
