@@ -158,12 +158,13 @@ def cmd_paper(args) -> int:
 MULTIAXIS_EPILOG = """examples:
   tdpa multiaxis                       every geometry x PO variant, 3 s each: table and figures in results/multiaxis/
   tdpa multiaxis --geometries face,edge --stop-time 1
+  tdpa multiaxis --controller native   the same study with the C controller (the same numbers)
   tdpa multiaxis --update-readme README.md   the full study, then README's multi-axis table and figures
 """
 
 
 def cmd_multiaxis(args) -> int:
-    from tdpa.multiaxis import GEOMETRIES
+    from tdpa.multiaxis import CONTROLLER_FMUS, GEOMETRIES
     from tdpa.multiaxis_study import run_study, update_readme
 
     geometries = tuple(GEOMETRIES) if args.geometries is None else tuple(
@@ -182,7 +183,11 @@ def cmd_multiaxis(args) -> int:
     t0 = time.perf_counter()
     out = _writable_dir("--out", args.out)
     _ensure_built(_models_dir(args), multiaxis=True)
-    rows = run_study(_models_dir(args), out, stop_time=args.stop_time, geometries=geometries, progress=print)
+    path = _models_dir(args) / CONTROLLER_FMUS[args.controller]
+    if not path.exists():
+        raise ValueError(f"--controller {args.controller}: {path} was not built (tdpa build needs a C compiler for it)")
+    rows = run_study(_models_dir(args), out, stop_time=args.stop_time, geometries=geometries,
+                     controller=args.controller, progress=print)
     print(f"wrote {len(rows)} rows to {out}/multiaxis_table.csv and .md, {len(geometries)} figures, "
           f"in {time.perf_counter() - t0:.1f} s")
     if args.update_readme:
@@ -479,6 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--geometries", default=None, metavar="NAME,...",
                    help="face, oblique, edge, corner, slide (default: all)")
     p.add_argument("--stop-time", type=float, default=3.0, help="run length in s (default 3)")
+    p.add_argument("--controller", choices=("python", "native"), default="python",
+                   help="3-axis controller FMU: python (pythonfmu, default) or native (C, same numbers)")
     p.add_argument("--update-readme", metavar="README", default=None,
                    help="then paste the table into README's multi-axis block and copy the figures into docs/figures/")
     p.set_defaults(func=cmd_multiaxis)

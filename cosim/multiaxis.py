@@ -39,6 +39,8 @@ __all__ = [
 AXES = plant3.AXES
 PLANT_FMU = "ExcaliburBlocks.fmu"
 CONTROLLER_FMU = "PassivityController3.fmu"
+# the controller FMU of each kind: pythonfmu, or the native C twin (same numbers bit for bit)
+CONTROLLER_FMUS = {"python": CONTROLLER_FMU, "native": "PassivityController3Native.fmu"}
 # per axis, the one-axis loop's wiring: the PO observes VE + HC + PC on every axis
 CONNECTIONS: tuple[str, ...] = tuple(
     c for a in AXES for c in (f"plant.v_{a} -> controller.v_{a}", f"plant.f_ve_{a} -> controller.f_ve_{a}",
@@ -110,10 +112,13 @@ def _per_instance(start_values: Mapping[str, object] | None) -> dict[str, dict]:
     return out
 
 
-def system(models_dir: Path | str = "models", start_values: Mapping[str, object] | None = None) -> System:
+def system(models_dir: Path | str = "models", start_values: Mapping[str, object] | None = None, *,
+           controller: str = "python") -> System:
     """The 3-axis loop on the FMUs in ``models_dir`` with ``{"instance.variable": value}`` start
-    values, instances in coupling order."""
-    files = {"plant": PLANT_FMU, "controller": CONTROLLER_FMU}
+    values, instances in coupling order; ``controller`` is a key of :data:`CONTROLLER_FMUS`."""
+    if controller not in CONTROLLER_FMUS:
+        raise KeyError(f"unknown controller {controller!r}; known: {', '.join(CONTROLLER_FMUS)}")
+    files = {"plant": PLANT_FMU, "controller": CONTROLLER_FMUS[controller]}
     per = _per_instance(start_values)
     return System(fmus=[FmuSpec(Path(models_dir) / files[n], n, per[n]) for n in ORDER],
                   connections=[connect(c) for c in CONNECTIONS])

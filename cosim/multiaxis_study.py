@@ -119,11 +119,12 @@ def _figure(geometry: str, results: Mapping[str, np.ndarray], path: Path) -> Pat
 
 
 def run_study(models_dir: Path | str, out_dir: Path | str, *, stop_time: float = 3.0,
-              geometries: Iterable[str] | None = None,
+              geometries: Iterable[str] | None = None, controller: str = "python",
               progress: Callable[[str], None] | None = None) -> list[dict]:
     """Run the study's scenarios (every variant of each of ``geometries``, default all) through the
-    master and write ``multiaxis_table.csv``, ``multiaxis_table.md`` and ``multiaxis_<geometry>.png``
-    into ``out_dir``; returns the table's rows."""
+    master, with the ``controller`` FMU of :data:`tdpa.multiaxis.CONTROLLER_FMUS`, and write
+    ``multiaxis_table.csv``, ``multiaxis_table.md`` and ``multiaxis_<geometry>.png`` into
+    ``out_dir``; returns the table's rows."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     geometries = tuple(GEOMETRIES) if geometries is None else tuple(geometries)
@@ -135,7 +136,8 @@ def run_study(models_dir: Path | str, out_dir: Path | str, *, stop_time: float =
         results = {}
         for variant in VARIANTS:
             sc = get_scenario(f"{g}/{variant}")
-            results[variant] = simulate_system(system(models_dir, sc.start_values), stop_time=stop_time,
+            results[variant] = simulate_system(system(models_dir, sc.start_values, controller=controller),
+                                               stop_time=stop_time,
                                                step_size=sc.step_size_s, order=list(ORDER), debug_logging=True)
             rows.append(_row(sc.name, results[variant]))
             if progress:

@@ -8,13 +8,16 @@ import dataclasses
 import math
 import shutil
 
+import numpy as np
 import pytest
 from fmpy.fmi2 import fmi2Discard, fmi2OK
 from multiaxis_cases import random_samples
+from tdpa import multiaxis
 from tdpa.build.multiaxis import MULTIAXIS_NATIVE_NAME, multiaxis_native_model
 from tdpa.build.native import build_native_model
 from tdpa.fmu_src import tdpa_multiaxis_core as ma
 from tdpa.kit.multiport import run_multiport_kit
+from tdpa.master import simulate_system
 
 AXES = ("x", "y", "z")
 INPUTS = ("v", "f_ve", "f_hc", "f_reset_noise")
@@ -129,6 +132,16 @@ def test_a_serialised_state_restores_the_continuation_bit_for_bit(native, open_f
     assert second.initialize(parameters) == fmi2OK
     second.fmu.setFMUstate(second.fmu.deSerializeFMUstate(blob))
     assert run(second, 60, 120) == want
+
+
+@pytest.mark.parametrize("scenario", ["corner/summed-reset", "oblique/per-axis"])
+def test_the_loop_with_the_native_controller_is_the_cores_loop_bit_for_bit(native, scenario):
+    sc = multiaxis.get_scenario(scenario)
+    result = simulate_system(multiaxis.system(native.parent, sc.start_values, controller="native"), stop_time=0.3)
+    ref = multiaxis.run_reference(sc.start_values, stop_time=0.3)
+    assert set(result.dtype.names) == set(ref.dtype.names)
+    assert all(np.array_equal(result[n], ref[n]) for n in ref.dtype.names)
+    assert np.count_nonzero(ref["controller.f_pc_y"]) > 0
 
 
 def test_native_passes_the_kits_m_port_checks(native):
