@@ -32,8 +32,8 @@ def main(argv=None) -> int:
     from tdpa import multiaxis
     from tdpa.build import build_fmus, reference
     from tdpa.experiments import closed_loop_system
-    from tdpa.master import simulate_system
     from tdpa.loop import ORDER
+    from tdpa.master import simulate_system
     from tdpa.scenarios import get_scenario
 
     models = Path(args.models)

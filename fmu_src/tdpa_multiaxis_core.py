@@ -124,8 +124,13 @@ class MultiAxisParams:
 
     @property
     def one_port(self) -> one_port.PassivityParams:
-        """The one-port core's parameters with the same values (what each axis, or the sum, uses)."""
-        return one_port.PassivityParams(**{name: getattr(self, name) for name in _ONE_PORT_NAMES})
+        """The one-port core's parameters with the same values (what each axis, or the sum, uses;
+        made once per parameter set: a step reads them)."""
+        cached = self.__dict__.get("_one_port")
+        if cached is None:
+            cached = one_port.PassivityParams(**{name: getattr(self, name) for name in _ONE_PORT_NAMES})
+            self.__dict__["_one_port"] = cached
+        return cached
 
     def validate(self) -> "MultiAxisParams":
         """Return self, or raise :class:`PassivityParameterError` naming the first bad parameter."""
@@ -276,10 +281,14 @@ def _vector(name: str, values, m: int) -> list:
         raise PassivityInputError(name, values, f"has {n} components, not one per axis ({m})")
     try:  # the common case, every component a finite number in range, without naming each
         out = [float(x) for x in values]
-        if all(abs(x) <= one_port.INPUT_LIMIT for x in out):  # False for NaN
-            return out
     except (TypeError, ValueError):
-        pass
+        out = ()
+    else:
+        for x in out:
+            if not abs(x) <= one_port.INPUT_LIMIT:  # also NaN
+                break
+        else:
+            return out
     return [one_port._input(_component(name, i, m), x) for i, x in enumerate(values)]
 
 
@@ -356,10 +365,10 @@ def _per_axis_step(p1, state, v, f_ve, f_hc, noise, dt):
 def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
     """One PO over the sum of the ports, one series PC along the velocity vector."""
     m = state.n_axes
-    f2 = [f_ve[i] + f_hc[i] for i in range(m)]
+    f2 = [fe + fh for fe, fh in zip(f_ve, f_hc, strict=True)]
     # 3. (tested first: reset_order may apply it before step 2) the reset rule on the force norm
     f_r = f_ve if p1.reset_signal == one_port.RESET_SIGNAL_F_VE else f2
-    quiet = _norm([f_r[i] + noise[i] for i in range(m)]) < p1.eps
+    quiet = _norm([fr + fn for fr, fn in zip(f_r, noise, strict=True)]) < p1.eps
     quiet_time = state.quiet_time[0] + dt if quiet else 0.0
     fire = p1.reset_enabled and quiet and quiet_time >= p1.tau - 0.5 * dt - 1e-12 * max(p1.tau, dt)
     E = state.E_obs[0]
@@ -367,9 +376,9 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
         E = one_port._reset(p1, E)
     # 2. PO update over the sum of the ports
     if p1.pairing == one_port.PAIRING_PAPER:
-        E = E + _sum([v[i] * f2[i] for i in range(m)]) * dt + state.D_prev[0]
+        E = E + _sum([vi * fi for vi, fi in zip(v, f2, strict=True)]) * dt + state.D_prev[0]
     else:
-        E = E + _sum([state.f_out_prev[i] * v[i] for i in range(m)]) * dt
+        E = E + _sum([fo * vi for fo, vi in zip(state.f_out_prev, v, strict=True)]) * dt
     if fire and p1.reset_order == one_port.RESET_AFTER_UPDATE:
         E = one_port._reset(p1, E)
     reset_count = state.reset_count[0] + (1 if fire and not state.reset_active[0] else 0)
@@ -378,7 +387,7 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
     a = 0.0
     speed = _norm(v)
     if p1.pc_enabled and E < 0.0 and speed != 0.0 and speed > p1.v_min:
-        den = _sum([dt * v[i] * v[i] for i in range(m)])
+        den = _sum([dt * vi * vi for vi in v])
         a = -E / den if den >= one_port.DBL_MIN else p1.a_max
         if a < one_port.DBL_MIN:
             a = one_port.DBL_MIN
@@ -386,16 +395,19 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
             a = p1.a_max
 
     # 5. each axis's actuator limit; credit only for the PC force delivered
-    f_out = [one_port._clip(f2[i] + a * v[i], p1.f_max) for i in range(m)]
-    f_pc = [f_out[i] - one_port._clip(f2[i], p1.f_max) for i in range(m)]
-    delivered = _sum([f_pc[i] * v[i] for i in range(m)]) * dt
-    wanted = _sum([a * v[i] * v[i] for i in range(m)]) * dt
+    clip, f_max = one_port._clip, p1.f_max
+    f_out = [clip(fi + a * vi, f_max) for fi, vi in zip(f2, v, strict=True)]
+    f_pc = [fo - clip(fi, f_max) for fo, fi in zip(f_out, f2, strict=True)]
+    delivered = _sum([fp * vi for fp, vi in zip(f_pc, v, strict=True)]) * dt
+    wanted = _sum([a * vi * vi for vi in v]) * dt
     E_pc = state.E_pc[0] + delivered
     E_undelivered = state.E_undelivered[0] + (wanted - delivered)
-    one_port._check_finite(E_obs=E, alpha=a, D_prev=delivered, E_pc=E_pc, E_undelivered=E_undelivered,
-                           quiet_time=quiet_time)
-    for i in range(m):
-        one_port._check_finite(**{_component("f_out", i, m): f_out[i], _component("f_pc", i, m): f_pc[i]})
+    if not all(map(math.isfinite, (E, a, delivered, E_pc, E_undelivered, quiet_time, *f_out, *f_pc))):
+        # refused: name the first value that is not finite, in this order
+        one_port._check_finite(E_obs=E, alpha=a, D_prev=delivered, E_pc=E_pc, E_undelivered=E_undelivered,
+                               quiet_time=quiet_time)
+        for i in range(m):
+            one_port._check_finite(**{_component("f_out", i, m): f_out[i], _component("f_pc", i, m): f_pc[i]})
     new_state = MultiAxisState(E_obs=[E], D_prev=[delivered], quiet_time=[quiet_time], reset_active=[int(fire)],
                                reset_count=[reset_count], E_pc=[E_pc], E_undelivered=[E_undelivered],
                                f_out_prev=f_out, n=state.n + 1)

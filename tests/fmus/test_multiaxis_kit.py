@@ -15,12 +15,13 @@ SOURCES = [build.SRC_DIR / f for f in (f"{NAME}.py", "tdpa_multiaxis_core.py", "
 CORE = "tdpa_multiaxis_core.py"
 MUTANTS = {
     # the summed PO's power leaves out the last axis (z)
-    "po_drops_z": ((CORE, "E = E + _sum([v[i] * f2[i] for i in range(m)]) * dt",
-                    "E = E + _sum([v[i] * f2[i] for i in range(m - 1)]) * dt  # mutant"),
+    "po_drops_z": ((CORE, "E = E + _sum([vi * fi for vi, fi in zip(v, f2, strict=True)]) * dt",
+                    "E = E + _sum([vi * fi for vi, fi in zip(v[:-1], f2[:-1], strict=True)]) * dt  # mutant"),
                    {"mport_numbers", "mport_passivity"}),
     # the z component of every input goes unchecked
-    "z_unchecked": ((CORE, "        if all(abs(x) <= one_port.INPUT_LIMIT for x in out):  # False for NaN",
-                     "        if all(abs(x) <= one_port.INPUT_LIMIT for x in out[:-1]):  # mutant: z unchecked"),
+    "z_unchecked": ((CORE, "        for x in out:\n            if not abs(x) <= one_port.INPUT_LIMIT:  # also NaN",
+                     "        for x in out[:-1]:  # mutant: z unchecked\n"
+                     "            if not abs(x) <= one_port.INPUT_LIMIT:"),
                     {"mport_bad_input"}),
 }
 
