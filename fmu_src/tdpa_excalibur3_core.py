@@ -329,16 +329,20 @@ def initial_state(p, h: float = 1e-3) -> Plant3State:
 
 
 def _outputs(p, axis_outs) -> Plant3Outputs:
-    xm = tuple(o.x for o in axis_outs)
-    vm = tuple(o.v for o in axis_outs)
+    ox, oy, oz = axis_outs
+    xm = (ox.x, oy.x, oz.x)
+    vm = (ox.v, oy.v, oz.v)
     f_ve, contact = virtual_environment_force(p, xm, vm)
+    fsum = math.fsum
     return Plant3Outputs(
-        x=xm, v=vm, f_ve=tuple(f_ve), f_hc=tuple(o.f_hc for o in axis_outs),
-        f_reset_noise=tuple(o.f_reset_noise for o in axis_outs), x_true=tuple(o.x_true for o in axis_outs),
-        v_true=tuple(o.v_true for o in axis_outs), f_applied=tuple(o.f_applied for o in axis_outs),
-        in_contact=contact, E_actuator=math.fsum(o.E_actuator for o in axis_outs),
-        W_hand=math.fsum(o.W_hand for o in axis_outs), D_damping=math.fsum(o.D_damping for o in axis_outs),
-        D_friction=math.fsum(o.D_friction for o in axis_outs), E_kinetic=math.fsum(o.E_kinetic for o in axis_outs))
+        x=xm, v=vm, f_ve=tuple(f_ve), f_hc=(ox.f_hc, oy.f_hc, oz.f_hc),
+        f_reset_noise=(ox.f_reset_noise, oy.f_reset_noise, oz.f_reset_noise),
+        x_true=(ox.x_true, oy.x_true, oz.x_true), v_true=(ox.v_true, oy.v_true, oz.v_true),
+        f_applied=(ox.f_applied, oy.f_applied, oz.f_applied), in_contact=contact,
+        E_actuator=fsum((ox.E_actuator, oy.E_actuator, oz.E_actuator)),
+        W_hand=fsum((ox.W_hand, oy.W_hand, oz.W_hand)), D_damping=fsum((ox.D_damping, oy.D_damping, oz.D_damping)),
+        D_friction=fsum((ox.D_friction, oy.D_friction, oz.D_friction)),
+        E_kinetic=fsum((ox.E_kinetic, oy.E_kinetic, oz.E_kinetic)))
 
 
 def outputs_of(p, state: Plant3State) -> Plant3Outputs:
@@ -362,7 +366,12 @@ def plant3_step(p, s: Plant3State, *, f_cmd, h: float) -> tuple[Plant3State, Pla
         raise PlantInputError("f_cmd", f_cmd, "is not a sequence of 3 numbers") from None
     if n != 3:
         raise PlantInputError("f_cmd", f_cmd, f"has {n} components, not 3")
-    cmds = [one_axis._finite(f"f_cmd_{a}", f) for a, f in zip(AXES, f_cmd, strict=True)]
+    try:  # the common case, three finite numbers, without naming each
+        cmds = [float(f) for f in f_cmd]
+    except (TypeError, ValueError):
+        cmds = [math.nan]
+    if not all(map(math.isfinite, cmds)):
+        cmds = [one_axis._finite(f"f_cmd_{a}", f) for a, f in zip(AXES, f_cmd, strict=True)]
     lines = [(st.f_pending, list(st.f_pending.values), st.f_pending.oldest, st.f_pending.n) for st in s.axes]
     steps = []
     try:
@@ -375,7 +384,8 @@ def plant3_step(p, s: Plant3State, *, f_cmd, h: float) -> tuple[Plant3State, Pla
                 raise PlantInputError(f"{err.name}_{AXES[i]}", err.value, "would result from this step",
                                       what="result") from None
         out = _outputs(p, [o for _, o in steps])
-        one_axis._check_finite(**{f"f_ve_{a}": f for a, f in zip(AXES, out.f_ve, strict=True)})
+        if not all(map(math.isfinite, out.f_ve)):
+            one_axis._check_finite(**{f"f_ve_{a}": f for a, f in zip(AXES, out.f_ve, strict=True)})
     except BaseException:
         for line, values, oldest, count in lines:  # undo the axes already stepped
             line.values[:], line.oldest, line.n = values, oldest, count
