@@ -7,8 +7,10 @@ Side by side in one process, alternating run by run so a slow phase of a shared 
 both alike: the one-axis loop (ExcaliburWall + PassivityController, fig6) and the 3-axis loop
 (ExcaliburBlocks + PassivityController3, the corner hit with the summed PO and the reset)
 through our master (:func:`tdpa.master.simulate_system`, Gauss-Seidel, recording one position
-column), and both loops on the pure-Python cores (no FMI). Target: the 3-axis loop through the
-master at no less than half the one-axis loop's steps/s.
+column), the same two loops with the native C controllers (PassivityControllerNative,
+PassivityController3Native; the plants stay pythonfmu), and both loops on the pure-Python cores
+(no FMI). Each comparison has the same kind of FMU on both sides. Target: the 3-axis loop through
+the master at no less than half the one-axis loop's steps/s.
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ def main(argv=None) -> int:
 
     from tdpa import multiaxis
     from tdpa.build import build_fmus, reference
+    from tdpa.build.multiaxis import build_multiaxis_fmus
     from tdpa.experiments import closed_loop_system
     from tdpa.loop import ORDER
     from tdpa.master import simulate_system
@@ -38,6 +41,7 @@ def main(argv=None) -> int:
 
     models = Path(args.models)
     build_fmus(models)
+    native = build_multiaxis_fmus(models).get("PassivityController3Native") is not None
     stop, reps = (1.0, 3) if args.quick else (3.0, 7)
     steps = int(round(stop / 1e-3))
     one = get_scenario("fig6").start_values
@@ -47,9 +51,17 @@ def main(argv=None) -> int:
             closed_loop_system(models, one), stop_time=stop, order=list(ORDER), record=["plant.x"]),
         "3-axis loop, our master": lambda: simulate_system(
             multiaxis.system(models, three), stop_time=stop, order=list(multiaxis.ORDER), record=["plant.x_x"]),
+        "one-axis loop, C controller": lambda: simulate_system(
+            closed_loop_system(models, one, controller="native"), stop_time=stop, order=list(ORDER),
+            record=["plant.x"]),
+        "3-axis loop, C controller": lambda: simulate_system(
+            multiaxis.system(models, three, controller="native"), stop_time=stop, order=list(multiaxis.ORDER),
+            record=["plant.x_x"]),
         "one-axis loop, cores (no FMI)": lambda: reference.run_reference(one, stop_time=stop),
         "3-axis loop, cores (no FMI)": lambda: multiaxis.run_reference(three, stop_time=stop),
     }
+    if not native:  # no C compiler: the pythonfmu and core rows only
+        runs = {k: f for k, f in runs.items() if "C controller" not in k}
     times = {name: [] for name in runs}
     for _ in range(reps):
         for name, run in runs.items():
@@ -65,6 +77,9 @@ def main(argv=None) -> int:
     ratio = rate["3-axis loop, our master"] / rate["one-axis loop, our master"]
     core_ratio = rate["3-axis loop, cores (no FMI)"] / rate["one-axis loop, cores (no FMI)"]
     print(f"3-axis / one-axis through the master: {ratio:.2f} (cores alone: {core_ratio:.2f})")
+    if native:
+        c_ratio = rate["3-axis loop, C controller"] / rate["one-axis loop, C controller"]
+        print(f"3-axis / one-axis with the C controllers: {c_ratio:.2f}")
     print(f"target: the 3-axis loop at no less than half the one-axis loop's steps/s: "
           f"{'met' if ratio >= 0.5 else 'NOT met'}")
     return 0

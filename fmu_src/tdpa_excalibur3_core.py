@@ -371,7 +371,7 @@ def plant3_step(p, s: Plant3State, *, f_cmd, h: float) -> tuple[Plant3State, Pla
     except (TypeError, ValueError):
         cmds = [math.nan]
     if not all(map(math.isfinite, cmds)):
-        cmds = [one_axis._finite(f"f_cmd_{a}", f) for a, f in zip(AXES, f_cmd, strict=True)]
+        cmds = [one_axis.finite_input(f"f_cmd_{a}", f) for a, f in zip(AXES, f_cmd, strict=True)]
     lines = [(st.f_pending, list(st.f_pending.values), st.f_pending.oldest, st.f_pending.n) for st in s.axes]
     steps = []
     try:
@@ -385,7 +385,7 @@ def plant3_step(p, s: Plant3State, *, f_cmd, h: float) -> tuple[Plant3State, Pla
                                       what="result") from None
         out = _outputs(p, [o for _, o in steps])
         if not all(map(math.isfinite, out.f_ve)):
-            one_axis._check_finite(**{f"f_ve_{a}": f for a, f in zip(AXES, out.f_ve, strict=True)})
+            one_axis.check_finite_results(**{f"f_ve_{a}": f for a, f in zip(AXES, out.f_ve, strict=True)})
     except BaseException:
         for line, values, oldest, count in lines:  # undo the axes already stepped
             line.values[:], line.oldest, line.n = values, oldest, count

@@ -56,6 +56,8 @@ __all__ = [
     "initial_state",
     "outputs_of",
     "plant_step",
+    "finite_input",
+    "check_finite_results",
 ]
 
 
@@ -595,6 +597,11 @@ def _check_finite(**values: float) -> None:
     for name, value in values.items():
         if not math.isfinite(value):
             raise PlantInputError(name, value, "would result from this step", what="result")
+
+
+# The helpers the 3-axis plant core builds on, under public names (the same functions)
+finite_input = _finite  # (name, value) -> float, or PlantInputError naming it
+check_finite_results = _check_finite  # (**values): PlantInputError naming the first non-finite result
 
 
 def _integrate(x, v, h, n_sub, accel, bd, bh, fc, vs):

@@ -289,7 +289,7 @@ def _vector(name: str, values, m: int) -> list:
                 break
         else:
             return out
-    return [one_port._input(_component(name, i, m), x) for i, x in enumerate(values)]
+    return [one_port.checked_input(_component(name, i, m), x) for i, x in enumerate(values)]
 
 
 def _component(name: str, i: int, m: int) -> str:
@@ -325,7 +325,7 @@ def multiaxis_step(params: MultiAxisParams, state: MultiAxisState, *, v, f_ve, f
     f_ve = _vector("f_ve", f_ve, m)
     f_hc = zeros if f_hc is None else _vector("f_hc", f_hc, m)
     noise = zeros if f_reset_noise is None else _vector("f_reset_noise", f_reset_noise, m)
-    dt = one_port._finite("dt", dt)
+    dt = one_port.finite_input("dt", dt)
     if dt <= 0.0:
         raise PassivityInputError("dt", dt, "must be > 0 s")
     p1 = params.one_port
@@ -354,7 +354,7 @@ def _per_axis_step(p1, state, v, f_ve, f_hc, noise, dt):
         n=state.n + 1)
     e_axis = tuple(o.E_obs for o in outs)
     totals = dict(E_obs=_sum(e_axis), E_pc=_sum(new_state.E_pc), E_undelivered=_sum(new_state.E_undelivered))
-    one_port._check_finite(**totals)
+    one_port.check_finite_results(**totals)
     out = MultiAxisOutputs(f_out=tuple(o.f_out for o in outs), f_pc=tuple(o.f_pc for o in outs),
                            alpha=tuple(o.alpha for o in outs), E_obs_axis=e_axis,
                            reset_count=sum(new_state.reset_count), reset_active=any(new_state.reset_active),
@@ -373,14 +373,14 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
     fire = p1.reset_enabled and quiet and quiet_time >= p1.tau - 0.5 * dt - 1e-12 * max(p1.tau, dt)
     E = state.E_obs[0]
     if fire and p1.reset_order == one_port.RESET_BEFORE_UPDATE:
-        E = one_port._reset(p1, E)
+        E = one_port.reset_energy(p1, E)
     # 2. PO update over the sum of the ports
     if p1.pairing == one_port.PAIRING_PAPER:
         E = E + _sum([vi * fi for vi, fi in zip(v, f2, strict=True)]) * dt + state.D_prev[0]
     else:
         E = E + _sum([fo * vi for fo, vi in zip(state.f_out_prev, v, strict=True)]) * dt
     if fire and p1.reset_order == one_port.RESET_AFTER_UPDATE:
-        E = one_port._reset(p1, E)
+        E = one_port.reset_energy(p1, E)
     reset_count = state.reset_count[0] + (1 if fire and not state.reset_active[0] else 0)
 
     # 4. PC damping along the velocity vector
@@ -395,7 +395,7 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
             a = p1.a_max
 
     # 5. each axis's actuator limit; credit only for the PC force delivered
-    clip, f_max = one_port._clip, p1.f_max
+    clip, f_max = one_port.clip, p1.f_max
     f_out = [clip(fi + a * vi, f_max) for fi, vi in zip(f2, v, strict=True)]
     f_pc = [fo - clip(fi, f_max) for fo, fi in zip(f_out, f2, strict=True)]
     delivered = _sum([fp * vi for fp, vi in zip(f_pc, v, strict=True)]) * dt
@@ -404,10 +404,10 @@ def _summed_step(p1, state, v, f_ve, f_hc, noise, dt):
     E_undelivered = state.E_undelivered[0] + (wanted - delivered)
     if not all(map(math.isfinite, (E, a, delivered, E_pc, E_undelivered, quiet_time, *f_out, *f_pc))):
         # refused: name the first value that is not finite, in this order
-        one_port._check_finite(E_obs=E, alpha=a, D_prev=delivered, E_pc=E_pc, E_undelivered=E_undelivered,
+        one_port.check_finite_results(E_obs=E, alpha=a, D_prev=delivered, E_pc=E_pc, E_undelivered=E_undelivered,
                                quiet_time=quiet_time)
         for i in range(m):
-            one_port._check_finite(**{_component("f_out", i, m): f_out[i], _component("f_pc", i, m): f_pc[i]})
+            one_port.check_finite_results(**{_component("f_out", i, m): f_out[i], _component("f_pc", i, m): f_pc[i]})
     new_state = MultiAxisState(E_obs=[E], D_prev=[delivered], quiet_time=[quiet_time], reset_active=[int(fire)],
                                reset_count=[reset_count], E_pc=[E_pc], E_undelivered=[E_undelivered],
                                f_out_prev=f_out, n=state.n + 1)

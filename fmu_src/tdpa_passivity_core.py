@@ -65,6 +65,11 @@ __all__ = [
     "initial_outputs",
     "passivity_step",
     "run_sequence",
+    "finite_input",
+    "checked_input",
+    "clip",
+    "reset_energy",
+    "check_finite_results",
 ]
 
 PAIRING_PAPER = 0  # same-sample f(n) v(n): the paper's step 3
@@ -414,6 +419,14 @@ def _check_finite(**values: float) -> None:
     for name, value in values.items():
         if not math.isfinite(value):
             raise PassivityInputError(name, value, "would result from these inputs", what="result")
+
+
+# The helpers the multi-axis and two-port cores build on, under public names (the same functions)
+finite_input = _finite  # (name, value) -> float, or PassivityInputError naming it
+checked_input = _input  # ... and within INPUT_LIMIT
+clip = _clip  # (x, limit) -> x clipped to [-limit, limit]
+reset_energy = _reset  # (params, E) -> E after the reset of step 3
+check_finite_results = _check_finite  # (**values): PassivityInputError naming the first non-finite result
 
 
 def run_sequence(params: PassivityParams, v, f_ve, f_hc=None, dt: float = 1e-3) -> list[PassivityOutputs]:

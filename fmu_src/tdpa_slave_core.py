@@ -46,7 +46,7 @@ except ImportError:  # inside an FMU: loaded by path, next to the two-port core
     _twoport = sys.modules[_name]
 
 ParamSpec = _twoport.ParamSpec
-_plant = _twoport._sibling("tdpa_excalibur_core.py")  # the master plant's encoder model and RK4 radius
+_plant = _twoport.sibling_module("tdpa_excalibur_core.py")  # the master plant's encoder model and RK4 radius
 
 __all__ = ["SlaveParameterError", "SlaveInputError", "PARAMETER_SPECS", "SlaveParams", "SlaveState",
            "SlaveOutputs", "environment_force", "initial_state", "outputs_of", "slave_step", "max_step_size"]

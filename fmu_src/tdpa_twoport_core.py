@@ -59,10 +59,11 @@ import importlib.util
 import math
 import os
 import sys
+import types
 from dataclasses import dataclass, field, make_dataclass
 
 
-def _sibling(file_name: str):
+def sibling_module(file_name: str) -> types.ModuleType:
     """A module bundled next to this one: the package's module in the source tree, a private copy
     loaded by path inside an FMU (where this file is loaded by path under a private name)."""
     stem = file_name[:-3]
@@ -76,7 +77,7 @@ def _sibling(file_name: str):
     return sys.modules[name]
 
 
-_one_port = _sibling("tdpa_passivity_core.py")
+_one_port = sibling_module("tdpa_passivity_core.py")
 
 ParamSpec = _one_port.ParamSpec
 PassivityInputError = _one_port.PassivityInputError
@@ -84,10 +85,10 @@ PassivityParameterError = _one_port.PassivityParameterError
 INPUT_LIMIT = _one_port.INPUT_LIMIT
 DBL_MIN = _one_port.DBL_MIN
 A_MAX_NO_CAP = _one_port.A_MAX_NO_CAP
-_input = _one_port._input
-_finite = _one_port._finite
-_clip = _one_port._clip
-_check_finite = _one_port._check_finite
+_input = _one_port.checked_input
+_finite = _one_port.finite_input
+_clip = _one_port.clip
+_check_finite = _one_port.check_finite_results
 
 __all__ = [
     "SIDE_MASTER",
@@ -108,6 +109,7 @@ __all__ = [
     "initial_state",
     "initial_outputs",
     "twoport_step",
+    "sibling_module",
 ]
 
 SIDE_MASTER = 0  # impedance-type PC: the channel outputs a force to the master device

@@ -3,6 +3,7 @@ no module over 700 lines, packaging that does not load the master."""
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -92,6 +93,25 @@ def test_no_private_name_is_imported_across_modules():
     private = [(name, m, n) for name, path in MODULES.items() for m, n in _imports(name, path)
                if n.startswith("_") and not n.startswith("__")]
     assert private == []
+
+
+def _core_private_uses(text: str) -> list[str]:
+    """``alias._name`` uses in a core's source, where ``alias`` is another core it loaded
+    (``from . import tdpa_x as alias`` or ``alias = sibling_module(...)``)."""
+    aliases = set(re.findall(r"from \. import tdpa_\w+ as (\w+)", text))
+    aliases |= set(re.findall(r"^(\w+) = (?:\w+\.)?sibling_module\(", text, re.M))
+    return [m.group(0) for a in aliases for m in re.finditer(rf"\b{a}\._[a-z]\w*", text)]
+
+
+def test_no_core_uses_a_private_helper_of_another():
+    uses = {p.name: _core_private_uses(p.read_text()) for p in sorted((REPO / "fmu_src").glob("tdpa_*.py"))}
+    assert {k: v for k, v in uses.items() if v} == {}
+
+
+def test_the_private_helper_check_finds_one():
+    text = "from . import tdpa_passivity_core as one_port\nx = one_port._clip(1.0, 2.0)\n"
+    assert _core_private_uses(text) == ["one_port._clip"]
+    assert _core_private_uses("_p = _twoport.sibling_module('a.py')\ny = _p._finite('v', 1)\n") == ["_p._finite"]
 
 
 @pytest.mark.parametrize("importer, forbidden", [
