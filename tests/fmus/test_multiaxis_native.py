@@ -13,8 +13,9 @@ import pytest
 from fmpy.fmi2 import fmi2Discard, fmi2OK
 from multiaxis_cases import random_samples
 from tdpa import multiaxis
+from tdpa.build import native as native_build
+from tdpa.build import targets
 from tdpa.build.multiaxis import MULTIAXIS_NATIVE_NAME, multiaxis_native_model
-from tdpa.build.native import build_native_model
 from tdpa.fmu_src import tdpa_multiaxis_core as ma
 from tdpa.kit.multiport import run_multiport_kit
 from tdpa.master import simulate_system
@@ -155,14 +156,16 @@ PO_DROPS_Z = ("        E = E + sum_of(terms, m) * dt + s->D_prev[j];",
               "        E = E + sum_of(terms, m > 1 ? m - 1 : m) * dt + s->D_prev[j]; /* mutant */")
 
 
-def test_the_kit_fails_a_native_mutant_whose_po_drops_an_axis(native, tmp_path):
+def test_the_kit_fails_a_native_mutant_whose_po_drops_an_axis(native, tmp_path, monkeypatch):
+    # the host's binary is all the kit loads
+    monkeypatch.setattr(native_build, "compilers_here", lambda cc, platforms=None: [(targets.HOST, cc)])
     model = multiaxis_native_model()
     src = tmp_path / "multiaxis"
     shutil.copytree(model.source_dir, src)
     text = (src / "model.c").read_text()
     assert text.count(PO_DROPS_Z[0]) == 1, "the mutation no longer applies"
     (src / "model.c").write_text(text.replace(*PO_DROPS_Z))
-    fmu = build_native_model(dataclasses.replace(model, source_dir=src), tmp_path, say=lambda line: None)
+    fmu = native_build.build_native_model(dataclasses.replace(model, source_dir=src), tmp_path, say=lambda line: None)
     report = run_multiport_kit(fmu, samples=40, checks=("mport_model_description", "mport_numbers",
                                                         "mport_passivity"))
     assert set(report.failed()) == {"mport_numbers", "mport_passivity"}, [(r.check, r.summary)
