@@ -85,6 +85,44 @@ def test_native_equals_the_core_bit_for_bit(native, open_fmu, parameters):
     assert clipped > 10 or params.f_max == 200.0
 
 
+# vectors whose scaled norm differs from a plain sqrt(x^2 + y^2 + z^2) in the last bit, one whose
+# squares underflow, and one along an axis (the norm is then that component's magnitude)
+NORM_CASES = [(-0.7312715117751976, 0.6948674738744653, 0.5275492379532281),
+              (-0.4898619485211566, -0.009129825816118098, -0.10101787042252375),
+              (0.3031859454455259, 0.5774467022710263, -0.8122808264515302),
+              (3e-170, -4e-170, 1e-170), (0.0, -0.25, 0.0)]
+
+
+def _one_sample(open_fmu, native, parameters, sample) -> dict:
+    fmu = open_fmu(native)
+    assert fmu.initialize(parameters) == fmi2OK
+    fmu.set(sample)
+    assert fmu.step(0.0, H) == fmi2OK
+    return fmu.get(_outputs(fmu))
+
+
+@pytest.mark.parametrize("vector", NORM_CASES)
+def test_the_reset_tests_the_cores_force_norm_at_its_exact_boundary(native, open_fmu, vector):
+    """eps at the core's norm of f_ve: not quiet; one ulp above: quiet (tau = 0: the reset fires)."""
+    norm = ma._norm(vector)
+    for eps, quiet in ((norm, False), (math.nextafter(norm, math.inf), True)):
+        got = _one_sample(open_fmu, native, {"reset_enabled": True, "tau": 0.0, "eps": eps},
+                          {f"f_ve_{a}": f for a, f in zip(AXES, vector, strict=True)})
+        assert got["reset_active"] is quiet, (vector, eps)
+
+
+@pytest.mark.parametrize("vector", [c for c in NORM_CASES if abs(c[0]) > 1e-100])
+def test_the_pc_tests_the_cores_speed_at_its_exact_boundary(native, open_fmu, vector):
+    """v_min at the core's norm of v: the PC is off; one ulp below: it acts (the environment
+    generates energy, f_ve against v)."""
+    speed = ma._norm(vector)
+    sample = {**{f"v_{a}": v for a, v in zip(AXES, vector, strict=True)},
+              **{f"f_ve_{a}": -100.0 * v for a, v in zip(AXES, vector, strict=True)}}
+    for v_min, acts in ((speed, False), (math.nextafter(speed, -math.inf), True)):
+        got = _one_sample(open_fmu, native, {"v_min": v_min}, sample)
+        assert (got["alpha_x"] > 0.0) is acts, (vector, v_min)
+
+
 @pytest.mark.parametrize("name, value", [("po_mode", 2), ("pairing", -1), ("eps", -0.1), ("f_max", 0.0),
                                          ("tau", math.inf)])
 def test_native_refuses_parameters_with_the_cores_words(native, open_fmu, name, value):
