@@ -4,7 +4,8 @@ controller in C (``fmu_src/native/multiaxis/model.c``, a line-for-line mirror of
 ``tdpa_multiaxis_core.py``) on the model-independent native glue, built by
 :func:`tdpa.build.native.build_native_model` from one table: the pythonfmu adapter's
 ``VARIABLES``, the core's ``PARAMETER_SPECS`` and its state's fields; with their readmes
-(:func:`tdpa.build.multiaxis_readmes.multiaxis_readme_text`)."""
+(:func:`tdpa.build.multiaxis_readmes.multiaxis_readme_text`). ``PassivityController3FMI3`` is the
+same C model on the FMI 3.0 glue with the ports as arrays of 3."""
 from __future__ import annotations
 
 import dataclasses
@@ -15,11 +16,14 @@ from tdpa.build.fmus import build_pythonfmu
 from tdpa.build.multiaxis_readmes import MULTIAXIS_NATIVE_NAME, multiaxis_readme_text
 from tdpa.build.native import build_native_model
 from tdpa.build.native_facts import LOG_CATEGORIES, NATIVE_DIR
+from tdpa.build.native_fmi3 import build_native_model3
 from tdpa.build.native_model import Field, NativeModel
 
-__all__ = ["MULTIAXIS_NATIVE_NAME", "multiaxis_native_model", "write_multiaxis_readmes", "build_multiaxis_native",
+__all__ = ["MULTIAXIS_NATIVE_NAME", "MULTIAXIS_FMI3_NAME", "multiaxis_native_model", "write_multiaxis_readmes",
+           "build_multiaxis_native",
            "build_multiaxis_fmus"]
 
+MULTIAXIS_FMI3_NAME = "PassivityController3FMI3"
 # the state's fields: the per-PO lists as arrays of one entry per axis (the summed PO uses the
 # first), then the held output per axis and the sample count
 _STATE_KINDS = {"E_obs": "Real", "D_prev": "Real", "quiet_time": "Real", "reset_active": "Boolean",
@@ -39,7 +43,7 @@ def multiaxis_native_model() -> NativeModel:
     kinds = {n: k for n, k, c, *_ in adapter.VARIABLES if c == "output"}
     params = core.MultiAxisParams()
     return NativeModel(
-        identifier=MULTIAXIS_NATIVE_NAME, identifier_fmi3="PassivityController3FMI3", state_magic="TDPAPC3",
+        identifier=MULTIAXIS_NATIVE_NAME, identifier_fmi3=MULTIAXIS_FMI3_NAME, state_magic="TDPAPC3",
         description=cls.description + " (native C99 implementation)", author=cls.author,
         default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
         variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
@@ -51,6 +55,8 @@ def multiaxis_native_model() -> NativeModel:
         step_warning=("is not the 1 ms the defaults assume: each step is one sample with dT = the step, and the "
                       "reset rule counts tau in time"),
         log_categories=LOG_CATEGORIES,
+        # FMI 3.0: the ports as arrays of 3 (v, f_ve, ..., f_out, ...; the per-axis POs as E_obs_axis)
+        fmi3_array_axes=tuple(adapter.AXES), fmi3_array_names={"E_obs": "E_obs_axis"},
     ).check()
 
 
@@ -67,9 +73,16 @@ def write_multiaxis_readmes(out_dir: Path | str = "models") -> dict[str, Path]:
     return written
 
 
-def build_multiaxis_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> Path | None:
-    """Build ``out_dir/PassivityController3Native.fmu`` unless up to date (None without a C compiler)."""
-    return build_native_model(multiaxis_native_model(), out_dir, force=force, say=say)
+def build_multiaxis_native(out_dir: Path | str = "models", *, force: bool = False, say=print) -> dict[str, Path]:
+    """Build ``out_dir/PassivityController3Native.fmu`` (FMI 2.0) and
+    ``PassivityController3FMI3.fmu`` (FMI 3.0, the ports as arrays) unless up to date; returns
+    ``{name: path}`` of those built (none without a C compiler: ``say`` gets one line)."""
+    model = multiaxis_native_model()
+    fmi2 = build_native_model(model, out_dir, force=force, say=say)
+    if fmi2 is None:
+        return {}
+    return {MULTIAXIS_NATIVE_NAME: fmi2,
+            MULTIAXIS_FMI3_NAME: build_native_model3(model, out_dir, force=force, say=say, say_skipped=False)}
 
 
 def build_multiaxis_fmus(out_dir: Path | str = "models", *, force: bool = False) -> dict[str, Path]:
@@ -77,7 +90,5 @@ def build_multiaxis_fmus(out_dir: Path | str = "models", *, force: bool = False)
     compiler, else one line says so) and write their readmes; returns ``{name: path}``."""
     built = build_pythonfmu(out_dir, names=MULTIAXIS_FMU_NAMES, force=force)
     write_multiaxis_readmes(out_dir)
-    native = build_multiaxis_native(out_dir, force=force)
-    if native is not None:
-        built[MULTIAXIS_NATIVE_NAME] = native
+    built.update(build_multiaxis_native(out_dir, force=force))
     return built

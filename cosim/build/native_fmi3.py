@@ -93,11 +93,12 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
     ET.SubElement(root, "DefaultExperiment", startTime=repr(float(start)), stopTime=repr(float(stop)),
                   stepSize=repr(float(step)))
     mv = ET.SubElement(root, "ModelVariables")
-    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(len(model.variables)),
+    variables = model.variables3()
+    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(len(variables)),
                                   "causality": "independent", "variability": "continuous",
                                   "description": "Simulation time"})
     outputs = []
-    for vr, (name, kind, causality, unit, description) in enumerate(model.variables):
+    for vr, (name, kind, causality, unit, description, components) in enumerate(variables):
         attrs = {"name": name, "valueReference": str(vr), "description": description, "causality": causality}
         if causality == "parameter":
             attrs["variability"] = "fixed"
@@ -105,7 +106,7 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
             attrs["variability"] = "continuous" if kind == "Real" else "discrete"
             attrs["initial"] = "exact"
             outputs.append(vr)
-        attrs["start"] = start_text(kind, starts.get(name, 0.0))
+        attrs["start"] = " ".join(start_text(kind, starts.get(c, 0.0)) for c in components)
         if kind == "Real" and unit != "1":
             attrs["unit"] = unit
         lo, hi = ranges.get(name, (None, None)) if causality == "parameter" else (None, None)
@@ -113,7 +114,9 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
             attrs["min"] = start_text(kind, lo)
         if hi is not None:
             attrs["max"] = start_text(kind, hi)
-        ET.SubElement(mv, _FMI3_TYPES[kind], attrs)
+        element = ET.SubElement(mv, _FMI3_TYPES[kind], attrs)
+        if len(components) > 1:  # an array of the table's consecutive variables
+            ET.SubElement(element, "Dimension", start=str(len(components)))
     ms = ET.SubElement(root, "ModelStructure")
     for vr in outputs:
         ET.SubElement(ms, "Output", valueReference=str(vr), dependencies="")  # computed in fmi3DoStep only

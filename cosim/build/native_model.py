@@ -78,6 +78,32 @@ class NativeModel:
         ("logStatusDiscard", "Refused steps (fmi2Discard)."),
         ("logStatusError", "Refused calls (fmi2Error)."),
     )
+    # FMI 3.0 only: the variables <stem>_<axis> of these axes (consecutive, same kind, causality
+    # and unit, so consecutive fields of their struct) are one array variable <stem> (or the name
+    # fmi3_array_names gives it, e.g. where <stem> is also a scalar's name)
+    fmi3_array_axes: tuple[str, ...] = ()
+    fmi3_array_names: dict = field(default_factory=dict)
+
+    def variables3(self) -> list[tuple]:
+        """The FMI 3.0 variables in value-reference order, ``(name, kind, causality, unit,
+        description, components)``: ``components`` the names of the table's variables it holds
+        (itself for a scalar, an array's elements in order)."""
+        out, i, axes = [], 0, self.fmi3_array_axes
+        while i < len(self.variables):
+            name, kind, causality, unit, description = self.variables[i]
+            group = self.variables[i:i + len(axes)]
+            stem = name[:-len(axes[0]) - 1] if axes and name.endswith(f"_{axes[0]}") else None
+            if stem and len(group) == len(axes) and all(g[0] == f"{stem}_{a}" and g[1:4] == (kind, causality, unit)
+                                                        for g, a in zip(group, axes, strict=True)):
+                suffix = f" ({axes[0]})"
+                text = description[:-len(suffix)] if description.endswith(suffix) else description
+                out.append((self.fmi3_array_names.get(stem, stem), kind, causality, unit, text,
+                            tuple(g[0] for g in group)))
+                i += len(axes)
+            else:
+                out.append((name, kind, causality, unit, description, (name,)))
+                i += 1
+        return out
 
     def of(self, causality: str) -> list[tuple[str, str, str, str, str]]:
         return [v for v in self.variables if v[2] == causality]
@@ -109,6 +135,10 @@ class NativeModel:
                               ("state_fields", self.state_fields), ("output_fields", self.output_fields)):
             if not fields_:
                 raise NativeModelError(f"{self.identifier}: {part} is empty (C has no empty structs)")
+        names3 = [v[0] for v in self.variables3()]
+        if len(set(names3)) != len(names3):
+            raise NativeModelError(f"{self.identifier}: the FMI 3.0 variable names {names3} are not unique "
+                                   "(give an array another name in fmi3_array_names)")
         if len(self.state_magic) != 7 or not self.state_magic.isascii():
             raise NativeModelError(f"{self.identifier}: state_magic {self.state_magic!r} is not 7 ASCII characters")
         return self
@@ -180,6 +210,8 @@ def _header(model: NativeModel, fmi_version: int, token: str) -> str:
         raise NativeModelError(f"FMI version {fmi_version!r}: the glue is FMI 2 or 3")
     model.check()
     identifier = model.identifier if fmi_version == 2 else model.identifier_fmi3
+    # FMI 2.0: every table variable a scalar; FMI 3.0: arrays of consecutive fields (variables3)
+    variables = [(*v, (v[0],)) for v in model.variables] if fmi_version == 2 else model.variables3()
     inputs = [Field(name, kind) for name, kind, *_ in model.of("input")]
     params = [Field(s.name, s.kind) for s in model.parameters]
     lines = [
@@ -200,9 +232,9 @@ def _header(model: NativeModel, fmi_version: int, token: str) -> str:
         "",
         "/* value references: the variables in table order */",
         "enum ModelValueReference {",
-        *(f"    VR_{name} = {vr}," for vr, (name, *_) in enumerate(model.variables)),
+        *(f"    VR_{name} = {vr}," for vr, (name, *_) in enumerate(variables)),
         "};",
-        f"#define MODEL_N_VARIABLES {len(model.variables)}",
+        f"#define MODEL_N_VARIABLES {len(variables)}",
         f"#define MODEL_N_PARAMETERS {len(params)}",
         f"#define MODEL_N_INPUT_FIELDS {len(inputs)}",
         f"#define MODEL_N_STATE_FIELDS {len(model.state_fields)}",
@@ -219,10 +251,21 @@ def _header(model: NativeModel, fmi_version: int, token: str) -> str:
         "#define MODEL_VARIABLE_TABLE { \\",
     ]
     part = {"input": "in", "parameter": "params", "output": "out"}
-    for name, kind, causality, *_ in model.variables:
+    for name, kind, causality, _, _, components in variables:
         lines.append(f"    {{{_c_string(name)}, '{_KIND_CHARS[kind]}', '{_CAUSALITY_CHARS[causality]}', "
-                     f"offsetof(ModelData, {part[causality]}.{name})}}, \\")
-    lines += ["}", "", "/* {name, kind, offset, has_min, strict_min, has_max, min, max, not_finite, below, above}:",
+                     f"offsetof(ModelData, {part[causality]}.{components[0]})}}, \\")
+    lines += ["}", ""]
+    if fmi_version == 3:
+        lines += ["/* values per variable: 1, or an array's length (its elements: consecutive fields) */",
+                  "#define MODEL_VARIABLE_COUNT_TABLE {" + ", ".join(str(len(v[5])) for v in variables) + "}"]
+        for name, kind, causality, _, _, components in variables:
+            if len(components) > 1:  # refuses to compile unless the elements are consecutive
+                struct = {"input": "ModelInputs", "parameter": "ModelParams", "output": "ModelOutputs"}[causality]
+                first, last = (f"offsetof({struct}, {c})" for c in (components[0], components[-1]))
+                lines.append(f"typedef char model_array_{name}_is_consecutive[({last} - {first} == "
+                             f"{len(components) - 1} * sizeof({_C_TYPES[kind]})) ? 1 : -1];")
+        lines += [""]
+    lines += [ "/* {name, kind, offset, has_min, strict_min, has_max, min, max, not_finite, below, above}:",
               " * the core's ranges and messages */", "#define MODEL_PARAMETER_TABLE { \\"]
     for s in model.parameters:
         has_min, has_max = s.minimum is not None, s.maximum is not None

@@ -4,8 +4,9 @@
  *
  * FMI 3 specifics:
  * - value references are the table's; the independent variable `time` follows them
- *   (MODEL_N_VARIABLES). Real is Float64, Integer Int32, Boolean fmi3Boolean; every variable is
- *   a scalar, so nValues must equal the number of value references;
+ *   (MODEL_N_VARIABLES). Real is Float64, Integer Int32, Boolean fmi3Boolean; a variable is a
+ *   scalar or an array of consecutive fields (MODEL_VARIABLE_COUNT_TABLE), and nValues must be
+ *   the number of values the value references hold;
  * - the instantiationToken is MODEL_TOKEN; a saved state carries it;
  * - fixedInternalStepSize = MODEL_FIXED_STEP: the model takes samples of exactly that length. A
  *   communication step of n whole samples (n >= 1, to 1e-9 relative) runs n samples with the
@@ -29,6 +30,9 @@
 #include "native_model.h"
 
 #define VR_TIME MODEL_N_VARIABLES
+
+/* values per variable: 1 for a scalar, an array's length */
+static const size_t VARIABLE_COUNTS[MODEL_N_VARIABLES] = MODEL_VARIABLE_COUNT_TABLE;
 
 enum { LOG_WARNING = 0, LOG_DISCARD = 1, LOG_ERROR = 2, N_CATEGORIES = 3 };
 static const char *const CATEGORIES[N_CATEGORIES] = {"logStatusWarning", "logStatusDiscard", "logStatusError"};
@@ -344,14 +348,16 @@ static const char *kind_name(char kind) {
 }
 
 /* Every value reference names a variable of `type` ("Float64", "Int32", "Boolean", or a type
- * the FMU has none of), nValues matches, arrays not NULL. `time` is a Float64 output here. */
+ * the FMU has none of), nValues is the number of values they hold, arrays not NULL. `time` is a
+ * Float64 output here. */
 static fmi3Status check_vrs(Instance *inst, const char *function, const fmi3ValueReference vr[], size_t nvr,
                             const void *values, size_t nValues, const char *type) {
-    size_t i;
-    if (nValues != nvr)
-        return refuse(inst, "%s: %s refused: nValues = %u for %u value references (every variable is a scalar)",
-                      MODEL_IDENTIFIER, function, (unsigned)nValues, (unsigned)nvr);
-    if (nvr == 0) return fmi3OK;
+    size_t i, total = 0;
+    if (nvr == 0) {
+        if (nValues == 0) return fmi3OK;
+        return refuse(inst, "%s: %s refused: nValues = %u for no value references", MODEL_IDENTIFIER, function,
+                      (unsigned)nValues);
+    }
     if (vr == NULL || values == NULL)
         return refuse(inst, "%s: %s refused: %u value references but a NULL array", MODEL_IDENTIFIER, function,
                       (unsigned)nvr);
@@ -364,7 +370,11 @@ static fmi3Status check_vrs(Instance *inst, const char *function, const fmi3Valu
         if (strcmp(kind, type) != 0)
             return refuse(inst, "%s: %s refused: %s (value reference %u) is not of type %s", MODEL_IDENTIFIER,
                           function, vr[i] == VR_TIME ? "time" : MODEL_VARIABLES[vr[i]].name, (unsigned)vr[i], type);
+        total += vr[i] == VR_TIME ? 1 : VARIABLE_COUNTS[vr[i]];
     }
+    if (nValues != total)
+        return refuse(inst, "%s: %s refused: nValues = %u, but the %u value references hold %u values",
+                      MODEL_IDENTIFIER, function, (unsigned)nValues, (unsigned)nvr, (unsigned)total);
     return fmi3OK;
 }
 
@@ -389,79 +399,88 @@ static char *field_of(Instance *inst, fmi3ValueReference vr) { return (char *)&i
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 values[],
                           size_t nValues) {
-    size_t i;
+    size_t i, k = 0;
     BEGIN_FUNCTION(fmi3GetFloat64);
     CALL(check_vrs(inst, function, vr, nvr, values, nValues, "Float64"));
     for (i = 0; i < nvr; i++) {
-        if (vr[i] == VR_TIME)
-            values[i] = inst->s.time;
-        else
-            memcpy(&values[i], field_of(inst, vr[i]), sizeof(double));
+        if (vr[i] == VR_TIME) {
+            values[k++] = inst->s.time;
+        } else {
+            memcpy(&values[k], field_of(inst, vr[i]), VARIABLE_COUNTS[vr[i]] * sizeof(double));
+            k += VARIABLE_COUNTS[vr[i]];
+        }
     }
     END_FUNCTION();
 }
 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 values[],
                         size_t nValues) {
-    size_t i;
+    size_t i, j, k = 0;
     int x;
     BEGIN_FUNCTION(fmi3GetInt32);
     CALL(check_vrs(inst, function, vr, nvr, values, nValues, "Int32"));
-    for (i = 0; i < nvr; i++) {
-        memcpy(&x, field_of(inst, vr[i]), sizeof x);
-        values[i] = x;
-    }
+    for (i = 0; i < nvr; i++)
+        for (j = 0; j < VARIABLE_COUNTS[vr[i]]; j++) {
+            memcpy(&x, field_of(inst, vr[i]) + j * sizeof x, sizeof x);
+            values[k++] = x;
+        }
     END_FUNCTION();
 }
 
 fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Boolean values[],
                           size_t nValues) {
-    size_t i;
+    size_t i, j, k = 0;
     int x;
     BEGIN_FUNCTION(fmi3GetBoolean);
     CALL(check_vrs(inst, function, vr, nvr, values, nValues, "Boolean"));
-    for (i = 0; i < nvr; i++) {
-        memcpy(&x, field_of(inst, vr[i]), sizeof x);
-        values[i] = x ? fmi3True : fmi3False;
-    }
+    for (i = 0; i < nvr; i++)
+        for (j = 0; j < VARIABLE_COUNTS[vr[i]]; j++) {
+            memcpy(&x, field_of(inst, vr[i]) + j * sizeof x, sizeof x);
+            values[k++] = x ? fmi3True : fmi3False;
+        }
     END_FUNCTION();
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           const fmi3Float64 values[], size_t nValues) {
-    size_t i;
+    size_t i, k = 0;
     BEGIN_FUNCTION(fmi3SetFloat64);
     CALL(check_vrs(inst, function, vr, nvr, values, nValues, "Float64"));
     CALL(check_settable(inst, function, vr, nvr));
-    for (i = 0; i < nvr; i++) memcpy(field_of(inst, vr[i]), &values[i], sizeof(double));
+    for (i = 0; i < nvr; i++) {
+        memcpy(field_of(inst, vr[i]), &values[k], VARIABLE_COUNTS[vr[i]] * sizeof(double));
+        k += VARIABLE_COUNTS[vr[i]];
+    }
     END_FUNCTION();
 }
 
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 values[],
                         size_t nValues) {
-    size_t i;
+    size_t i, j, k = 0;
     int x;
     BEGIN_FUNCTION(fmi3SetInt32);
     CALL(check_vrs(inst, function, vr, nvr, values, nValues, "Int32"));
     CALL(check_settable(inst, function, vr, nvr));
-    for (i = 0; i < nvr; i++) {
-        x = values[i];
-        memcpy(field_of(inst, vr[i]), &x, sizeof x);
-    }
+    for (i = 0; i < nvr; i++)
+        for (j = 0; j < VARIABLE_COUNTS[vr[i]]; j++) {
+            x = values[k++];
+            memcpy(field_of(inst, vr[i]) + j * sizeof x, &x, sizeof x);
+        }
     END_FUNCTION();
 }
 
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           const fmi3Boolean values[], size_t nValues) {
-    size_t i;
+    size_t i, j, k = 0;
     int x;
     BEGIN_FUNCTION(fmi3SetBoolean);
     CALL(check_vrs(inst, function, vr, nvr, values, nValues, "Boolean"));
     CALL(check_settable(inst, function, vr, nvr));
-    for (i = 0; i < nvr; i++) {
-        x = values[i] ? 1 : 0;
-        memcpy(field_of(inst, vr[i]), &x, sizeof x);
-    }
+    for (i = 0; i < nvr; i++)
+        for (j = 0; j < VARIABLE_COUNTS[vr[i]]; j++) {
+            x = values[k++] ? 1 : 0;
+            memcpy(field_of(inst, vr[i]) + j * sizeof x, &x, sizeof x);
+        }
     END_FUNCTION();
 }
 
