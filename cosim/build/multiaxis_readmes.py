@@ -22,7 +22,9 @@ _TITLES = {
         "`tdpa_multiaxis_core.py`) on the project's model-independent native FMI 2.0 glue (`fmu_src/native/`), "
         "as an FMI 2.0 co-simulation source FMU with binaries for linux64 and, where MinGW-w64 is installed, "
         "win64. Same variables, value references, parameters, messages and results as the pythonfmu FMU, bit "
-        "for bit; it can save, restore and serialise its FMU state."),
+        "for bit; it can save, restore and serialise its FMU state. `PassivityController3FMI3.fmu` is the same "
+        "C model on the FMI 3.0 glue with the ports as arrays of 3 (`v`, `f_ve`, `f_hc`, `f_reset_noise`, "
+        "`f_out`, `f_pc`, `alpha` and the per-axis POs as `E_obs_axis`; `fixedInternalStepSize` 1 ms)."),
     "ExcaliburBlocks": ("The 3 axes of the Excalibur haptic device with a hand, a haptic controller and virtual "
                         "Lego-like blocks, as an FMI 2.0 co-simulation FMU (pythonfmu). Each `fmi2DoStep` "
                         "integrates over the given communication step with `f_cmd_*` held."),
