@@ -1,29 +1,82 @@
-"""Shared fixtures: the FMUs built once per session into a temporary folder, and an fmpy driver."""
+"""Shared fixtures: the FMUs built once per test run into a temporary folder, and an fmpy driver.
+
+The suite runs on every core (pytest-xdist, ``-n auto`` in pyproject.toml). The FMUs are built
+once for the whole run, not once per worker: the first worker to ask builds them under a file
+lock in the run's shared temporary folder, and the others take what it wrote.
+"""
 from __future__ import annotations
 
+import json
+import os
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 from fmpy import extract, read_model_description
 from tdpa.build import build_fmus
 from tdpa.kit.driver import call, instantiate_logged
 from tdpa.master.fmi3 import as_fmi2_types
 
+# Modules whose own module-scoped fixtures do real work (a paper run, builds, Wine and QEMU, the C
+# hosts): each runs on one worker, so that work is done once. Longest first, and run before the
+# rest, so that no long module is left to run alone at the end.
+ONE_WORKER_MODULES = (
+    "tests/studies/test_main_job.py",
+    "tests/hosts/test_platforms.py",
+    "tests/loop/test_interop.py",
+    "tests/hosts/test_c_hosts.py",
+    "tests/fmus/test_native_controller.py",
+    "tests/fmus/test_kit_oracle.py",
+    "tests/loop/test_closed_loop.py",
+    "tests/hosts/test_teleop_hosts.py",
+    "tests/loop/test_master.py",
+    "tests/fmus/test_native_plant_model.py",
+    "tests/fmus/test_native_boundaries.py",
+    "tests/fmus/test_native_glue.py",
+)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    rank = {module: i for i, module in enumerate(ONE_WORKER_MODULES)}
+    for item in items:
+        module = item.nodeid.split("::", 1)[0]
+        if module in rank:
+            item.add_marker(pytest.mark.xdist_group(Path(module).stem))
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))  # stable
+
+
+def _run_temp(tmp_path_factory) -> Path:
+    """The temporary folder all workers of this run share (one process: its own)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # a worker's is <run>/popen-gwN
+
+
+def _built_once(tmp_path_factory, what: str, build: Callable[[Path], dict]) -> dict[str, Path]:
+    """``build(models)`` into the run's shared build folder, once per test run; ``{name: path}``."""
+    shared = _run_temp(tmp_path_factory)
+    models, done = shared / "fmus", shared / f"fmus-{what}.json"
+    with FileLock(str(shared / "fmus.lock")):
+        if not done.exists():
+            models.mkdir(exist_ok=True)
+            built = build(models)
+            done.write_text(json.dumps({name: str(path) for name, path in built.items()}))
+        return {name: Path(path) for name, path in json.loads(done.read_text()).items()}
+
 
 @pytest.fixture(scope="session")
 def built_fmus(tmp_path_factory) -> dict[str, Path]:
-    """``{name: path}`` of both FMUs, freshly built from the working tree for this session."""
-    return build_fmus(tmp_path_factory.mktemp("fmus"), force=True)
+    """``{name: path}`` of both FMUs, freshly built from the working tree for this test run."""
+    return _built_once(tmp_path_factory, "main", lambda models: build_fmus(models, force=True))
 
 
 @pytest.fixture(scope="session")
-def teleop_fmus(built_fmus) -> Path:
-    """The session's build folder with the teleoperator's FMUs (two-port controller, channel, slave) added."""
+def teleop_fmus(built_fmus, tmp_path_factory) -> Path:
+    """The run's build folder with the teleoperator's FMUs (two-port controller, channel, slave) added."""
     from tdpa.teleop_models import build_teleop_fmus
 
-    models = built_fmus["ExcaliburWall"].parent
-    build_teleop_fmus(models, force=True)
-    return models
+    _built_once(tmp_path_factory, "teleop", lambda models: build_teleop_fmus(models, force=True))
+    return built_fmus["ExcaliburWall"].parent
 
 
 class FmuInstance:
@@ -125,8 +178,8 @@ def open_fmu():
 
 
 @pytest.fixture(scope="session")
-def built_multiaxis_fmus(built_fmus) -> dict[str, Path]:
-    """``{name: path}`` of the two 3-axis FMUs, freshly built into the session's build folder."""
+def built_multiaxis_fmus(built_fmus, tmp_path_factory) -> dict[str, Path]:
+    """``{name: path}`` of the two 3-axis FMUs, freshly built into the run's build folder."""
     from tdpa.build.multiaxis import build_multiaxis_fmus
 
-    return build_multiaxis_fmus(next(iter(built_fmus.values())).parent, force=True)
+    return _built_once(tmp_path_factory, "multiaxis", lambda models: build_multiaxis_fmus(models, force=True))

@@ -259,5 +259,5 @@ def core_run(params: core.PassivityParams, samples, state=None, fixed_step: floa
             outs.append(err)
             continue
         state = new
-        outs.append(dataclasses.asdict(o))
+        outs.append(dict(vars(o)))  # the outputs are scalars: asdict's deep copy costs a third of a check
     return outs

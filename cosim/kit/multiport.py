@@ -19,7 +19,7 @@ The checks:
   with a non-OK status and a message naming the variable, and a good retry continues exactly like
   the undisturbed run.
 
-Each check runs in its own process (``python -m tdpa.kit.multiport``), so an FMU that crashes
+Each check runs in a probe process of its own (:mod:`tdpa.kit.probe`), so an FMU that crashes
 fails that check only. The report is :class:`tdpa.kit.runner.Report`.
 """
 from __future__ import annotations
@@ -29,7 +29,6 @@ import json
 import math
 import os
 import random
-import subprocess
 import sys
 import tempfile
 import time
@@ -41,6 +40,7 @@ from tdpa.fmu_src import tdpa_passivity_core as one_port
 
 from .checks import FAIL, PASS, SKIP, Result
 from .driver import FmuFacts, Instance, status_name
+from .probe import run_probe
 from .runner import Report
 
 
@@ -297,21 +297,16 @@ _RUNS = {"mport_numbers": numbers, "mport_passivity": passivity, "mport_bad_inpu
 
 
 def _run_isolated(check: str, facts: FmuFacts, axes, samples: int, timeout_s: float) -> Result:
-    with tempfile.TemporaryDirectory(prefix="tdpa_mport_") as tmp:
-        job, result = Path(tmp) / "job.json", Path(tmp) / "result.json"
-        job.write_text(json.dumps({"check": check, "facts": dataclasses.asdict(facts), "axes": list(axes),
-                                   "samples": samples}))
-        t0 = time.perf_counter()
-        try:
-            done = subprocess.run([sys.executable, "-m", "tdpa.kit.multiport", str(job), str(result)],
-                                  capture_output=True, text=True, timeout=timeout_s, errors="replace")
-        except subprocess.TimeoutExpired:
-            return Result(check, FAIL, f"no answer within {timeout_s:g} s", duration_s=time.perf_counter() - t0)
-        if result.exists():
-            return Result(**{**json.loads(result.read_text()), "duration_s": time.perf_counter() - t0})
-        tail = done.stderr.strip().splitlines()[-3:]
-        return Result(check, FAIL, f"the probe process ended with status {done.returncode} without a result",
-                      details=tail, duration_s=time.perf_counter() - t0)
+    """One check in a probe process of its own (:mod:`tdpa.kit.probe`)."""
+    job = {"check": check, "facts": dataclasses.asdict(facts), "axes": list(axes), "samples": samples}
+    done = run_probe("tdpa.kit.multiport:_worker", job, timeout_s)
+    if done.exitcode is None:
+        return Result(check, FAIL, f"no answer within {timeout_s:g} s", duration_s=done.elapsed_s)
+    if done.result is not None:
+        return Result(**{**done.result, "duration_s": done.elapsed_s})
+    tail = [ln for ln in done.log if ln.strip()][-3:]
+    return Result(check, FAIL, f"the probe process ended with status {done.exitcode} without a result",
+                  details=tail, duration_s=done.elapsed_s)
 
 
 def _facts(unzip_dir: str, md, found: dict, outputs: tuple) -> FmuFacts:
@@ -374,6 +369,3 @@ def _worker(job_file: str, result_file: str) -> None:
     sys.stderr.flush()
     os._exit(0)  # what an FMU does at process exit is not under test
 
-
-if __name__ == "__main__":
-    _worker(sys.argv[1], sys.argv[2])

@@ -2,7 +2,7 @@
 
 An FMU that crashes (a segmentation fault in its library, an abort) takes down only the probe
 process of that check; the check is then reported failed with the signal and the last probe the
-process announced. ``python -m tdpa.kit.runner JOB RESULT`` is that probe process.
+process announced (:mod:`tdpa.kit.probe`).
 """
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import dataclasses
 import json
 import os
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 from . import cases
 from .checks import FAIL, PASS, SKIP, Kit, Options, Result
 from .interface import covered_groups, model_description, select_configs
+from .probe import run_probe
 from .registry import CHECK_NAMES
 
 __all__ = ["Report", "Prepared", "run_kit", "parse_map", "parse_configs", "parse_assume"]
@@ -139,32 +139,20 @@ def _signal_name(code: int) -> str:
 
 
 def _run_isolated(job: dict, timeout_s: float) -> Result:
-    """One check in a fresh ``python -m tdpa.kit.runner`` process."""
-    with tempfile.TemporaryDirectory(prefix="tdpa_kit_") as tmp:
-        job_file, result_file = Path(tmp) / "job.json", Path(tmp) / "result.json"
-        job_file.write_text(json.dumps(job))
-        t0 = time.perf_counter()
-        try:
-            done = subprocess.run([sys.executable, "-m", "tdpa.kit.runner", str(job_file), str(result_file)],
-                                  capture_output=True, text=True, timeout=timeout_s, errors="replace")
-        except subprocess.TimeoutExpired as err:
-            probes = [ln for ln in (err.stderr or b"").decode(errors="replace").splitlines()
-                      if ln.startswith("kit-probe:")] if isinstance(err.stderr, bytes) else []
-            last = probes[-1][len("kit-probe:"):].strip() if probes else "?"
-            return Result(job["check"], FAIL, f"no answer within {timeout_s:g} s (last probe: {last})",
-                          duration_s=time.perf_counter() - t0)
-        elapsed = time.perf_counter() - t0
-        if result_file.exists():
-            data = json.loads(result_file.read_text())
-            data["duration_s"] = elapsed
-            return Result(**data)
-        probes = [ln for ln in done.stderr.splitlines() if ln.startswith("kit-probe:")]
-        last = probes[-1][len("kit-probe:"):].strip() if probes else "before the first probe"
-        how = (f"crashed ({_signal_name(done.returncode)})" if done.returncode < 0
-               else f"exited with status {done.returncode} without a result")
-        tail = [ln for ln in done.stderr.strip().splitlines() if not ln.startswith("kit-probe:")][-3:]
-        return Result(job["check"], FAIL, f"the probe process {how} during: {last}", details=tail,
-                      duration_s=elapsed)
+    """One check in a probe process of its own (:mod:`tdpa.kit.probe`)."""
+    done = run_probe("tdpa.kit.runner:_worker", job, timeout_s)
+    probes = [ln[len("kit-probe:"):].strip() for ln in done.log if ln.startswith("kit-probe:")]
+    last = probes[-1] if probes else None
+    if done.exitcode is None:
+        return Result(job["check"], FAIL, f"no answer within {timeout_s:g} s (last probe: {last or '?'})",
+                      duration_s=done.elapsed_s)
+    if done.result is not None:
+        return Result(**{**done.result, "duration_s": done.elapsed_s})
+    how = (f"crashed ({_signal_name(done.exitcode)})" if done.exitcode < 0
+           else f"exited with status {done.exitcode} without a result")
+    tail = [ln for ln in done.log if ln.strip() and not ln.startswith("kit-probe:")][-3:]
+    return Result(job["check"], FAIL, f"the probe process {how} during: {last or 'before the first probe'}",
+                  details=tail, duration_s=done.elapsed_s)
 
 
 class Prepared:
@@ -284,6 +272,3 @@ def _worker(job_file: str, result_file: str) -> None:
     # no exit handlers, no library destructors: what an FMU does at process exit is not under test
     os._exit(0)
 
-
-if __name__ == "__main__":
-    _worker(sys.argv[1], sys.argv[2])

@@ -166,9 +166,12 @@ def test_real_controller_passes_every_check(built_fmus, which):
 
 
 def test_pythonfmu_controller_also_keeps_the_time_rule(built_fmus):
-    # both real controllers check currentCommunicationPoint against their own time
-    report = run_kit(built_fmus[NAME], options=Options(configs=("auto", "time")))
-    assert all(r.status == "pass" for r in report.results), [(r.check, r.summary) for r in report.results]
+    # both real controllers check currentCommunicationPoint against their own time (the opt-in
+    # time group adds its probe to the lifecycle check only)
+    report = run_kit(built_fmus[NAME], options=Options(configs=("auto", "time")), checks=["lifecycle"])
+    r = report.result("lifecycle")
+    assert r.status == "pass", r.summary
+    assert any("currentCommunicationPoint = own time + 0.5 s: fmi2" in d for d in r.details), r.details
 
 
 # --- each mutant fails, naming the check -----------------------------------------------------
@@ -345,16 +348,20 @@ def _run(cmd, cwd, timeout=300):
 
 
 def test_tdpa_check_command_text_json_and_exit_status(built_fmus, tmp_path, monkeypatch):
+    # the whole report's text is README's example (test_real_controller_passes_every_check);
+    # here the command's own output, JSON and exit status, on the checks the faults are in
     fmu = built_fmus[NAME]
-    done = _run([sys.executable, "-m", "tdpa.cli", "check", str(fmu)], tmp_path)
+    some = ["model_description", "bad_parameters", "state", "structure"]
+    done = _run([sys.executable, "-m", "tdpa.cli", "check", str(fmu), "--checks", ",".join(some)], tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     lines = done.stdout.splitlines()
-    assert [ln.split()[:2] for ln in lines[1:-1]] == [["PASS", c] for c in CHECK_NAMES]
-    n = len(CHECK_NAMES)
+    assert lines[0] == f"tdpa check {fmu}"
+    assert [ln.split()[:2] for ln in lines[1:-1]] == [["PASS", c] for c in CHECK_NAMES if c in some]
+    n = len(some)
     assert lines[-1].startswith(f"passed: {n} passed, 0 failed, 0 skipped ({n} checks)")
 
     bad = build_mutant(tmp_path, monkeypatch, MUTANTS["parameter_error_not_refused"][0])
-    done = _run([sys.executable, "-m", "tdpa.cli", "check", str(bad), "--json"], tmp_path)
+    done = _run([sys.executable, "-m", "tdpa.cli", "check", str(bad), "--json", "--checks", ",".join(some)], tmp_path)
     assert done.returncode == 1, done.stderr
 
     def no_constants(name):
@@ -375,11 +382,15 @@ def test_tdpa_check_command_text_json_and_exit_status(built_fmus, tmp_path, monk
 def test_pytest_plugin_runs_the_kit_one_test_per_check(built_fmus, tmp_path, monkeypatch):
     fmu = built_fmus[NAME]
     args = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--rootdir", str(tmp_path)]
-    done = _run(args + ["--tdpa-fmu", str(fmu), "-v"], tmp_path)
+    done = _run(args + ["--tdpa-fmu", str(fmu), "--collect-only", "-q"], tmp_path)
     assert done.returncode == 0, done.stdout[-3000:]
-    for check in CHECK_NAMES:
+    assert done.stdout.splitlines()[:len(CHECK_NAMES)] == [f"tdpa_kit[{fmu}]::{c}" for c in CHECK_NAMES]
+    some = ["model_description", "bad_parameters", "bad_input"]
+    done = _run(args + ["--tdpa-fmu", str(fmu), "--tdpa-checks", ",".join(some), "-v"], tmp_path)
+    assert done.returncode == 0, done.stdout[-3000:]
+    for check in some:
         assert f"tdpa_kit[{fmu}]::{check} PASSED" in done.stdout
-    assert f"{len(CHECK_NAMES)} passed" in done.stdout
+    assert f"{len(some)} passed" in done.stdout
 
     (tmp_path / "m").mkdir()
     bad = build_mutant(tmp_path / "m", monkeypatch, MUTANTS["state_not_restored"][0])

@@ -133,12 +133,15 @@ def test_quick_maps_agree_with_the_full_maps_readme_shows(main_job):
 
 
 def test_second_run_does_not_rebuild(main_job):
+    # `tdpa run` takes the paper's path to its FMUs (build what is missing or stale): the FMUs
+    # the first run built are up to date, so none is written again
     work, _ = main_job
-    fmu = work / "models" / "PassivityController.fmu"
-    before = fmu.stat().st_mtime_ns
-    proc = subprocess.run(_tdpa() + ["build"], cwd=work, capture_output=True, text=True, timeout=300)
+    before = {p.name: p.stat().st_mtime_ns for p in (work / "models").glob("*.fmu")}
+    assert {"PassivityController.fmu", "ExcaliburWall.fmu"} <= set(before)
+    proc = subprocess.run(_tdpa() + ["run", "fig6", "--stop-time", "0.01", "--out", "again"], cwd=work,
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert fmu.stat().st_mtime_ns == before
+    assert {p.name: p.stat().st_mtime_ns for p in (work / "models").glob("*.fmu")} == before
 
 
 REPO = Path(__file__).resolve().parents[2]

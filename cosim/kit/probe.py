@@ -1,0 +1,82 @@
+"""One check in a process of its own, the probe process: a crash, a hang or an FMU's exit
+handlers end that process, not the kit.
+
+Probe processes fork from a server that has already imported the kit and fmpy (the standard
+library's ``forkserver``): each costs a fork instead of a Python start and those imports, which
+took a third of a kit run. The server never loads an FMU, so every probe starts clean. Where
+there is no fork (Windows), probes are spawned.
+
+A probe redirects its stdout and stderr to a file in its job folder; what a check announces on
+stderr (``kit-probe: ...`` lines) tells, after a crash or a hang, what it was doing.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import multiprocessing
+import os
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+# what every probe needs: imported once, in the server
+PRELOAD = ("tdpa.kit.runner", "tdpa.kit.registry", "tdpa.kit.multiport", "fmpy.fmi2", "fmpy.fmi3", "numpy")
+
+_context_lock = threading.Lock()
+_context = None
+
+
+def _probe_context():
+    global _context
+    with _context_lock:
+        if _context is None:
+            if "forkserver" in multiprocessing.get_all_start_methods():
+                ctx = multiprocessing.get_context("forkserver")
+                ctx.set_forkserver_preload(list(PRELOAD))
+            else:
+                ctx = multiprocessing.get_context("spawn")
+            _context = ctx
+        return _context
+
+
+@dataclass
+class Outcome:
+    """How a probe ended."""
+
+    result: dict | None  # what the check wrote (None: it wrote nothing)
+    exitcode: int | None  # the process's exit status (negative: the signal), None after a timeout
+    log: list[str]  # the lines the probe wrote to stdout and stderr
+    elapsed_s: float
+
+
+def _child(worker: str, job_file: str, result_file: str, log_file: str) -> None:
+    fd = os.open(log_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+    module, name = worker.split(":")
+    getattr(importlib.import_module(module), name)(job_file, result_file)  # ends with os._exit
+
+
+def run_probe(worker: str, job: dict, timeout_s: float) -> Outcome:
+    """Run ``worker`` (``"module:function"``, called as ``function(job_file, result_file)``) on
+    ``job`` in a probe process; kill it after ``timeout_s``."""
+    with tempfile.TemporaryDirectory(prefix="tdpa_kit_") as tmp:
+        job_file, result_file, log_file = (str(Path(tmp) / n) for n in ("job.json", "result.json", "log.txt"))
+        Path(job_file).write_text(json.dumps(job))
+        process = _probe_context().Process(target=_child, args=(worker, job_file, result_file, log_file))
+        t0 = time.perf_counter()
+        process.start()
+        process.join(timeout_s)
+        timed_out = process.is_alive()
+        if timed_out:
+            process.kill()
+            process.join()
+        elapsed = time.perf_counter() - t0
+        log = Path(log_file).read_text(errors="replace").splitlines() if Path(log_file).exists() else []
+        result = json.loads(Path(result_file).read_text()) if Path(result_file).exists() else None
+        exitcode = None if timed_out else process.exitcode
+        process.close()
+    return Outcome(result=result, exitcode=exitcode, log=log, elapsed_s=elapsed)
