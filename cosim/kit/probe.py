@@ -69,11 +69,13 @@ def run_probe(worker: str, job: dict, timeout_s: float) -> Outcome:
         process = _probe_context().Process(target=_child, args=(worker, job_file, result_file, log_file))
         t0 = time.perf_counter()
         process.start()
-        process.join(timeout_s)
-        timed_out = process.is_alive()
-        if timed_out:
-            process.kill()
-            process.join()
+        try:
+            process.join(timeout_s)
+        finally:  # a hang past the timeout, or the kit interrupted (Ctrl-C): the probe ends too
+            timed_out = process.is_alive()
+            if timed_out:
+                process.kill()
+                process.join()
         elapsed = time.perf_counter() - t0
         log = Path(log_file).read_text(errors="replace").splitlines() if Path(log_file).exists() else []
         result = json.loads(Path(result_file).read_text()) if Path(result_file).exists() else None

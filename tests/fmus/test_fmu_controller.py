@@ -365,8 +365,8 @@ def test_stale_check_reads_the_stored_source_hash(built_fmus, tmp_path):
 
 def test_rebuilding_in_one_process_leaves_imports_clean(tmp_path, open_fmu):
     path_before = list(sys.path)
-    for _ in range(2):
-        built = project.build_fmus(tmp_path, names=[NAME], force=True)
+    for _ in range(2):  # the pythonfmu build is the one that imports the adapter and its core
+        built = build.build_pythonfmu(tmp_path, names=[NAME], force=True)
         assert validate_fmu(str(built[NAME])) == []
     assert sys.path == path_before
     for mod in (NAME, "_PassivityController_core", "_PassivityController_glue"):

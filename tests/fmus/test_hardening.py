@@ -348,9 +348,10 @@ def probe_step_size_warnings(paths):
     return out
 
 
-def probe_instantiate_free_cycles(paths):
+def probe_instantiate_free_cycles(paths, n: int = 100):
     """The per-cycle leak: a class re-created at each fmi2Instantiate and kept alive by pythonfmu.
-    Counted in Python objects (deterministic), with the RSS growth as a measurement."""
+    Counted in Python objects over ``n`` cycles (deterministic: a leak of one class a cycle leaves
+    n + 1 classes), with the RSS growth as a measurement."""
     import gc
     out = {}
     for model, path in paths.items():
@@ -360,7 +361,6 @@ def probe_instantiate_free_cycles(paths):
         gc.collect()
         objects0, dict_refs0, path0 = len(gc.get_objects()), sys.getrefcount(module.__dict__), len(sys.path)
         rss0 = int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-        n = 500
         for _ in range(n):
             _open(path).free()
         gc.collect()
@@ -516,9 +516,9 @@ def test_step_size_warnings(probe, model, h, warned):
 
 
 @pytest.mark.parametrize("model", [CONTROLLER, PLANT])
-def test_instantiate_and_free_no_longer_keep_a_class_per_cycle(probe, model):
+def test_instantiate_and_free_keep_one_model_class_whatever_the_cycles(probe, model):
     r = probe("instantiate_free_cycles")[model]
-    assert r["classes"] == 1  # was one new model class (and its methods) per fmi2Instantiate
+    assert r["classes"] == 1  # not one new model class (and its methods) per fmi2Instantiate
     assert r["dict_refs"] == 0  # pythonfmu's release of the module dict is given back
     assert r["path"] == 0  # pythonfmu's sys.path entry per instantiation is dropped
     # what remains is pythonfmu's own MRO list per instantiation (see the glue's docstring)
@@ -540,6 +540,6 @@ if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:
         built = build_fmus(tmp, force=True)
         sys.path[:0] = [str(HERE), str(TESTS)]
-        for model, r in probe_instantiate_free_cycles({m: str(built[m]) for m in (CONTROLLER, PLANT)}).items():
+        for model, r in probe_instantiate_free_cycles({m: str(built[m]) for m in (CONTROLLER, PLANT)}, n=500).items():
             print(f"{model}: {r['rss_kB_per_cycle']:.1f} kB RSS and {r['objects_per_cycle']:.2f} Python objects "
                   f"a cycle over 500 instantiate/free cycles; {r['classes']} model class alive")
