@@ -447,3 +447,24 @@ def test_json_report_is_standard_json_with_non_finite_inputs():
     d = json.loads(report_json(report), parse_constant=no_constants)
     assert d["passed"] is False and d["counts"] == {"pass": 0, "fail": 1, "skip": 0}
     assert d["checks"][0]["mismatch"]["inputs"] == {"v": "nan", "f_ve": "-inf"}
+
+
+# --- the probe processes ---------------------------------------------------------------------
+
+def test_a_probe_that_answers_hangs_crashes_or_exits_is_reported_as_such():
+    import os
+    import signal
+
+    from tdpa.kit.probe import run_probe
+
+    ok = run_probe("probe_workers:answer", {"x": 21}, timeout_s=60)
+    assert ok.exitcode == 0 and ok.result["twice"] == 42 and ok.log == ["kit-probe: answering"]
+    assert ok.result["pid"] != os.getpid()  # a process of its own
+    hung = run_probe("probe_workers:hang", {}, timeout_s=1.0)
+    assert hung.exitcode is None and hung.result is None and hung.log == ["kit-probe: waiting for nothing"]
+    assert 1.0 <= hung.elapsed_s < 30
+    crashed = run_probe("probe_workers:segfault", {}, timeout_s=60)
+    assert crashed.exitcode == -signal.SIGSEGV and crashed.result is None
+    assert crashed.log[0] == "kit-probe: reading address 0"
+    exited = run_probe("probe_workers:exit_3", {}, timeout_s=60)
+    assert exited.exitcode == 3 and exited.result is None and "the last words" in exited.log
