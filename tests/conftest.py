@@ -179,7 +179,8 @@ def open_fmu():
 
 @pytest.fixture(scope="session")
 def built_multiaxis_fmus(built_fmus, tmp_path_factory) -> dict[str, Path]:
-    """``{name: path}`` of the two 3-axis FMUs, freshly built into the run's build folder."""
+    """``{name: path}`` of the 3-axis FMUs (the pythonfmu pair; with a C compiler also the native
+    controller, FMI 2.0 and 3.0), freshly built into the run's build folder."""
     from tdpa.build.multiaxis import build_multiaxis_fmus
 
     return _built_once(tmp_path_factory, "multiaxis", lambda models: build_multiaxis_fmus(models, force=True))
