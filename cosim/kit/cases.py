@@ -28,6 +28,7 @@ __all__ = [
     "Sequence",
     "random_sequence",
     "boundary_samples",
+    "thresholds",
     "scenario_sequences",
     "core_run",
 ]
@@ -147,8 +148,11 @@ class Sequence:
 def random_sequence(seed: int, n: int, *, eps: float, dt: float = 1e-3, with_hc: bool = True,
                     noise: bool = False, v_nonzero: bool = False, v_min: float = 0.0, f_max: float = 200.0,
                     tau: float = 0.01) -> Sequence:
-    """Seeded samples in alternating quiet and contact blocks, ending (for ``n`` at least three
-    times their number) in the :func:`boundary_samples` of ``eps``, ``v_min``, ``f_max``, ``tau``.
+    """Seeded samples in alternating quiet and contact blocks, beginning (for ``n`` at least
+    twice their number) with the :func:`boundary_samples` of ``eps``, ``v_min``, ``f_max``,
+    ``tau`` (a configuration's own: ``**thresholds(params)``). At the beginning the PO is 0, so
+    each of their debt samples leaves a debt for the next sample to meet a threshold with; after
+    the random part the PO may hold more energy than a debt sample takes.
 
     Quiet blocks (|f_ve| < eps, the reset rule's ground) hold now and then a sample with |f_ve|
     exactly eps and no other force, so ``<`` and ``<=`` give different resets; half of them have
@@ -180,9 +184,15 @@ def random_sequence(seed: int, n: int, *, eps: float, dt: float = 1e-3, with_hc:
     out = out[:n]
     edge = boundary_samples(eps=eps, v_min=v_min, f_max=f_max, tau=tau, dt=dt, v_nonzero=v_nonzero,
                             with_hc=with_hc)
-    if n >= 3 * len(edge):
-        out[n - len(edge):] = edge
+    if n >= 2 * len(edge):
+        out[:len(edge)] = edge
     return Sequence(f"random(seed={seed}, n={n}, dT={dt:g} s)", tuple(out))
+
+
+def thresholds(params: core.PassivityParams) -> dict:
+    """The thresholds of ``params`` that :func:`boundary_samples` puts every comparison at:
+    ``eps``, ``v_min``, ``f_max``, ``tau``, as keyword arguments of :func:`random_sequence`."""
+    return {"eps": params.eps, "v_min": params.v_min, "f_max": params.f_max, "tau": params.tau}
 
 
 def boundary_samples(*, eps: float, v_min: float = 0.0, f_max: float = 200.0, tau: float = 0.01,

@@ -232,8 +232,8 @@ def numbers(kit: Kit) -> Result:
     seqs_per_config = 0
     for i, cfg in enumerate(kit.configs):
         params = kit.params(cfg)
-        seqs = [cases.random_sequence(1000 + 17 * i + k, opt.random_samples, eps=params.eps, noise=cfg.noise,
-                                      with_hc="f_hc" in kit.has) for k in range(2)]
+        seqs = [cases.random_sequence(1000 + 17 * i + k, opt.random_samples, **cases.thresholds(params),
+                                      noise=cfg.noise, with_hc="f_hc" in kit.has) for k in range(2)]
         # one closed-loop recording each, in turn; fig5, fig4, fig6 first meet their own
         # configurations (defaults, pc_off, reset)
         seqs.append(cases.scenario_sequences(opt.scenario_time_s)[i % 3])

@@ -47,7 +47,7 @@ def judge_kit_runs(kit, probe) -> Outcome:
     reported = [n for n in REPORTED if n in kit.has]
     for i, cfg in enumerate(configs):
         params = kit.params(cfg)
-        seqs = [cases.random_sequence(3000 + 11 * i, opt.random_samples, eps=params.eps, noise=cfg.noise,
+        seqs = [cases.random_sequence(3000 + 11 * i, opt.random_samples, **cases.thresholds(params), noise=cfg.noise,
                                       with_hc="f_hc" in kit.has),
                 cases.scenario_sequences(opt.scenario_time_s)[i % 3]]
         for seq in seqs:

@@ -23,15 +23,17 @@ REPORTED = ("E_obs", "f_pc", "E_pc", "reset_active", "reset_count")
 
 
 def judged(params, samples, step=core.passivity_step):
-    """Run ``samples`` (v, f_ve, f_hc, dt) through ``step``; the oracle's verdict on the port."""
+    """Run ``samples`` (v, f_ve, f_hc, dt, and optionally f_reset_noise) through ``step``; the
+    oracle's verdict on the port."""
     state = core.initial_state()
     outs = []
-    for v, f_ve, f_hc, dt in samples:
-        state, o = step(params, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt)
+    noise = [s[4] if len(s) > 4 else 0.0 for s in samples]
+    for (v, f_ve, f_hc, dt, *_), f_noise in zip(samples, noise, strict=True):
+        state, o = step(params, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt, f_reset_noise=f_noise)
         outs.append(o)
     return oracle.judge_port(v=[s[0] for s in samples], f_ve=[s[1] for s in samples], f_hc=[s[2] for s in samples],
-                             dt=[s[3] for s in samples], f_out=[o.f_out for o in outs], params=params,
-                             reported={k: [getattr(o, k) for o in outs] for k in REPORTED}), outs
+                             dt=[s[3] for s in samples], f_reset_noise=noise, f_out=[o.f_out for o in outs],
+                             params=params, reported={k: [getattr(o, k) for o in outs] for k in REPORTED}), outs
 
 
 velocity = st.one_of(st.sampled_from([0.0, 1e-3, -1e-3, 0.01, -0.01]), st.floats(-0.5, 0.5))

@@ -24,6 +24,7 @@ from dataclasses import asdict, fields, replace
 import pytest
 from fmpy.fmi2 import fmi2Discard, fmi2OK
 from tdpa.fmu_src import tdpa_passivity_core as core
+from test_controller_limits import _broken_core, judged
 
 pytestmark = pytest.mark.stress
 
@@ -145,6 +146,61 @@ def test_the_guarantee_check_fails_on_a_broken_pc():
     assert _guarantee_violation(params, True, out, 0.1, 1e-3) is None and out.alpha > 0
     broken = replace(out, f_pc=0.5 * out.f_pc)
     assert _guarantee_violation(params, True, broken, 0.1, 1e-3) > 0
+
+
+# (f_max, a_max) for the limits run, in turn: clipping at 5 N without a cap, harder clipping with
+# a cap, a 1 N actuator with a low cap, and a PC allowed no damping at all
+LIMITS = ((5.0, core.A_MAX_NO_CAP), (20.0, 1e4), (1.0, 50.0), (200.0, 0.0))
+LIMITED_SAMPLES = 8 * CHUNK if not FULL else 10**5
+
+
+def _limits_run(step=core.passivity_step):
+    """The random samples with each parameter set's ``f_max`` and ``a_max`` taken from
+    ``LIMITS`` in turn (the PC on): ``(params, verdict)`` per parameter set, the port judged from
+    its signals by the oracle (``test_controller_limits.judged``). A sample the core refuses
+    changes nothing, so the port is the accepted samples in order."""
+    chunks: dict[int, tuple] = {}
+    for k, (params, _guard, v, f_ve, f_hc, noise, dt) in enumerate(samples(seed=56, n=LIMITED_SAMPLES)):
+        chunks.setdefault(k // CHUNK, (params, []))[1].append((v, f_ve, f_hc, dt, noise))
+    out = []
+    for i, (base, seq) in enumerate(chunks.values()):
+        f_max, a_max = LIMITS[i % len(LIMITS)]
+        params = replace(base, pc_enabled=True, f_max=f_max, a_max=a_max).validate()
+        state, port = core.initial_state(), []
+        for v, f_ve, f_hc, dt, noise in seq:
+            try:
+                state, _ = core.passivity_step(params, state, v=v, f_ve=f_ve, f_hc=f_hc, dt=dt, f_reset_noise=noise)
+            except core.PassivityInputError:
+                continue
+            port.append((v, f_ve, f_hc, dt, noise))
+        out.append((params, judged(params, port, step=step)[0]))
+    return out
+
+
+def test_core_random_samples_with_the_limits_on_keep_the_port_passive_by_the_oracle():
+    """With a finite ``f_max`` and ``a_max``: the energy through the port stays above what the
+    limits withheld, the withheld debt is paid where the limits leave room, and the core's
+    reports (E_obs, f_pc, E_pc, the resets) agree with the oracle's account."""
+    runs = _limits_run()
+    for params, verdict in runs:
+        assert verdict.passed, (params, verdict.message)
+    assert sum(v.judged for _, v in runs) > 0.5 * LIMITED_SAMPLES
+    # the limits withheld energy many times (f_max alone, f_max with a cap, a_max = 0), and resets happened
+    assert sum(v.limited for _, v in runs) > 0.2 * LIMITED_SAMPLES
+    assert all(sum(v.limited for p, v in runs if p.f_max == f_max) > 0 for f_max in (20.0, 1.0, 200.0))
+    assert sum(v.resets for _, v in runs) > 0
+
+
+def test_the_limits_run_fails_on_a_pc_credited_with_the_force_it_wanted():
+    broken = _broken_core("        D_prev=delivered,\n", "        D_prev=wanted,\n")
+
+    def step(p, state, **kw):
+        bp = broken.PassivityParams(**asdict(p))
+        s = broken.PassivityState(**state.to_dict()) if isinstance(state, core.PassivityState) else state
+        return broken.passivity_step(bp, s, **kw)
+
+    failed = [v for _, v in _limits_run(step) if not v.passed]
+    assert failed and all(v.kind in ("energy", "E_obs", "E_pc", "f_pc") for v in failed), [v.message for v in failed]
 
 
 @pytest.mark.parametrize("implementation", list(CONTROLLER_FMUS))

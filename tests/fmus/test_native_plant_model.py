@@ -339,3 +339,149 @@ def test_the_comparison_catches_a_model_one_ulp_off(lib):
     p = core.ExcaliburParams().validate()
     with pytest.raises(AssertionError):
         step_both(lib, p, [(f, case["h"]) for f in case["f_cmd"]], c_changes={"k_wall": math.nextafter(90e3, 1e6)})
+
+
+# ---------------------------------------------------------------------------------------------
+# Every comparison of the C model at its threshold and one ulp or one encoder count either side
+# ---------------------------------------------------------------------------------------------
+
+COUNT = core.ExcaliburParams().encoder_resolution
+
+
+def up(x: float) -> float:
+    return math.nextafter(x, math.inf)
+
+
+def down(x: float) -> float:
+    return math.nextafter(x, -math.inf)
+
+
+def boundary_points(p: core.ExcaliburParams) -> list[tuple[float, float]]:
+    """(x_meas, v_meas) on every threshold of the outputs and one ulp / one count either side: the
+    wall surface, the damper's floor k pen = -b v, both edges of the object, the dead band."""
+    xs = [p.x_wall, up(p.x_wall), down(p.x_wall), p.x_wall + COUNT, p.x_wall - COUNT]
+    for edge in (p.obj_x_start, p.obj_x_end):
+        xs += [edge, up(edge), down(edge), edge + COUNT, edge - COUNT]
+    d = p.fc_deadband
+    vs = [0.0, -0.0, d, up(d), down(d), -d, -up(d), -down(d), 0.2, -0.2, 5e-324, -5e-324]
+    points = [(x, v) for x in xs for v in vs]
+    if p.b_wall > 0.0:
+        pen = 3 * COUNT
+        v_zero = -p.k_wall * pen / p.b_wall  # k pen + b v == 0 exactly for these numbers
+        points += [(p.x_wall + pen, v) for v in (v_zero, up(v_zero), down(v_zero))]
+    return points
+
+
+OUTPUT_CASES = {
+    "defaults": {},
+    "wall_off_origin_damper": {"x_wall": 0.01, "b_wall": 100.0},
+    "object": {"obj_enabled": True, "obj_x_start": -0.06, "obj_x_end": -0.01, "b_obj": 300.0},
+    "object_inside_wall": {"obj_enabled": True, "obj_x_start": 0.0, "obj_x_end": 0.001, "b_wall": 100.0},
+    "empty_object": {"obj_enabled": True, "obj_x_start": -0.02, "obj_x_end": -0.02},
+    "dead_band_gravity": {"fc_gain": 1.5, "fc_deadband": 0.005, "f_gravity_comp": 0.25},
+    "no_dead_band": {"fc_deadband": 0.0, "fc_gain": 2.0},
+    "noise": {"reset_noise": 0.5, "noise_seed": 7},
+    "noise_largest_seed": {"reset_noise": 2.0, "noise_seed": 2**31 - 1},
+}
+
+
+@pytest.mark.parametrize("name", list(OUTPUT_CASES))
+def test_outputs_are_bit_identical_on_every_threshold_from_both_sides(lib, name):
+    p = core.ExcaliburParams(**OUTPUT_CASES[name]).validate()
+    cp = c_params(p.to_fmu_values())
+    for k, (x_meas, v_meas) in enumerate(boundary_points(p)):
+        n = [0, 1, 2, 10**6][k % 4]
+        v = [-0.3, 0.3, 0.0, 1e-3][k % 4]
+        s = core.PlantState(x=x_meas, v=v, x_meas=x_meas, v_meas=v_meas, n=n)
+        cs, out = CState(x=x_meas, v=v, x_meas=x_meas, v_meas=v_meas, n=n), COutputs()
+        lib.excalibur_outputs_of(ctypes.byref(cp), ctypes.byref(cs), ctypes.byref(out))
+        want = core.outputs_of(p, s)
+        for field in OUTPUT_FIELDS:
+            got, expected = getattr(out, field), getattr(want, field)
+            if isinstance(expected, bool):
+                assert bool(got) is expected, (name, x_meas, v_meas, field)
+            else:
+                assert bits(got) == bits(expected), (name, x_meas, v_meas, field, got, expected)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_actuator_limit_and_the_step_size_from_both_sides(lib, sign):
+    p = core.ExcaliburParams(f_max=20.0).validate()
+    h_max = core.max_step_size(p)
+    seq = [(sign * f, 1e-3) for f in (20.0, up(20.0), down(20.0), 1e300)]
+    seq += [(1.0, h) for h in (0.0, -0.0, -5e-324, 5e-324, 1e-9)]
+    accepted, refused = step_both(lib, p, seq)
+    assert (accepted, refused) == (6, 3)
+    # the step size's upper limit, and a computational delay whose line wraps round
+    p = core.ExcaliburParams(delay_samples=2, n_substeps=1).validate()
+    h_max = core.max_step_size(p)
+    accepted, refused = step_both(lib, p, [(3.0, h_max), (4.0, up(h_max)), (5.0, down(h_max)), (6.0, 1e-3),
+                                           (7.0, 1e-3), (8.0, 1e-3)])
+    assert (accepted, refused) == (5, 1)
+
+
+def test_the_encoder_at_zero_resolution_and_at_a_count_of_minus_zero(lib):
+    p = core.ExcaliburParams(encoder_resolution=0.0, gap=1e-7).validate()
+    accepted, refused = step_both(lib, p, [(0.0, 1e-3)] * 3)
+    assert (accepted, refused) == (3, 0)
+    # a device just in front of x = 0 (less than half a count): the count rounds to 0, not -0
+    p = core.ExcaliburParams(gap=0.3 * COUNT, v_approach=0.0, k_hand=0.0, f_coulomb=0.0).validate()
+    accepted, _ = step_both(lib, p, [(0.0, 1e-3)] * 2)
+    assert accepted == 2 and bits(core.initial_state(p).x_meas) == bits(0.0)
+
+
+MAX_STEP_CASES = {  # m, c, k of the linearised plant: c^2 - 4 m k at 0, either side, and lambda = 0
+    # c^2 = 4 m k exactly, where c / 2m (the branch taken) and sqrt(k / m) differ in the last bit
+    "critical": {"m_device": 1.8, "m_hand": 0.0, "b_device": 3.0, "b_hand": 0.0, "f_coulomb": 0.0, "k_hand": 1.25},
+    "under": {"m_device": 1.0, "m_hand": 0.0, "b_device": 1.0, "b_hand": 0.0, "f_coulomb": 0.0, "k_hand": 1.0},
+    "over": {"m_device": 1.0, "m_hand": 0.5, "b_device": 5.0, "b_hand": 1.0, "f_coulomb": 0.0, "k_hand": 1.0},
+    "still": {"b_device": 0.0, "b_hand": 0.0, "f_coulomb": 0.0, "k_hand": 0.0},
+    "friction": {"f_coulomb": 2.0, "v_coulomb_smooth": 0.004, "n_substeps": 3},
+}
+
+
+@pytest.mark.parametrize("name", list(MAX_STEP_CASES))
+def test_the_rk4_step_limit_is_bit_identical_at_each_kind_of_damping(lib, name):
+    p = core.ExcaliburParams(**MAX_STEP_CASES[name]).validate()
+    got = lib.excalibur_max_step_size(ctypes.byref(c_params(p.to_fmu_values())))
+    assert bits(got) == bits(core.max_step_size(p))
+
+
+def test_an_object_region_of_one_point_is_valid_and_one_ulp_reversed_is_not(lib):
+    base = {**core.ExcaliburParams().to_fmu_values(), "obj_x_start": -0.02}
+    for end, refused in ((-0.02, 0), (down(-0.02), 1)):
+        err = CError()
+        assert lib.glue_validate(ctypes.byref(c_params({**base, "obj_x_end": end})), ctypes.byref(err)) == refused
+
+
+def test_a_step_into_a_separate_state_carries_the_delay_line_over(lib):
+    """The FMU glue steps the model from its state into another one (a copy it commits only on
+    success): the delay line must reach the new state, the old one left as it was."""
+    p = core.ExcaliburParams(delay_samples=3).validate()
+    cp = c_params(p.to_fmu_values())
+    s, want = core.initial_state(p), None
+    c_old, err = CState(), CError()
+    lib.excalibur_initial_state(ctypes.byref(cp), 1e-3, ctypes.byref(c_old))
+    for k, f_cmd in enumerate((1.0, 2.0, 3.0, 4.0, 5.0)):
+        c_new, out = CState(), COutputs()
+        before = bytes(c_old)
+        assert lib.excalibur_step(ctypes.byref(cp), ctypes.byref(c_old), f_cmd, 1e-3, ctypes.byref(c_new),
+                                  ctypes.byref(out), ctypes.byref(err)) == 0
+        assert bytes(c_old) == before, k
+        s, want = core.plant_step(p, s, f_cmd=f_cmd, h=1e-3)
+        assert bits(out.f_applied) == bits(want.f_applied) and bits(c_new.x) == bits(s.x), k
+        pending = [c_new.f_pending[(c_new.oldest + i) % c_new.n_pending] for i in range(c_new.n_pending)]
+        assert pending == s.f_pending.fifo(), k
+        c_old = c_new
+    assert want.f_applied == 2.0  # three samples late
+
+
+def test_the_initial_state_writes_only_its_own_memory(lib):
+    size = ctypes.sizeof(CState)
+    guard = bytes(range(64))
+    buf = ctypes.create_string_buffer(bytes(size) + guard, size + len(guard))
+    state = CState.from_buffer(buf)
+    lib.excalibur_initial_state(ctypes.byref(c_params(core.ExcaliburParams().to_fmu_values())), 1e-3,
+                                ctypes.byref(state))
+    assert buf.raw[size:size + len(guard)] == guard
+    assert list(state.f_pending) == [0.0] * core.MAX_DELAY_SAMPLES
