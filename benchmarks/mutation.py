@@ -66,6 +66,13 @@ EQUIVALENT: tuple[tuple[str, str, str, str], ...] = (
      "DBL_MIN dT v^2 (a floored): finite whenever E_obs is, and E_pc is checked after it"),
     ("passivity", "run_sequence", "strict=None", "strict=None is falsy: zip stops at the shortest as with False"),
     ("passivity", "run_sequence", "zip(v, f_ve, f_hc, )", "zip's default is strict=False"),
+    ("excalibur", "virtual_environment_force", "if f <= 0.0",
+     "at f == 0 both branches give +0.0: with pen > 0 and k_wall, b_wall >= 0, k_wall pen is +0.0 or "
+     "positive, so a zero sum k_wall pen + b_wall v is +0.0 (an exact cancellation rounds to +0.0)"),
+    ("excalibur", "plant_step", "f_app = lim if f_use >= lim",
+     "at f_use == f_max both branches give f_max == f_use (f_max > 0, so no signed zero)"),
+    ("excalibur", "plant_step", "f_use <= -lim",
+     "at f_use == -f_max both branches give -f_max == f_use"),
     ("excalibur", "validate", "total_mass_kg < 0",
      "m_device > 0 and m_hand >= 0 are checked first, so the total mass is > 0 whenever this line runs"),
     ("excalibur", "validate", "m_hand",

@@ -35,6 +35,10 @@ def test_the_wall_pushes_only_past_its_surface(x_wall):
     assert ec.virtual_environment_force(p, x_wall - COUNT, 0.0) == 0.0
     assert ec.virtual_environment_force(p, up(x_wall), 0.0) == p.k_wall * (up(x_wall) - x_wall) > 0.0
     assert ec.virtual_environment_force(p, x_wall + COUNT, 0.0) == p.k_wall * ((x_wall + COUNT) - x_wall)
+    # a damper on the surface itself adds nothing either: b v starts one ulp inside
+    damped = replace(p, b_wall=100.0)
+    assert ec.virtual_environment_force(damped, x_wall, 0.1) == 0.0
+    assert ec.virtual_environment_force(damped, up(x_wall), 0.1) == damped.k_wall * (up(x_wall) - x_wall) + 10.0
     # and the outputs call it contact only past the surface
     for x_meas, contact in ((x_wall, False), (up(x_wall), True), (down(x_wall), False)):
         s = ec.PlantState(x=x_meas, v=0.0, x_meas=x_meas, v_meas=0.0)
@@ -110,6 +114,14 @@ def test_quantise_rounds_to_the_nearest_count_and_zero_resolution_is_exact():
     assert ec.quantise(2.5, 1.0) == 2.0 and ec.quantise(3.5, 1.0) == 4.0  # half to even
 
 
+def test_a_filter_below_1_hz_filters_too():
+    p = replace(DEFAULT, v_filter_cutoff=0.5)
+    s0 = ec.initial_state(p)
+    s1, o1 = ec.plant_step(p, s0, f_cmd=0.0, h=H)
+    alpha = 1.0 - math.exp(-2.0 * math.pi * 0.5 * H)
+    assert o1.v == s0.v_meas + alpha * ((s1.x_meas - s0.x_meas) / H - s0.v_meas) != (s1.x_meas - s0.x_meas) / H
+
+
 def test_the_velocity_filter_is_off_at_zero_cutoff_and_on_above():
     s0 = ec.initial_state(DEFAULT)
     s1, o1 = ec.plant_step(DEFAULT, s0, f_cmd=0.0, h=H)
@@ -182,7 +194,17 @@ def test_the_rk4_limit_at_a_critically_damped_plant_and_without_dynamics():
     p = replace(DEFAULT, m_device=1.0, m_hand=0.0, b_device=2.0, b_hand=0.0, f_coulomb=0.0, k_hand=1.0,
                 n_substeps=4)
     assert ec.max_step_size(p) == 4 * ec.RK4_STABLE_RADIUS / 1.0
-    # under-damped: |lambda| = sqrt(k / m)
+    # c^2 - 4 m k == 0 in floating point (m = 1.8, c = 3, k = 1.25), where the repeated root c / 2m
+    # and sqrt(k / m) differ in the last bit: the limit takes c / 2m
+    q = replace(p, m_device=1.8, b_device=3.0, k_hand=1.25)
+    assert 3.0 * 3.0 - 4.0 * 1.8 * 1.25 == 0.0 and 3.0 / (2.0 * 1.8) != math.sqrt(1.25 / 1.8)
+    assert ec.max_step_size(q) == 4 * ec.RK4_STABLE_RADIUS / (3.0 / (2.0 * 1.8))
+    # just over-damped (c^2 - 4 m k = 0.4, below 1): the faster real root
+    q = replace(p, k_hand=0.9)
+    assert ec.max_step_size(q) == 4 * ec.RK4_STABLE_RADIUS / ((2.0 + math.sqrt(2.0 * 2.0 - 4.0 * 0.9)) / 2.0)
+    # under-damped: |lambda| = sqrt(k / m), with m != 1 so k / m and k m differ
+    q = replace(p, m_device=1.8, b_device=1.0)
+    assert ec.max_step_size(q) == 4 * ec.RK4_STABLE_RADIUS / math.sqrt(1.0 / 1.8)
     p = replace(p, b_device=1.0)
     assert ec.max_step_size(p) == 4 * ec.RK4_STABLE_RADIUS / math.sqrt(1.0)
     # over-damped: the faster root (c + sqrt(c^2 - 4 m k)) / 2m
@@ -331,3 +353,84 @@ def test_regression_the_reset_noise_sequence_is_fixed_by_seed_and_sample():
 def test_the_kinetic_energy_output_is_half_m_v_squared():
     s = ec.PlantState(x=0.0, v=-0.3, x_meas=0.0, v_meas=0.0)
     assert ec.outputs_of(DEFAULT, s).E_kinetic == 0.5 * (DEFAULT.m_device + DEFAULT.m_hand) * 0.09
+
+
+def test_a_state_built_with_a_delay_list_belongs_to_its_own_sample():
+    p = replace(DEFAULT, delay_samples=2)
+    s = ec.PlantState(x=-0.003, v=0.2, x_meas=-0.003, v_meas=0.2, f_pending=[1.5, 2.5], n=7)
+    assert s.f_pending.n == 7 and s.f_pending.fifo() == [1.5, 2.5]
+    s1, o1 = ec.plant_step(p, s, f_cmd=3.5, h=H)  # steppable: its line is at its sample
+    assert (s1.n, o1.f_applied, s1.f_pending.fifo()) == (8, 1.5, [2.5, 3.5])
+
+
+def test_the_refusals_of_a_step_name_the_step_size_and_its_value():
+    s = ec.initial_state(DEFAULT)
+    h_max = ec.max_step_size(DEFAULT)
+    h = up(h_max)
+    with pytest.raises(ec.PlantInputError) as ei:
+        ec.plant_step(DEFAULT, s, f_cmd=0.0, h=h)
+    assert (ei.value.name, ei.value.value) == ("step_size", h)
+    assert str(ei.value) == (f"input step_size = {h!r} is too long for 10 RK4 sub-steps: their integration is "
+                             f"unstable above h = {h_max:.6g} s (raise n_substeps); the plant state was left unchanged")
+    # 1e200 m from the hand's equilibrium: the hand spring's energy (x_eq - x)^2 overflows
+    p = replace(DEFAULT, k_hand=0.0, encoder_resolution=0.0)
+    far = ec.PlantState(x=1e200, v=0.0, x_meas=1e200, v_meas=0.0)
+    with pytest.raises(ec.PlantInputError) as ei:
+        ec.plant_step(p, far, f_cmd=0.0, h=H)
+    assert (ei.value.name, ei.value.value) == ("step_size", H)
+    assert str(ei.value) == "input step_size = 0.001 makes the plant state overflow; the plant state was left unchanged"
+
+
+# no spring, damper or friction: one RK4 sub-step, the device driven by its actuator alone
+BARE = replace(DEFAULT, b_device=0.0, b_hand=0.0, f_coulomb=0.0, k_hand=0.0, n_substeps=1, encoder_resolution=0.0)
+
+
+def test_a_step_whose_velocity_or_position_overflows_is_refused_by_that_name():
+    # 1e300 N on 1e-8 kg: each RK4 stage's acceleration is -1e308 m/s^2 and their sum overflows,
+    # while the position (from the stage velocities, about 1e305 m/s) stays finite
+    p = replace(BARE, m_device=1e-8, m_hand=0.0, f_max=1e300)
+    s = ec.PlantState(x=0.0, v=0.0, x_meas=0.0, v_meas=0.0)
+    with pytest.raises(ec.PlantInputError) as ei:
+        ec.plant_step(p, s, f_cmd=1e300, h=H)
+    assert (ei.value.name, ei.value.value) == ("v_true", -INF)
+    # at 1e308 m/s with no force the velocity stays finite and the position overflows
+    s = ec.PlantState(x=0.0, v=1e308, x_meas=0.0, v_meas=0.0)
+    with pytest.raises(ec.PlantInputError) as ei:
+        ec.plant_step(BARE, s, f_cmd=0.0, h=H)
+    assert (ei.value.name, ei.value.value) == ("x_true", INF)
+    assert str(ei.value) == "result x_true = inf would result from this step; the plant state was left unchanged"
+
+
+def test_an_encoder_increment_whose_count_overflows_reads_infinity_and_the_step_is_refused():
+    # 3 mm / 5e-324 m is beyond the largest double: the reading is -inf, not 0
+    assert ec.quantise(-0.003, 5e-324) == -INF and ec.quantise(0.003, 5e-324) == INF
+    p = replace(DEFAULT, encoder_resolution=5e-324)
+    s = ec.PlantState(x=-0.003, v=0.2, x_meas=-0.003, v_meas=0.2)
+    with pytest.raises(ec.PlantInputError) as ei:
+        ec.plant_step(p, s, f_cmd=0.0, h=H)
+    assert (ei.value.name, ei.value.value) == ("x_meas", -INF)
+
+
+def test_the_noise_output_is_the_samples_noise_at_any_amplitude():
+    for amplitude in (1.0, 0.5):
+        p = replace(DEFAULT, reset_noise=amplitude, noise_seed=3)
+        s = ec.initial_state(p)
+        assert ec.outputs_of(p, s).f_reset_noise == ec.reset_noise_force(p, 0) != 0.0
+        for n in range(1, 4):
+            s, o = ec.plant_step(p, s, f_cmd=0.0, h=H)
+            assert o.f_reset_noise == ec.reset_noise_force(p, n) != 0.0
+            assert -amplitude <= o.f_reset_noise < amplitude
+
+
+def test_the_energy_balance_closes_from_the_outputs_alone():
+    """What the FMU reports balances: E_kinetic(n) - E_kinetic(0) = E_actuator + W_hand -
+    D_damping - D_friction, to the integration error, on a contact run with every term active."""
+    p = replace(DEFAULT, b_wall=20.0)
+    s = ec.initial_state(p)
+    o0 = o = ec.outputs_of(p, s)
+    for _ in range(300):
+        s, o = ec.plant_step(p, s, f_cmd=o.f_ve + o.f_hc, h=H)
+    assert (o.W_hand, o.D_damping, o.D_friction) == (s.W_hand, s.D_damping, s.D_friction)
+    assert min(abs(o.E_actuator), abs(o.W_hand), o.D_damping, o.D_friction) > 1e-3
+    residual = (o.E_kinetic - o0.E_kinetic) - (o.E_actuator + o.W_hand - o.D_damping - o.D_friction)
+    assert abs(residual) < 1e-6
