@@ -342,7 +342,9 @@ def test_a_step_whose_result_would_be_infinite_is_refused_by_the_results_name():
 
 
 def test_regression_the_reset_noise_sequence_is_fixed_by_seed_and_sample():
-    """Regression: the noise values a run sees (runs repeat exactly, on any machine)."""
+    """Regression: the noise values a run sees (runs repeat exactly, on any machine); paired with
+    the independent check of test_reset_noise_is_exactly_zero_when_off_and_in_range_when_on (the
+    range and mean of a uniform on [-reset_noise, reset_noise), distinct values, seed dependence)."""
     p = replace(DEFAULT, reset_noise=0.5, noise_seed=7)
     assert [ec.reset_noise_force(p, n) for n in range(4)] == [
         0.3251894241893655, 0.024745332601195047, -0.028139399168184975, 0.469234051863746]

@@ -56,7 +56,7 @@ def native(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("name", list(CONFIGS))
 def test_native_equals_the_core_at_every_threshold(native, open_fmu, name):
     params = core.PassivityParams(**CONFIGS[name]).validate()
-    samples = cases.boundary_samples(eps=params.eps, v_min=params.v_min, f_max=params.f_max, tau=params.tau, dt=DT)
+    samples = cases.boundary_samples(**cases.thresholds(params), dt=DT)
     inst = open_fmu(native, name)
     assert inst.initialize(CONFIGS[name]) == fmi2OK, inst.messages
     state = core.initial_state()
@@ -101,8 +101,7 @@ def _run(inst, params, samples):
 @pytest.mark.parametrize("name", ["defaults", "v_min", "clip", "reset", "credit_only_before", "held_reset_f_hc"])
 def test_native_equals_the_core_on_random_and_extreme_inputs(native, open_fmu, name):
     params = core.PassivityParams(**CONFIGS[name]).validate()
-    seq = cases.random_sequence(70 + len(name), 300, eps=params.eps, v_min=params.v_min, f_max=params.f_max,
-                                tau=params.tau, noise=True)
+    seq = cases.random_sequence(70 + len(name), 300, **cases.thresholds(params), noise=True)
     samples = [(s.v, s.f_ve, s.f_hc, s.f_reset_noise, DT) for s in seq.samples]
     for k, extreme in enumerate(EXTREMES[:-1]):
         samples.insert(25 * k + 7, extreme)
