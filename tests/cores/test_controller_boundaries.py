@@ -375,3 +375,51 @@ def test_a_sum_at_the_largest_double_steps_on_while_nothing_is_added():
     p = pc.PassivityParams(f_max=1e300)
     s, o = pc.passivity_step(p, pc.PassivityState(E_obs=-1e300, E_undelivered=BIG), v=1.0, f_ve=0.0, dt=1.0)
     assert o.f_pc == 1e300 and o.E_pc == 1e300 and o.E_undelivered == BIG
+
+
+# ---------------------------------------------------------------------------------------------
+# The parameter table's ranges in words, and a bound of each kind from both sides
+# ---------------------------------------------------------------------------------------------
+
+def test_range_text_of_each_kind_of_bound():
+    spec = {s.name: s for s in pc.PARAMETER_SPECS}
+    assert spec["eps"].range_text() == ">= 0"
+    assert spec["f_max"].range_text() == "> 0"
+    assert spec["pairing"].range_text() == "0 ... 1"
+    assert spec["pc_enabled"].range_text() == ""
+    assert pc.ParamSpec("q", "1", 0, "Integer", "", "", 1, True, 9).range_text() == "> 1, <= 9"
+    assert pc.ParamSpec("q", "N", 0.0, "Real", "", "", None, False, 2.5).range_text() == "<= 2.5"
+    # whole-number bounds are written whole, however large
+    assert pc.ParamSpec("q", "1", 0, "Integer", "", "", 0, False, 10**7).range_text() == "0 ... 10000000"
+
+
+def test_an_upper_bound_from_both_sides_with_its_words():
+    q = pc.ParamSpec("q", "N", 0.0, "Real", "", "", 0.0, False, 2.5)
+    q.check(2.5)
+    with pytest.raises(pc.PassivityParameterError) as ei:
+        q.check(up(2.5))
+    assert (ei.value.name, ei.value.value) == ("q", up(2.5))
+    assert str(ei.value) == f"parameter q = {up(2.5)!r} is invalid: must be <= 2.5 N"
+    # a dimensionless bound has no unit
+    n = pc.ParamSpec("n", "1", 0, "Integer", "", "", 0, False, 9)
+    assert (n.min_requirement(), n.max_requirement()) == ("must be >= 0", "must be <= 9")
+
+
+def test_an_enumeration_starting_above_zero_refuses_the_values_below_it():
+    e = pc.ParamSpec("e", "1", 1, "Integer", "", "", 1, False, 2, ("one", "two"))
+    e.check(1)
+    e.check(2)
+    for bad in (0, 3):
+        with pytest.raises(pc.PassivityParameterError) as ei:
+            e.check(bad)
+        assert str(ei.value) == f"parameter e = {bad} is invalid: must be 1 (one) or 2 (two)"
+
+
+@pytest.mark.parametrize("value", [2, -1, 0.5, "1", None])
+def test_a_boolean_parameter_refuses_anything_but_0_and_1(value):
+    with pytest.raises(pc.PassivityParameterError) as ei:
+        pc.PassivityParams(pc_enabled=value).validate()
+    assert (ei.value.name, ei.value.value) == ("pc_enabled", value)
+    assert str(ei.value) == f"parameter pc_enabled = {value!r} is invalid: must be a Boolean (true or false)"
+    for ok in (True, False, 0, 1, 0.0, 1.0):
+        pc.PassivityParams(pc_enabled=ok).validate()
