@@ -71,6 +71,10 @@ MODELS = {
         (
             ("if (p->m_device + p->m_hand < 0)", "m_device > 0 and m_hand >= 0 are checked first (glue_validate), "
              "so the total mass is > 0 whenever this line runs"),
+            ("if (f <= 0.0) f = 0.0;", "at f == 0 both branches give +0.0: with pen > 0 and k_wall, b_wall >= 0, "
+             "k_wall pen is +0.0 or positive, so a zero sum k_wall pen + b_wall v is +0.0"),
+            ("q.f_app = f_use >= lim ? lim", "at f_use == f_max both branches give f_max == f_use"),
+            ("(f_use <= -lim ? -lim", "at f_use == -f_max both branches give -f_max == f_use"),
         ),
     ),
 }
