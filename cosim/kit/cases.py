@@ -208,9 +208,10 @@ def boundary_samples(*, eps: float, v_min: float = 0.0, f_max: float = 200.0, ta
     def down(x):
         return math.nextafter(x, -math.inf)
 
-    # v f2 dT = -0.075 J: energy generated; the PC pays it in this sample, so the next sample's PO
-    # is that sample's own v f2 dT (paper pairing), negative in the samples that follow a debt
-    debt = Sample(0.5, -150.0, 0.0, 0.0, dt)
+    # v f2 dT = -0.075 J (at f_max >= 200 N): energy generated; the PC pays it in this sample (its
+    # force, 0.75 f_max the other way, within the limit), so the next sample's PO is that sample's
+    # own v f2 dT (paper pairing), negative in the samples that follow a debt
+    debt = Sample(0.5, -0.75 * min(f_max, 200.0), 0.0, 0.0, dt)
     loud = Sample(0.1, 50.0, 0.0, 0.0, dt)
     out = [Sample(0.05, f, 0.0, 0.0, dt) for f in (eps, down(eps), up(eps), -eps, up(-eps), down(-eps))]
     if with_hc:

@@ -485,3 +485,18 @@ def test_the_initial_state_writes_only_its_own_memory(lib):
                                 ctypes.byref(state))
     assert buf.raw[size:size + len(guard)] == guard
     assert list(state.f_pending) == [0.0] * core.MAX_DELAY_SAMPLES
+
+
+@pytest.mark.parametrize("start, f_cmd, name", [((0.0, 0.0), 1e300, "v_true"), ((0.0, 1e308), 0.0, "x_true")])
+def test_a_step_whose_velocity_or_position_overflows_is_refused_by_that_name(lib, start, f_cmd, name):
+    """No spring, damper or friction, one RK4 sub-step: 1e300 N on 1e-8 kg overflows the velocity
+    alone, 1e308 m/s the position alone; both refuse the step naming the value, as the core does."""
+    p = core.ExcaliburParams(b_device=0.0, b_hand=0.0, f_coulomb=0.0, k_hand=0.0, n_substeps=1,
+                             encoder_resolution=0.0, m_device=1e-8, m_hand=0.0, f_max=1e300).validate()
+    x, v = start
+    c = CPlant(lib, p)
+    c.state.x, c.state.v, c.state.x_meas, c.state.v_meas = x, v, x, 0.0
+    with pytest.raises(core.PlantInputError) as why:
+        core.plant_step(p, core.PlantState(x=x, v=v, x_meas=x, v_meas=0.0), f_cmd=f_cmd, h=1e-3)
+    assert why.value.name == name
+    assert c.step(f_cmd, 1e-3) == str(why.value)

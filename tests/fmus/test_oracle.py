@@ -83,7 +83,7 @@ def run(module, params, samples) -> dict:
 
 def sequences(cfg, seed: int):
     p = cfg.params()
-    return [cases.random_sequence(seed, 400, eps=p.eps, noise=cfg.noise),
+    return [cases.random_sequence(seed, 400, **cases.thresholds(p), noise=cfg.noise),
             *cases.scenario_sequences(0.8)]
 
 
@@ -127,7 +127,7 @@ def test_mutant_fails_naming_the_sample_the_port_energy_and_the_bound(mutant):
     failed, active = set(), set()  # configurations failed; of those, failed on the energy alone
     for name in MUTANT_CONFIGS:
         cfg = next(c for c in cases.CONFIGS if c.name == name)
-        signals = run(module, cfg.params(), cases.random_sequence(13, 400, eps=0.2).samples)
+        signals = run(module, cfg.params(), cases.random_sequence(13, 400, **cases.thresholds(cfg.params())).samples)
         bare = judge_port(params=cfg.params(), **{**signals, "reported": None})
         verdict = judge_port(params=cfg.params(), **signals)
         for v in (verdict, bare):
