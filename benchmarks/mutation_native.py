@@ -150,7 +150,8 @@ def stage(work: Path) -> None:
 def run_tests(work: Path, tests: tuple[str, ...], timeout_s: float) -> str:
     """'killed', 'survived', 'invalid' (the compiler refused the mutant) or 'timeout'."""
     env = {**os.environ, "PYTHONPATH": str(work), "PYTHONDONTWRITEBYTECODE": "1"}
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-p", "no:tdpa", *tests]
+    # one process (-n 0): a mutant's run is short, and the machine is shared
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-n", "0", "-p", "no:cacheprovider", "-p", "no:tdpa", *tests]
     try:
         proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
