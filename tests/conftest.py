@@ -12,11 +12,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import pythonfmu.builder  # noqa: F401 - see below
 from filelock import FileLock
 from fmpy import extract, read_model_description
 from tdpa.build import build_fmus
 from tdpa.kit.driver import call, instantiate_logged
 from tdpa.master.fmi3 import as_fmi2_types
+
+# pythonfmu is imported before any test loads a pythonfmu FMU into a worker: an FMU loaded first
+# would put its bundled copy of pythonfmu (no platform binaries) in sys.modules, and an FMU this
+# worker builds afterwards (a mutant) would lack its binaries/linux64 library.
 
 # Modules whose own module-scoped fixtures do real work (a paper run, builds, Wine and QEMU, the C
 # hosts): each runs on one worker, so that work is done once. Longest first, and run before the
