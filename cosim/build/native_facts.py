@@ -18,7 +18,7 @@ from tdpa.build.native_model import GENERATED_HEADER, Field, NativeModel, header
 __all__ = ["NATIVE_NAME", "NATIVE_FMI3_NAME", "NATIVE_DIR", "CFLAGS", "FMI2_TARGETS", "FMI3_TARGETS",
            "BUILD_DESCRIPTION_OPTIONS", "LOG_CATEGORIES",
            "NativeBuildError", "controller_adapter", "controller_model", "glue_files", "fmu_sources", "c_files",
-           "start_text", "start_values", "PLANT_NATIVE_NAME", "plant_model"]
+           "start_text", "start_values", "PLANT_NATIVE_NAME", "PLANT_NATIVE_FMI3_NAME", "plant_model"]
 
 NATIVE_NAME = "PassivityControllerNative"
 NATIVE_FMI3_NAME = "PassivityControllerFMI3"
@@ -159,4 +159,5 @@ def plant_model() -> NativeModel:
                       f"{1.0 / h_warn:g} Hz controller"),
         log_categories=PLANT_LOG_CATEGORIES,
         calculated=initial_dependencies(adapter),  # as the pythonfmu plant declares them
+        fixed_step=0.0,  # RK4 over whatever step it is given: no fixed internal step in FMI 3
     ).check()

@@ -80,7 +80,8 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
         "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
         "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
         "providesAdjointDerivatives": "false", "providesPerElementDependencies": "false",
-        "canHandleVariableCommunicationStepSize": "true", "fixedInternalStepSize": repr(float(model.fixed_step)),
+        "canHandleVariableCommunicationStepSize": "true",
+        **({"fixedInternalStepSize": repr(float(model.fixed_step))} if model.fixed_step > 0 else {}),
         "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false",
         "mightReturnEarlyFromDoStep": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
         "hasEventMode": "false", "providesEvaluateDiscreteStates": "false"})
@@ -103,9 +104,11 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
             attrs["variability"] = "fixed"
         elif causality == "output":
             attrs["variability"] = "continuous" if kind == "Real" else "discrete"
-            attrs["initial"] = "exact"
+            # set at initialisation from parameters (the plant's start position): calculated
+            attrs["initial"] = "calculated" if name in model.calculated else "exact"
             outputs.append(vr)
-        attrs["start"] = start_text(kind, starts.get(name, 0.0))
+        if attrs.get("initial") != "calculated":
+            attrs["start"] = start_text(kind, starts.get(name, 0.0))
         if kind == "Real" and unit != "1":
             attrs["unit"] = unit
         lo, hi = ranges.get(name, (None, None)) if causality == "parameter" else (None, None)
@@ -117,6 +120,10 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
     ms = ET.SubElement(root, "ModelStructure")
     for vr in outputs:
         ET.SubElement(ms, "Output", valueReference=str(vr), dependencies="")  # computed in fmi3DoStep only
+    vr_of = {name: vr for vr, (name, *_) in enumerate(model.variables)}
+    for name in sorted(model.calculated, key=vr_of.get):
+        ET.SubElement(ms, "InitialUnknown", valueReference=str(vr_of[name]),
+                      dependencies=" ".join(str(vr_of[p]) for p in sorted(model.calculated[name], key=vr_of.get)))
     return xml_bytes(root)
 
 
@@ -128,11 +135,19 @@ FMI3_NOTES = (
     "no event mode, clocks or Scheduled Execution.")
 
 
+FMI3_NOTES_ANY_STEP = (
+    "FMI 3.0 build: the same model.c, generated header and variables (Real as Float64, Integer as Int32, "
+    "plus the independent variable `time`) as the FMI 2.0 FMU described below. No `fixedInternalStepSize`: "
+    "each communication step is one step of the model over its whole length, refused or warned about as in "
+    "FMI 2.0; no event mode, clocks or Scheduled Execution.")
+
+
 def documentation3(model: NativeModel) -> bytes:
-    """``documentation/index.html`` of the FMI 3.0 FMU: what differs from FMI 2.0, then the FMI 2.0
-    FMU's readme (the controller's; another model's: its description)."""
+    """``documentation/index.html`` of the FMI 3.0 FMU: what differs from FMI 2.0 (for a sampled
+    model or one that takes any step), then the FMI 2.0 FMU's readme (the controller's; another model's: its description)."""
     body = native_readme_text() if model.identifier_fmi3 == NATIVE_FMI3_NAME else model.description
-    return markdown_html(f"# {model.identifier_fmi3}\n\n{FMI3_NOTES}\n\n{body}\n",
+    notes = FMI3_NOTES if model.fixed_step > 0 else FMI3_NOTES_ANY_STEP
+    return markdown_html(f"# {model.identifier_fmi3}\n\n{notes}\n\n{body}\n",
                          f"{model.identifier_fmi3}: model documentation").encode("utf-8")
 
 

@@ -72,7 +72,9 @@ class NativeModel:
     step_warning_above: bool = False  # warn only for a step above nominal_step (not one below it)
     # {output: parameters it depends on} after initialisation (initial="calculated"); others exact
     calculated: dict = field(default_factory=dict)
-    fixed_step: float = 0.001  # s, FMI 3 fixedInternalStepSize
+    # s, FMI 3 fixedInternalStepSize of a sampled model; 0: the model integrates over any step (no
+    # fixedInternalStepSize, one model_step per communication step as in FMI 2)
+    fixed_step: float = 0.001
     log_categories: tuple[tuple[str, str], ...] = (
         ("logStatusWarning", "Warnings (fmi2Warning)."),
         ("logStatusDiscard", "Refused steps (fmi2Discard)."),

@@ -9,7 +9,7 @@ from tdpa.build.common import FMU_NAMES, check_name
 from tdpa.build.fmus import build_pythonfmu, fmu_paths
 from tdpa.build.native import NATIVE_NAME
 from tdpa.build.native_fmi3 import build_native_controllers
-from tdpa.build.native_plant import PLANT_NATIVE_NAME, build_native_plant
+from tdpa.build.native_plant import PLANT_NATIVE_NAME, build_native_plants
 from tdpa.build.readmes import write_readmes
 
 __all__ = ["build_fmus", "build_loop_packages"]
@@ -23,8 +23,8 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     loop is also packed as ``out_dir/HapticLoop.ssp`` (:func:`tdpa.build.ssp.write_ssp`) and
     ``out_dir/HapticLoop.fmu`` (:func:`tdpa.build.container.build_container`), each rewritten only
     when missing, built from other FMU files, or ``force``. With the controller, the native C
-    controller is built too, as FMI 2.0 and 3.0; with the plant, the native C plant (no C
-    compiler: one line says so and they are skipped).
+    controller is built too, as FMI 2.0 and 3.0; with the plant, the native C plant, as FMI 2.0
+    and 3.0 (no C compiler: one line says so and they are skipped).
     """
     out_dir = Path(out_dir)
     names = FMU_NAMES if names is None else tuple(names)
@@ -37,9 +37,9 @@ def build_fmus(out_dir: Path | str = "models", *, names=None, force: bool = Fals
     if "PassivityController" in names:
         write_readmes(out_dir, names=(NATIVE_NAME,))
         build_native_controllers(out_dir, force=force)  # FMI 2.0 and 3.0; one line names the platforms skipped
-    if "ExcaliburWall" in names:  # and the native C plant
+    if "ExcaliburWall" in names:  # and the native C plant, FMI 2.0 and 3.0
         write_readmes(out_dir, names=(PLANT_NATIVE_NAME,))
-        build_native_plant(out_dir, force=force)
+        build_native_plants(out_dir, force=force)
     paths = fmu_paths(out_dir)
     return {name: paths[name] for name in names}
 

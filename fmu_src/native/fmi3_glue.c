@@ -7,11 +7,14 @@
  *   (MODEL_N_VARIABLES). Real is Float64, Integer Int32, Boolean fmi3Boolean; every variable is
  *   a scalar, so nValues must equal the number of value references;
  * - the instantiationToken is MODEL_TOKEN; a saved state carries it;
- * - fixedInternalStepSize = MODEL_FIXED_STEP: the model takes samples of exactly that length. A
- *   communication step of n whole samples (n >= 1, to 1e-9 relative) runs n samples with the
- *   inputs held, all or nothing (a sample the model refuses: fmi3Discard, nothing changed),
- *   with one warning for the first step of n > 1; any other step size is refused with
- *   fmi3Error and nothing changed;
+ * - a sampled model (MODEL_FIXED_STEP > 0, the controller) declares fixedInternalStepSize =
+ *   MODEL_FIXED_STEP and takes samples of exactly that length. A communication step of n whole
+ *   samples (n >= 1, to 1e-9 relative) runs n samples with the inputs held, all or nothing (a
+ *   sample the model refuses: fmi3Discard, nothing changed), with one warning for the first step
+ *   of n > 1; any other step size is refused with fmi3Error and nothing changed;
+ * - a model that integrates over the step itself (MODEL_FIXED_STEP = 0, the plant) takes any
+ *   communication step as one model_step, as in FMI 2.0: a step it refuses is fmi3Discard with
+ *   nothing changed, and MODEL_NOMINAL_STEP's one-time warning is the FMI 2.0 glue's;
  * - no event mode, clocks, early return or intermediate update (Scheduled Execution and Model
  *   Exchange instantiation are refused).
  * Rules as in fmi2_glue.c: no mutable globals, no allocation in fmi3DoStep, a refused call
@@ -653,6 +656,34 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
 /* ------------------------------------------------------------------------------------------
  * co-simulation */
 
+/* One model_step over the whole communication step (a model without a fixed internal step);
+ * the step-size warning as the FMI 2.0 glue gives it. */
+static fmi3Status step_whole(Instance *inst, double t, double h) {
+    ModelState next;
+    ModelOutputs out;
+    ModelError err;
+    char why[512], t_text[48], h_text[48];
+    if (model_step(&inst->s.active, &inst->s.d.state, &inst->s.d.in, h, &next, &out, &err)) {
+        glue_format_error(&err, why, sizeof why);
+        glue_repr(t, t_text, sizeof t_text);
+        log_message(inst, fmi3Discard, LOG_DISCARD, "%s step at t = %s s refused: %s", MODEL_IDENTIFIER, t_text, why);
+        return fmi3Discard;
+    }
+    inst->s.d.state = next;
+    inst->s.d.out = out;
+    inst->s.time = t + h;
+    if (MODEL_NOMINAL_STEP > 0.0 && !inst->warned_step &&
+        (MODEL_STEP_WARNING_ABOVE ? h > MODEL_NOMINAL_STEP
+                                  : !(fabs(h - MODEL_NOMINAL_STEP) <= 1e-9 * MODEL_NOMINAL_STEP))) {
+        inst->warned_step = 1;
+        glue_repr(h, h_text, sizeof h_text);
+        log_message(inst, fmi3Warning, LOG_WARNING, "%s: communication step size %s s %s (warned once)",
+                    MODEL_IDENTIFIER, h_text, MODEL_STEP_WARNING);
+        return fmi3Warning;
+    }
+    return fmi3OK;
+}
+
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
@@ -675,6 +706,11 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         CALL(refuse(inst, "%s: fmi3DoStep refused: currentCommunicationPoint = %s s but the instance's time is "
                           "%s s (its start time plus the steps taken); nothing was changed",
                     MODEL_IDENTIFIER, t_given, t_own));
+    }
+    if (!(MODEL_FIXED_STEP > 0.0)) { /* no fixed internal step: one model_step over h */
+        CALL(step_whole(inst, t, h));
+        if (lastSuccessfulTime != NULL) *lastSuccessfulTime = inst->s.time;
+        goto END_FUNCTION;
     }
     /* n whole fixed internal steps, to 1e-9 relative */
     samples = h / MODEL_FIXED_STEP;

@@ -1,5 +1,5 @@
-"""The ExcaliburWall FMUs through fmpy, the pythonfmu one and the native C one (ExcaliburWallNative)
-alike: interface from PARAMETER_SPECS, equality with the core, state, reset, bad inputs and
+"""The ExcaliburWall FMUs through fmpy, the pythonfmu one and the native C one as FMI 2.0
+(ExcaliburWallNative) and FMI 3.0 (ExcaliburWallFMI3) alike: interface from PARAMETER_SPECS, equality with the core, state, reset, bad inputs and
 parameters refused with the core's messages, the reference result; and both FMUs in one process."""
 from __future__ import annotations
 
@@ -18,9 +18,11 @@ from tdpa.build import reference_results
 from tdpa.fmu_src import tdpa_excalibur_core as core
 from tdpa.fmu_src import tdpa_fmi_glue as glue
 from tdpa.fmu_src import tdpa_passivity_core as pc_core
+from tdpa.master.fmi3 import as_fmi2_types
 
 NAME = "ExcaliburWall"
 NATIVE = "ExcaliburWallNative"
+FMI3 = "ExcaliburWallFMI3"
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE_CSV = REPO / "models" / NAME / "reference.csv"
 SPECS = {s.name: s for s in core.PARAMETER_SPECS}
@@ -56,9 +58,10 @@ PARAMETER_SETS = [
 CALCULATED = {"x", "v", "f_ve", "f_hc", "x_true", "v_true", "E_kinetic", "f_reset_noise"}
 
 
-@pytest.fixture(scope="module", params=[NAME, NATIVE])
+@pytest.fixture(scope="module", params=[NAME, NATIVE, FMI3])
 def fmu(built_fmus, request) -> Path:
-    """Each plant FMU: the pythonfmu one, and the native one tdpa build builds alongside."""
+    """Each plant FMU: the pythonfmu one, and the native ones (FMI 2.0, 3.0) tdpa build builds
+    alongside."""
     path = built_fmus[NAME].parent / f"{request.param}.fmu"
     if not path.exists():
         pytest.skip("no C compiler on this machine: tdpa build did not build the native plant")
@@ -116,7 +119,12 @@ def test_validation_is_clean(fmu):
 
 def test_interface_comes_from_the_issue_and_parameter_specs(fmu):
     md = read_model_description(str(fmu))
-    variables = {v.name: v for v in md.modelVariables}
+    if md.fmiVersion == "3.0":  # Float64 / Int32 under the FMI 2.0 names, and the independent time
+        as_fmi2_types(md)
+        assert [(v.name, v.causality) for v in md.modelVariables if v.causality == "independent"] == \
+            [("time", "independent")]
+        assert md.coSimulation.fixedInternalStepSize is None  # any step, as in FMI 2.0
+    variables = {v.name: v for v in md.modelVariables if v.causality != "independent"}
     io = {n: (v.causality, v.type, v.unit) for n, v in variables.items() if v.causality != "parameter"}
     assert io == EXPECTED_IO
     params = {n: v for n, v in variables.items() if v.causality == "parameter"}
