@@ -410,7 +410,10 @@ def main(argv=None) -> int:
 
     notes: list[str] = []
     rows_load = LoadMonitor()
+    sections: dict[str, float] = {}  # wall time of each part, printed at the end
+    t_part = time.perf_counter()
     rows = bench_rows(models, rounds, reps, notes)
+    sections["rows 1-5"], t_part = time.perf_counter() - t_part, time.perf_counter()
     notes.append("rows 1-5: " + rows_load.report().replace("of this benchmark", "of these rows"))
     floor = next(r for r in rows if r["label"].startswith("2 "))["time"]
     master_t = rows[0]["time"]
@@ -429,6 +432,7 @@ def main(argv=None) -> int:
 
     lat_load = LoadMonitor()
     lat = bench_latency(models, lat_steps)
+    sections["doStep latency"], t_part = time.perf_counter() - t_part, time.perf_counter()
     c, p = lat["controller_ns"], lat["plant_ns"]
     print(f"fmi2DoStep latency over {c['n']:,} closed-loop steps (fig6, budget at 1 kHz: 1000 us):")
     print(f"  {'':<22} {'p50':>8} {'p99':>8} {'p99.9':>8} {'max':>9}  steps over 1000 us")
@@ -440,9 +444,12 @@ def main(argv=None) -> int:
     native = bench_native(models, lat_steps, c, reps=3 if quick else 6)
     from bench_loop import bench_native_loop  # the all-native loop: its rows and targets
 
+    sections["native controller"], t_part = time.perf_counter() - t_part, time.perf_counter()
     bench_native_loop(models, quick=quick)
+    sections["all-native loop"], t_part = time.perf_counter() - t_part, time.perf_counter()
 
     mem = bench_memory(models, mem_steps)
+    sections["memory run"], t_part = time.perf_counter() - t_part, time.perf_counter()
 
     def mib(b):
         return "-" if b is None else f"{b / 2**20:.1f}"
@@ -475,6 +482,7 @@ def main(argv=None) -> int:
     points = [{"controller.eps": e, "controller.tau": t} for e in eps for t in taus]
     par_load = LoadMonitor()
     par = bench_parallel(models, points, sweep_stop)
+    sections["parallel sweep"] = time.perf_counter() - t_part
     speedup = par[1]["warm"] / par[2]["warm"]
     cold_speedup = par[1]["cold"] / par[2]["cold"]
     print(f"parallel sweep: {len(points)} fig6 runs of {sweep_stop:g} s (eps x tau) on local Dask worker processes, "
@@ -510,6 +518,7 @@ def main(argv=None) -> int:
               f"{verdict(abs(growth) < 20)}")
     print(f"  sweep on 2 workers at least 1.7x faster than on 1: {speedup:.2f}x -> {verdict(speedup >= 1.7)}")
     print(f"\n{load.report()}")
+    print("wall time of each part: " + ", ".join(f"{k} {v:.0f} s" for k, v in sections.items()))
     print(f"total benchmark time {time.perf_counter() - t_start:.0f} s; command: python benchmarks/bench.py"
           + (" --quick" if quick else ""))
     return 0

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import sys
 import tempfile
 import time
@@ -22,6 +23,7 @@ EPILOG = """examples:
   tdpa run fig6 --controller fmi3       ... with the native C controller as an FMI 3.0 FMU
   tdpa multiaxis                      the multi-axis study (3-axis Excalibur, blocks): results/multiaxis/
   tdpa run fig6 --plant native --controller native   both FMUs native C (no Python in the loop's FMUs)
+  tdpa run fig6 --plant fmi3 --controller fmi3       ... both as FMI 3.0 FMUs (the same numbers)
   tdpa paper --native                 the main job on the native C FMUs (the same tables)
   tdpa sweep fig6 --grid controller.eps=1e-5,1e-3,0.2,2,20 --grid controller.tau=0.001,0.01,0.1 --plot
 """
@@ -62,9 +64,11 @@ def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: boo
 
             built = {}
             write_readmes(models_dir, names=(NATIVE_NAME, PLANT_NATIVE_NAME))
-            for build_one in (build_native, build_native_plant):
-                if build_one(models_dir, force=force) is None:
-                    raise UsageError("--native: there is no C compiler to build the native FMUs (set CC)")
+            with concurrent.futures.ThreadPoolExecutor(2) as pool:  # side by side: mostly compiler processes
+                paths = list(pool.map(lambda build_one: build_one(models_dir, force=force),
+                                      (build_native, build_native_plant)))
+            if None in paths:
+                raise UsageError("--native: there is no C compiler to build the native FMUs (set CC)")
         else:
             built = build_fmus(models_dir, force=force, names=names)
         if teleop:
@@ -75,7 +79,8 @@ def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: boo
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    natives = ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu", "ExcaliburWallNative.fmu")
+    natives = ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu", "ExcaliburWallNative.fmu",
+               "ExcaliburWallFMI3.fmu")
     for native in natives:  # built with a C compiler
         if (models_dir / native).exists():
             print(f"  {native[:-4]}: {models_dir / native}")
@@ -105,8 +110,9 @@ def _add_controller_option(p) -> None:
     p.add_argument("--controller", choices=("python", "native", "fmi3"), default="python",
                    help="controller FMU: python (pythonfmu, default), native (C, FMI 2.0) or fmi3 (C, FMI 3.0); "
                         "same numbers")
-    p.add_argument("--plant", choices=("python", "native"), default="python",
-                   help="plant FMU: python (pythonfmu, default) or native (C, same numbers)")
+    p.add_argument("--plant", choices=("python", "native", "fmi3"), default="python",
+                   help="plant FMU: python (pythonfmu, default), native (C, FMI 2.0) or fmi3 (C, FMI 3.0); same "
+                        "numbers")
 
 
 def cmd_build(args) -> int:

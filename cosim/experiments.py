@@ -88,7 +88,8 @@ def run_scenario(scenario: Scenario | str, *, models_dir: Path | str = "models",
         output_file: also write the result as an fmpy-style CSV here.
         controller: a key of :data:`tdpa.loop.CONTROLLER_FILES` ("python": the pythonfmu
             controller, "native": the C one, "fmi3": the C one as FMI 3.0).
-        plant: a key of :data:`tdpa.loop.PLANT_FILES` ("python" or "native").
+        plant: a key of :data:`tdpa.loop.PLANT_FILES` ("python", "native": the C one, "fmi3": the C
+            one as FMI 3.0).
     """
     sc = get_scenario(scenario) if isinstance(scenario, str) else scenario
     changes = {}

@@ -38,7 +38,9 @@ FMU_FILES: dict[str, str] = {"plant": "ExcaliburWall.fmu", "controller": "Passiv
 CONTROLLER_FILES: dict[str, str] = {"python": "PassivityController.fmu",
                                     "native": "PassivityControllerNative.fmu",
                                     "fmi3": "PassivityControllerFMI3.fmu"}
-PLANT_FILES: dict[str, str] = {"python": "ExcaliburWall.fmu", "native": "ExcaliburWallNative.fmu"}  # --plant
+# --plant: the pythonfmu plant (default), the native C one as FMI 2.0 or as FMI 3.0
+PLANT_FILES: dict[str, str] = {"python": "ExcaliburWall.fmu", "native": "ExcaliburWallNative.fmu",
+                               "fmi3": "ExcaliburWallFMI3.fmu"}
 
 # what tdpa.metrics.run_metrics reads; recording only these keeps a sweep run cheap (the metrics
 # are the same)

@@ -104,7 +104,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         readings: also run Table 1's readings I1..I3.
         quick: small maps (3 x 3 and 2 x 1) and no SVG figures; every table is the full job's.
         controller: the controller FMU, "python" (pythonfmu), "native" (C, FMI 2.0) or "fmi3" (C, FMI 3.0).
-        plant: the plant FMU, "python" (pythonfmu) or "native" (C).
+        plant: the plant FMU, "python" (pythonfmu), "native" (C, FMI 2.0) or "fmi3" (C, FMI 3.0).
 
     Returns:
         ``{"runs": {name: ScenarioRun}, "rows": [ComparisonRow], "markdown": str,

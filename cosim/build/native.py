@@ -22,8 +22,10 @@ stores, its readme (``documentation/index.html``) included.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import hashlib
 import inspect
+import os
 import tempfile
 import zipfile
 from pathlib import Path
@@ -80,6 +82,7 @@ __all__ = [
     "find_compiler",
     "fmi_include_dir",
     "compile_library",
+    "compile_binaries",
     "compilers_here",
     "compiler_parts",
     "skipped_platforms_line",
@@ -135,6 +138,19 @@ def compile_library(sources, include_dirs, out: Path, *, target: str = HOST_TARG
         targets.compile(sources, [*include_dirs, fmi_include_dir()], t, out, cc=cc)
     except (KeyError, targets.CompileError) as err:
         raise NativeBuildError(str(err).strip('"')) from None
+
+
+def compile_binaries(sources, src: Path, tmp: Path, identifier: str, compilers, folder_of) -> dict[str, bytes]:
+    """``{binaries/<folder_of(target)>/<identifier><suffix>: bytes}``: ``sources`` compiled for each
+    ``(target, compiler)`` of ``compilers``, side by side (one compiler process per core)."""
+    def one(target, compiler) -> tuple[str, bytes]:
+        binary = tmp / target.name / f"{identifier}{target.library_suffix}"
+        binary.parent.mkdir()
+        compile_library(sources, [src], binary, target=target.name, cc=compiler)
+        return f"binaries/{folder_of(target)}/{binary.name}", binary.read_bytes()
+
+    with concurrent.futures.ThreadPoolExecutor(max(1, min(len(compilers), os.cpu_count() or 1))) as pool:
+        return dict(pool.map(lambda tc: one(*tc), compilers))
 
 
 def unit_definitions(root: ET.Element, model: NativeModel) -> None:
@@ -281,12 +297,8 @@ def _write_fmu(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
         src.mkdir()
         for name, data in sources:
             (src / name).write_bytes(data)
-        binaries = {}
-        for target, compiler in compilers_here(cc):
-            binary = Path(tmp) / target.name / f"{model.identifier}{target.library_suffix}"
-            binary.parent.mkdir()
-            compile_library([src / n for n in c_files(model, 2)], [src], binary, target=target.name, cc=compiler)
-            binaries[f"binaries/{target.fmi2_platform}/{binary.name}"] = binary.read_bytes()
+        binaries = compile_binaries([src / n for n in c_files(model, 2)], src, Path(tmp), model.identifier,
+                                    compilers_here(cc), lambda t: t.fmi2_platform)
         with atomic_output(dest) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
                 zf.writestr(zip_entry("modelDescription.xml"), model_description_xml(model))
@@ -304,8 +316,8 @@ def _write_fmu(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
 
 # the code that writes the FMU: its source is part of the build hash (add a new build step here);
 # the XML writers and the header are covered by their output
-_FMU_SHAPING = (fmu_sources, compilers_here, compiler_parts, compile_library, zip_entry, _write_fmu,
-                targets.compile, targets.target_flags)
+_FMU_SHAPING = (fmu_sources, compilers_here, compiler_parts, compile_library, compile_binaries, zip_entry,
+                _write_fmu, targets.compile, targets.target_flags)
 
 
 def build_when_stale(identifier: str, out_dir: Path | str, platforms, *, digest: Callable[[str], str],

@@ -27,6 +27,7 @@ from tdpa.build.native import (
     build_description_xml,
     build_native,
     build_when_stale,
+    compile_binaries,
     compile_library,
     compiler_parts,
     compilers_here,
@@ -144,7 +145,8 @@ FMI3_NOTES_ANY_STEP = (
 
 def documentation3(model: NativeModel) -> bytes:
     """``documentation/index.html`` of the FMI 3.0 FMU: what differs from FMI 2.0 (for a sampled
-    model or one that takes any step), then the FMI 2.0 FMU's readme (the controller's; another model's: its description)."""
+    model or one that takes any step), then the FMI 2.0 FMU's readme (the controller's; another
+    model's: its description)."""
     body = native_readme_text() if model.identifier_fmi3 == NATIVE_FMI3_NAME else model.description
     notes = FMI3_NOTES if model.fixed_step > 0 else FMI3_NOTES_ANY_STEP
     return markdown_html(f"# {model.identifier_fmi3}\n\n{notes}\n\n{body}\n",
@@ -182,12 +184,8 @@ def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
         src.mkdir()
         for name, data in sources:
             (src / name).write_bytes(data)
-        binaries = {}
-        for target, compiler in compilers_here(cc, FMI3_TARGETS):
-            binary = Path(tmp) / target.name / f"{model.identifier_fmi3}{target.library_suffix}"
-            binary.parent.mkdir()
-            compile_library([src / n for n in c_files(model, 3)], [src], binary, target=target.name, cc=compiler)
-            binaries[f"binaries/{target.name}/{binary.name}"] = binary.read_bytes()
+        binaries = compile_binaries([src / n for n in c_files(model, 3)], src, Path(tmp), model.identifier_fmi3,
+                                    compilers_here(cc, FMI3_TARGETS), lambda t: t.name)
         with atomic_output(dest) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
                 zf.writestr(zip_entry("modelDescription.xml"), model_description3_xml(model))
@@ -203,7 +201,8 @@ def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
                 raise FmuBuildError(f"{dest.name} failed validation:\n  " + "\n  ".join(problems))
 
 
-_FMU_SHAPING3 = (fmu_sources, compilers_here, compiler_parts, compile_library, zip_entry, _write_fmu3)
+_FMU_SHAPING3 = (fmu_sources, compilers_here, compiler_parts, compile_library, compile_binaries, zip_entry,
+                 _write_fmu3)
 
 
 def build_native_model3(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print,

@@ -1,6 +1,7 @@
 """The ExcaliburWall FMUs through fmpy, the pythonfmu one and the native C one as FMI 2.0
-(ExcaliburWallNative) and FMI 3.0 (ExcaliburWallFMI3) alike: interface from PARAMETER_SPECS, equality with the core, state, reset, bad inputs and
-parameters refused with the core's messages, the reference result; and both FMUs in one process."""
+(ExcaliburWallNative) and FMI 3.0 (ExcaliburWallFMI3) alike: interface from PARAMETER_SPECS,
+equality with the core, state, reset, bad inputs and parameters refused with the core's messages,
+the reference result; and both FMUs in one process."""
 from __future__ import annotations
 
 import dataclasses

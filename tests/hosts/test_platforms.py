@@ -1,11 +1,12 @@
-"""The native controller's binaries for every platform, run on this machine and held equal to the
-Python core bit for bit.
+"""The native controller's and the native plant's binaries for every platform, run on this machine
+and held equal to the Python cores bit for bit.
 
-``tests/drivers/fmu_driver.c`` is compiled for each target (:mod:`tdpa.build.targets`), for FMI 2.0 or
+``tests/hosts/drivers/fmu_driver.c`` is compiled for each target (:mod:`tdpa.build.targets`), for FMI 2.0 or
 3.0, and loads that target's binary of the FMU: x86-64 Linux natively, x86-64 Windows under Wine,
-aarch64 Linux under QEMU user mode. It runs the fixed call sequence of ``tests/platform_cases.py``
-(the reference case, extreme and refused inputs, refused calls) and prints every status and every
-output's IEEE bits; each line must be the one the core gives. The FMI 3.0 FMU ships all three
+aarch64 Linux under QEMU user mode. It runs the fixed call sequence of ``tests/hosts/platform_cases.py``
+(the reference case, extreme and refused inputs, refused calls; the plant's:
+``tests/hosts/plant_platform_cases.py``) and prints every status and every output's IEEE bits; each
+line must be the one the core gives. The FMI 3.0 FMU ships all three
 platforms; the FMI 2.0 FMU ships linux64 and win64 (FMI 2.0 has no aarch64 folder name), so its
 aarch64 test compiles the FMU's own ``sources/`` with the same machinery as ``tdpa build``. A
 test without its cross compiler or emulator skips and says which Debian package brings it
@@ -21,6 +22,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from plant_platform_cases import plant_script
 from platform_cases import (
     DISCARD,
     ERROR,
@@ -33,10 +35,11 @@ from platform_cases import (
     saved_blobs,
 )
 from tdpa.build import native as native_build
-from tdpa.build import native_fmi3, targets
+from tdpa.build import native_facts, native_fmi3, targets
 
 NATIVE = native_build.NATIVE_NAME
 NAMES = {2: NATIVE, 3: native_build.NATIVE_FMI3_NAME}
+PLANT_NAMES = {2: native_facts.PLANT_NATIVE_NAME, 3: native_facts.PLANT_NATIVE_FMI3_NAME}
 DRIVER = Path(__file__).resolve().parent / "drivers" / "fmu_driver.c"
 AARCH64 = targets.target("aarch64-linux")
 WIN64 = targets.target("win64")
@@ -147,12 +150,9 @@ def scripts(fmus) -> dict:
     return {fmi: controller_script(Interface.of(path)) for fmi, path in fmus.items()}
 
 
-@pytest.fixture(scope="module")
-def binary(fmus, tmp_path_factory):
-    """``binary(fmi, target name)``: the binary the FMU ships for that platform, or for FMI 2.0
-    on aarch64 a build of its sources (skips when this machine cannot build or run it)."""
-    folder = tmp_path_factory.mktemp("binaries")
-
+def binaries_of(fmus: dict, folder: Path):
+    """``get(fmi, target name)``: the binary the FMU ``fmus[fmi]`` ships for that platform, or for
+    FMI 2.0 on aarch64 a build of its sources (skips when this machine cannot build or run it)."""
     def get(fmi: int, name: str) -> Path:
         t = targets.target(name)
         need(t)
@@ -162,6 +162,12 @@ def binary(fmus, tmp_path_factory):
         return shipped_binary(fmus[fmi], t.fmi2_platform if fmi == 2 else t.name, t.library_suffix, dest)
 
     return get
+
+
+@pytest.fixture(scope="module")
+def binary(fmus, tmp_path_factory):
+    """The controller's binaries (:func:`binaries_of`)."""
+    return binaries_of(fmus, tmp_path_factory.mktemp("binaries"))
 
 
 def run_script(fmi: int, t: targets.Target, library: Path, s, drivers, wine_env) -> str:
@@ -217,6 +223,49 @@ def test_a_state_saved_on_linux_continues_on_every_platform(fmus, host_blobs, bi
     transcript = run_script(fmi, targets.target(name), binary(fmi, name), both, drivers, wine_env)
     assert compare(both, transcript) == []
     assert saved_blobs(transcript) == [host_blobs[fmi]]
+
+
+# --- the native plant: the same driver, its own script ------------------------------------------
+
+@pytest.fixture(scope="module")
+def plant_fmus(built_fmus) -> dict:
+    """``{2: ExcaliburWallNative.fmu, 3: ExcaliburWallFMI3.fmu}`` of the session's build."""
+    folder = built_fmus["ExcaliburWall"].parent
+    paths = {fmi: folder / f"{name}.fmu" for fmi, name in PLANT_NAMES.items()}
+    if not all(p.exists() for p in paths.values()):
+        pytest.skip("no C compiler on this machine: tdpa build did not build the native plants")
+    return paths
+
+
+@pytest.fixture(scope="module")
+def plant_scripts(plant_fmus) -> dict:
+    return {fmi: plant_script(Interface.of(path)) for fmi, path in plant_fmus.items()}
+
+
+@pytest.fixture(scope="module")
+def plant_binary(plant_fmus, tmp_path_factory):
+    return binaries_of(plant_fmus, tmp_path_factory.mktemp("plant_binaries"))
+
+
+def test_the_plant_script_reaches_the_cases_that_need_care(plant_scripts):
+    """Not only the easy path: refused commands and steps, the warning of each instance, a
+    refused parameter at exit and in step mode, a wrong-time step, subnormal and huge commands;
+    contact and saturation in every run."""
+    for script in plant_scripts.values():
+        statuses = [c.status for c in script.calls if c.line == "step"]
+        assert statuses.count(DISCARD) >= 15 and statuses.count(WARNING) == 2 and statuses.count(ERROR) == 1
+        assert sum(c.status == ERROR for c in script.calls if c.line in ("exit", "real")) == 2
+        text = " ".join(c.where for c in script.calls)
+        assert "5e-324" in text and "1e+300" in text and "nan" in text and "inf" in text and "h=0.09" in text
+        assert len(script.calls) > 3000
+
+
+@pytest.mark.parametrize("fmi, name", CASES, ids=CASE_IDS)
+def test_plant_binary_equals_the_core_bit_for_bit(plant_scripts, plant_binary, drivers, wine_env, fmi, name):
+    """The native plant's binary for each platform, run here through the same driver: every
+    status, output bit and refusal message is the Python core's."""
+    s = plant_scripts[fmi]
+    assert compare(s, run_script(fmi, targets.target(name), plant_binary(fmi, name), s, drivers, wine_env)) == []
 
 
 def _fused_ops(library: Path) -> int:
