@@ -1,16 +1,17 @@
-"""The native controller's and the native plant's binaries for every platform, run on this machine
-and held equal to the Python cores bit for bit.
+"""The native controller's, plant's and two-port controller's binaries for every platform, run on
+this machine and held equal to the Python cores bit for bit.
 
-``tests/hosts/drivers/fmu_driver.c`` is compiled for each target (:mod:`tdpa.build.targets`), for FMI 2.0 or
-3.0, and loads that target's binary of the FMU: x86-64 Linux natively, x86-64 Windows under Wine,
-aarch64 Linux under QEMU user mode. It runs the fixed call sequence of ``tests/hosts/platform_cases.py``
-(the reference case, extreme and refused inputs, refused calls; the plant's:
-``tests/hosts/plant_platform_cases.py``) and prints every status and every output's IEEE bits; each
-line must be the one the core gives. The FMI 3.0 FMU ships all three
-platforms; the FMI 2.0 FMU ships linux64 and win64 (FMI 2.0 has no aarch64 folder name), so its
-aarch64 test compiles the FMU's own ``sources/`` with the same machinery as ``tdpa build``. A
-test without its cross compiler or emulator skips and says which Debian package brings it
-(``.ci/run`` installs them all).
+``tests/hosts/drivers/fmu_driver.c`` is compiled for each target (:mod:`tdpa.build.targets`), for
+FMI 2.0 or 3.0, and loads that target's binary of the FMU: x86-64 Linux natively, x86-64 Windows
+under Wine, aarch64 Linux under QEMU user mode. It runs a fixed call sequence (the controller's:
+``tests/hosts/platform_cases.py``, the reference case, extreme and refused inputs, refused calls;
+the plant's: ``tests/hosts/plant_platform_cases.py``; the two-port's:
+``tests/hosts/twoport_platform_cases.py``) and prints every status and every output's IEEE bits;
+each line must be the one the core gives. The FMI 3.0 FMUs ship all three platforms; the FMI 2.0
+FMUs ship linux64 and win64 (FMI 2.0 has no aarch64 folder name), so their aarch64 tests compile
+the FMU's own ``sources/`` with the same machinery as ``tdpa build``. A test without its cross
+compiler or emulator skips and says which Debian package brings it (``.ci/run`` installs them
+all).
 """
 from __future__ import annotations
 
@@ -36,6 +37,8 @@ from platform_cases import (
 )
 from tdpa.build import native as native_build
 from tdpa.build import native_facts, native_fmi3, targets
+from tdpa.teleop_native import TWOPORT_NATIVE_NAME
+from twoport_platform_cases import twoport_script
 
 NATIVE = native_build.NATIVE_NAME
 NAMES = {2: NATIVE, 3: native_build.NATIVE_FMI3_NAME}
@@ -266,6 +269,27 @@ def test_plant_binary_equals_the_core_bit_for_bit(plant_scripts, plant_binary, d
     status, output bit and refusal message is the Python core's."""
     s = plant_scripts[fmi]
     assert compare(s, run_script(fmi, targets.target(name), plant_binary(fmi, name), s, drivers, wine_env)) == []
+
+
+# --- the native two-port controller (FMI 2.0): the same driver, its own script ----------------
+
+@pytest.fixture(scope="module")
+def twoport(teleop_fmus) -> tuple:
+    """``(fmu, script, binaries)`` of TwoPortControllerNative.fmu from the session's teleoperator build."""
+    path = teleop_fmus / f"{TWOPORT_NATIVE_NAME}.fmu"
+    if not path.exists():
+        pytest.skip("no C compiler on this machine: tdpa build did not build the native two-port controller")
+    return path, twoport_script(Interface.of(path)), binaries_of({2: path}, teleop_fmus / "twoport_binaries")
+
+
+@pytest.mark.parametrize("name", [t.name for t in targets.TARGETS])
+def test_twoport_binary_equals_the_core_bit_for_bit(twoport, drivers, wine_env, name):
+    """Both sides, with and without limits, edge and refused inputs, refused calls: every status,
+    output bit and message of each platform's binary (aarch64: its sources) is the core's."""
+    _, script, binary = twoport
+    statuses = [c.status for c in script.calls if c.line == "step"]
+    assert statuses.count(DISCARD) >= 20 and statuses.count(ERROR) == 1 and len(script.calls) > 10000
+    assert compare(script, run_script(2, targets.target(name), binary(2, name), script, drivers, wine_env)) == []
 
 
 def _fused_ops(library: Path) -> int:
