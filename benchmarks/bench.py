@@ -1,6 +1,6 @@
 """Benchmarks of the co-simulation: prints one table, not a test.
 
-    python benchmarks/bench.py            # full mode (about 5-8 minutes on 2 cores)
+    python benchmarks/bench.py            # full mode (10 to 15 minutes on 2 cores; most of it the memory run)
     python benchmarks/bench.py --quick    # smoke check (about a minute)
 
 Measured on the same FMUs (``--models``, default ``models/``; built if missing) and the fig6

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import json
+import os
 import threading
 import time
 from pathlib import Path
@@ -73,6 +74,38 @@ FIGURES: dict[str, str] = {
 # --------------------------------------------------------------------------------------------
 
 
+class _Figures:
+    """Draws the figures: in one worker process beside this one when this process runs the sweeps
+    too (both FMUs native; otherwise the Dask workers have the other core), else in line. The
+    figures are a third of the native job's CPU time, all of it in matplotlib."""
+
+    def __init__(self, side_process: bool):
+        self._pool = concurrent.futures.ProcessPoolExecutor(1) if side_process else None
+
+    def draw(self, fn, *args, **kwargs) -> concurrent.futures.Future:
+        if self._pool is not None:
+            return self._pool.submit(fn, *args, **kwargs)
+        done: concurrent.futures.Future = concurrent.futures.Future()
+        done.set_result(fn(*args, **kwargs))
+        return done
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _drawn(paths: list) -> list[Path]:
+    """``paths`` with each figure's future replaced by the path(s) it wrote, in order."""
+    out: list[Path] = []
+    for item in paths:
+        if isinstance(item, concurrent.futures.Future):
+            item = item.result()
+            out += item if isinstance(item, list) else [item]
+        else:
+            out.append(item)
+    return out
+
+
 def _run_key(name: str) -> tuple:
     sc = SCENARIOS[name]
     return (tuple(sorted((k, repr(v)) for k, v in sc.start_values.items())), sc.stop_time_s, sc.step_size_s,
@@ -117,6 +150,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
 
     if map_workers is None and controller == plant == "native":
         map_workers = 0
+    drawing = _Figures(figures and map_workers == 0 and (os.cpu_count() or 1) > 1)
     background = None
     pool = None
     executors: list = []  # the executor of the sweeps, once started
@@ -148,8 +182,8 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             write_csv(csv_path, run.result)
             paths.append(csv_path)
             if figures and name in FIGURES:
-                paths += four_panel_figure(run.result, out_dir / name, title=FIGURES[name],
-                                           formats=("png",) if quick else ("png", "svg"))
+                paths.append(drawing.draw(four_panel_figure, run.result, out_dir / name, title=FIGURES[name],
+                                          formats=("png",) if quick else ("png", "svg")))
             m = run.metrics
             say(f"{name}: bounces {m.bounces}, settled {m.settled}, PC onset {fmt_seconds(m.pc_onset_s)}")
         metrics = {name: r.metrics for name, r in done.items()}
@@ -168,11 +202,10 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         paths += [s_md_path, s_csv_path]
         if figures:
             onsets = {n: done[n].metrics.pc_onset_s for n in ("fig5", "fig6")}
-            paths.append(overlay_figure({FIGURES[n]: done[n].result for n in ("fig5", "fig6")},
-                                        {FIGURES[n]: onsets[n] for n in ("fig5", "fig6")},
-                                        out_dir / "fig5_vs_fig6.png",
-                                        title="Fig. 5 (no reset) and Fig. 6 (reset) overlaid; "
-                                              "dashed: PC onset"))
+            paths.append(drawing.draw(overlay_figure, {FIGURES[n]: done[n].result for n in ("fig5", "fig6")},
+                                      {FIGURES[n]: onsets[n] for n in ("fig5", "fig6")},
+                                      out_dir / "fig5_vs_fig6.png",
+                                      title="Fig. 5 (no reset) and Fig. 6 (reset) overlaid; dashed: PC onset"))
         if background is not None:
             sweeps = background.result()
         elif maps or readings:  # no Dask: the sweeps run serially, after the main runs
@@ -183,6 +216,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             sweeps = {}
     except BaseException:
         abort.set()  # Ctrl-C or a failed run: stop the workers instead of finishing the sweeps
+        drawing.close()
         raise
     finally:
         if pool is not None:
@@ -196,15 +230,19 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             pool.shutdown(wait=True, cancel_futures=True)
         for ex in executors:
             ex.close()
-    r_md = None
-    if readings:
-        by_reading = readings_by_cell(sweeps["readings"], {n: m.scalars() for n, m in metrics.items()})
-        r_md_path, r_csv_path, r_md = write_readings(by_reading, out_dir)
-        paths += [sweeps["readings"].table_path, r_md_path, r_csv_path]
-    map_result = None
-    if maps:
-        map_result = draw_maps(sweeps["eps_tau"], sweeps["approach"], out_dir, say, quick)
-        paths += map_result["paths"]
+    try:
+        r_md = None
+        if readings:
+            by_reading = readings_by_cell(sweeps["readings"], {n: m.scalars() for n, m in metrics.items()})
+            r_md_path, r_csv_path, r_md = write_readings(by_reading, out_dir)
+            paths += [sweeps["readings"].table_path, r_md_path, r_csv_path]
+        map_result = None
+        if maps:
+            map_result = draw_maps(sweeps["eps_tau"], sweeps["approach"], out_dir, say, quick)
+            paths += map_result["paths"]
+        paths = _drawn(paths)
+    finally:
+        drawing.close()
     return {"runs": done, "rows": rows, "markdown": md, "sensitivity": s_md, "readings": r_md,
             "paths": paths, "maps": map_result}
 

@@ -277,7 +277,7 @@ def native_readme_text() -> str:
         "  output dataclasses and the adapter's variables: structs, value references, defaults, ranges;",
         "- the model-independent glue of `fmu_src/native/` (`fmi2_glue.c`: instance, call sequence, time",
         "  check, logging; `fmu_state.c`: the serialised FMU state; `glue_core.c`: tables, parameter",
-        "  ranges, messages), described in `fmu_src/native/README.md`.",
+        "  ranges, messages, the communication step), described in `fmu_src/native/README.md`.",
         "",
         "## Equations (sample n, dT = the communication step)",
         "",

@@ -557,38 +557,20 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
-    ModelState next;
-    ModelOutputs out;
-    ModelError err;
-    char why[512], t_given[48], t_own[48], h_text[48];
-    double t = currentCommunicationPoint, h = communicationStepSize, scale;
+    char message[1024];
+    int taken;
     BEGIN_FUNCTION(fmi2DoStep);
     (void)noSetFMUStatePriorToCurrentPoint;
-    scale = fabs(inst->s.time) > 1.0 ? fabs(inst->s.time) : 1.0;
-    if (!(fabs(t - inst->s.time) <= 1e-9 * scale)) {
-        glue_repr(t, t_given, sizeof t_given);
-        glue_repr(inst->s.time, t_own, sizeof t_own);
-        CALL(refuse(inst, "%s: fmi2DoStep refused: currentCommunicationPoint = %s s but the instance's time is "
-                          "%s s (its start time plus the steps taken); nothing was changed",
-                    MODEL_IDENTIFIER, t_given, t_own));
-    }
-    if (model_step(&inst->s.active, &inst->s.d.state, &inst->s.d.in, h, &next, &out, &err)) {
-        glue_format_error(&err, why, sizeof why);
-        glue_repr(t, t_given, sizeof t_given);
-        /* fmi2Discard: the state is untouched and the host may retry with good inputs */
-        log_message(inst, fmi2Discard, LOG_DISCARD, "%s step at t = %s s refused: %s", MODEL_IDENTIFIER, t_given, why);
+    if (glue_step_time_differs(&inst->s, "fmi2DoStep", currentCommunicationPoint, message, sizeof message))
+        CALL(refuse(inst, "%s", message));
+    taken = glue_step_whole(&inst->s, &inst->warned_step, currentCommunicationPoint, communicationStepSize, message,
+                            sizeof message);
+    if (taken == GLUE_STEP_REFUSED) {
+        log_message(inst, fmi2Discard, LOG_DISCARD, "%s", message);
         CALL(fmi2Discard);
     }
-    inst->s.d.state = next;
-    inst->s.d.out = out;
-    inst->s.time = t + h;
-    if (MODEL_NOMINAL_STEP > 0.0 && !inst->warned_step &&
-        (MODEL_STEP_WARNING_ABOVE ? h > MODEL_NOMINAL_STEP
-                                  : !(fabs(h - MODEL_NOMINAL_STEP) <= 1e-9 * MODEL_NOMINAL_STEP))) {
-        inst->warned_step = 1;
-        glue_repr(h, h_text, sizeof h_text);
-        log_message(inst, fmi2Warning, LOG_WARNING, "%s: communication step size %s s %s (warned once)",
-                    MODEL_IDENTIFIER, h_text, MODEL_STEP_WARNING);
+    if (taken == GLUE_STEP_WARNED) {
+        log_message(inst, fmi2Warning, LOG_WARNING, "%s", message);
         CALL(fmi2Warning);
     }
     END_FUNCTION();

@@ -656,60 +656,35 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
 /* ------------------------------------------------------------------------------------------
  * co-simulation */
 
-/* One model_step over the whole communication step (a model without a fixed internal step);
- * the step-size warning as the FMI 2.0 glue gives it. */
-static fmi3Status step_whole(Instance *inst, double t, double h) {
-    ModelState next;
-    ModelOutputs out;
-    ModelError err;
-    char why[512], t_text[48], h_text[48];
-    if (model_step(&inst->s.active, &inst->s.d.state, &inst->s.d.in, h, &next, &out, &err)) {
-        glue_format_error(&err, why, sizeof why);
-        glue_repr(t, t_text, sizeof t_text);
-        log_message(inst, fmi3Discard, LOG_DISCARD, "%s step at t = %s s refused: %s", MODEL_IDENTIFIER, t_text, why);
-        return fmi3Discard;
-    }
-    inst->s.d.state = next;
-    inst->s.d.out = out;
-    inst->s.time = t + h;
-    if (MODEL_NOMINAL_STEP > 0.0 && !inst->warned_step &&
-        (MODEL_STEP_WARNING_ABOVE ? h > MODEL_NOMINAL_STEP
-                                  : !(fabs(h - MODEL_NOMINAL_STEP) <= 1e-9 * MODEL_NOMINAL_STEP))) {
-        inst->warned_step = 1;
-        glue_repr(h, h_text, sizeof h_text);
-        log_message(inst, fmi3Warning, LOG_WARNING, "%s: communication step size %s s %s (warned once)",
-                    MODEL_IDENTIFIER, h_text, MODEL_STEP_WARNING);
-        return fmi3Warning;
-    }
-    return fmi3OK;
-}
-
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     ModelState next;
     ModelOutputs out;
     ModelError err;
-    char why[512], t_given[48], t_own[48], h_text[48], fixed_text[48];
-    double t = currentCommunicationPoint, h = communicationStepSize, scale, samples;
+    char why[512], message[1024], t_given[48], h_text[48], fixed_text[48];
+    double t = currentCommunicationPoint, h = communicationStepSize, samples;
     long n, j;
+    int taken;
     BEGIN_FUNCTION(fmi3DoStep);
     (void)noSetFMUStatePriorToCurrentPoint;
     if (eventHandlingNeeded != NULL) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation != NULL) *terminateSimulation = fmi3False;
     if (earlyReturn != NULL) *earlyReturn = fmi3False;
     if (lastSuccessfulTime != NULL) *lastSuccessfulTime = inst->s.time;
-    scale = fabs(inst->s.time) > 1.0 ? fabs(inst->s.time) : 1.0;
-    if (!(fabs(t - inst->s.time) <= 1e-9 * scale)) {
-        glue_repr(t, t_given, sizeof t_given);
-        glue_repr(inst->s.time, t_own, sizeof t_own);
-        CALL(refuse(inst, "%s: fmi3DoStep refused: currentCommunicationPoint = %s s but the instance's time is "
-                          "%s s (its start time plus the steps taken); nothing was changed",
-                    MODEL_IDENTIFIER, t_given, t_own));
-    }
-    if (!(MODEL_FIXED_STEP > 0.0)) { /* no fixed internal step: one model_step over h */
-        CALL(step_whole(inst, t, h));
+    if (glue_step_time_differs(&inst->s, "fmi3DoStep", t, message, sizeof message))
+        CALL(refuse(inst, "%s", message));
+    if (!(MODEL_FIXED_STEP > 0.0)) { /* no fixed internal step: one model_step over h, as in FMI 2.0 */
+        taken = glue_step_whole(&inst->s, &inst->warned_step, t, h, message, sizeof message);
+        if (taken == GLUE_STEP_REFUSED) {
+            log_message(inst, fmi3Discard, LOG_DISCARD, "%s", message);
+            CALL(fmi3Discard);
+        }
         if (lastSuccessfulTime != NULL) *lastSuccessfulTime = inst->s.time;
+        if (taken == GLUE_STEP_WARNED) {
+            log_message(inst, fmi3Warning, LOG_WARNING, "%s", message);
+            CALL(fmi3Warning);
+        }
         goto END_FUNCTION;
     }
     /* n whole fixed internal steps, to 1e-9 relative */

@@ -36,4 +36,17 @@ size_t state_encode(const Snapshot *s, const char *token, unsigned char *out);
 int state_decode(const unsigned char *data, size_t size, const char *token, int valid_modes, int validated_modes,
                  Snapshot *s, const char **why);
 
+/* The communication step, the same in both FMI glues (glue_core.c). */
+enum { GLUE_STEP_TAKEN = 0, GLUE_STEP_WARNED = 1, GLUE_STEP_REFUSED = 2 };
+
+/* 0 when currentCommunicationPoint t is the instance's time (to 1e-9 relative); else 1, with the
+ * refusal of `function` (fmi2DoStep, fmi3DoStep) in message. */
+int glue_step_time_differs(const Snapshot *s, const char *function, double t, char *message, size_t size);
+
+/* One model_step over the whole communication step h from t (FMI 2.0; FMI 3.0 for a model without
+ * a fixed internal step): GLUE_STEP_TAKEN (state, outputs and time advanced), GLUE_STEP_WARNED
+ * (taken; message: the model's step-size warning, given once per *warned), GLUE_STEP_REFUSED
+ * (nothing changed; message: the model's reason). */
+int glue_step_whole(Snapshot *s, int *warned, double t, double h, char *message, size_t size);
+
 #endif

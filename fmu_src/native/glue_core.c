@@ -1,11 +1,13 @@
 /* The model-independent part of the glue that neither FMI version owns: the generated tables,
- * default parameters, the parameter ranges, and messages worded as the Python core words them. */
+ * default parameters, the parameter ranges, messages worded as the Python core words them, and
+ * the communication step both glues take. */
 #include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "fmu_state.h"
 #include "native_model.h"
 
 /* the tables of model_table.h, instantiated once (constant: nothing here is written at run time) */
@@ -135,4 +137,42 @@ void glue_format_error(const ModelError *err, char *buf, size_t size) {
         snprintf(buf, size, "parameter %s = %s is invalid: %s", err->name, value, err->requirement);
     else
         snprintf(buf, size, "%s %s = %s %s; %s", err->what, err->name, value, err->requirement, MODEL_UNCHANGED);
+}
+
+int glue_step_time_differs(const Snapshot *s, const char *function, double t, char *message, size_t size) {
+    char t_given[48], t_own[48];
+    const double scale = fabs(s->time) > 1.0 ? fabs(s->time) : 1.0;
+    if (fabs(t - s->time) <= 1e-9 * scale) return 0;
+    glue_repr(t, t_given, sizeof t_given);
+    glue_repr(s->time, t_own, sizeof t_own);
+    snprintf(message, size, "%s: %s refused: currentCommunicationPoint = %s s but the instance's time is %s s (its "
+             "start time plus the steps taken); nothing was changed", MODEL_IDENTIFIER, function, t_given, t_own);
+    return 1;
+}
+
+int glue_step_whole(Snapshot *s, int *warned, double t, double h, char *message, size_t size) {
+    ModelState next;
+    ModelOutputs out;
+    ModelError err;
+    char why[512], text[48];
+    if (model_step(&s->active, &s->d.state, &s->d.in, h, &next, &out, &err)) {
+        /* a discard: the state is untouched and the host may retry with good inputs */
+        glue_format_error(&err, why, sizeof why);
+        glue_repr(t, text, sizeof text);
+        snprintf(message, size, "%s step at t = %s s refused: %s", MODEL_IDENTIFIER, text, why);
+        return GLUE_STEP_REFUSED;
+    }
+    s->d.state = next;
+    s->d.out = out;
+    s->time = t + h;
+    if (MODEL_NOMINAL_STEP > 0.0 && !*warned &&
+        (MODEL_STEP_WARNING_ABOVE ? h > MODEL_NOMINAL_STEP
+                                  : !(fabs(h - MODEL_NOMINAL_STEP) <= 1e-9 * MODEL_NOMINAL_STEP))) {
+        *warned = 1;
+        glue_repr(h, text, sizeof text);
+        snprintf(message, size, "%s: communication step size %s s %s (warned once)", MODEL_IDENTIFIER, text,
+                 MODEL_STEP_WARNING);
+        return GLUE_STEP_WARNED;
+    }
+    return GLUE_STEP_TAKEN;
 }
