@@ -274,12 +274,12 @@ def test_plant_binary_equals_the_core_bit_for_bit(plant_scripts, plant_binary, d
 # --- the native two-port controller (FMI 2.0): the same driver, its own script ----------------
 
 @pytest.fixture(scope="module")
-def twoport(teleop_fmus) -> tuple:
+def twoport(teleop_fmus, tmp_path_factory) -> tuple:
     """``(fmu, script, binaries)`` of TwoPortControllerNative.fmu from the session's teleoperator build."""
     path = teleop_fmus / f"{TWOPORT_NATIVE_NAME}.fmu"
     if not path.exists():
         pytest.skip("no C compiler on this machine: tdpa build did not build the native two-port controller")
-    return path, twoport_script(Interface.of(path)), binaries_of({2: path}, teleop_fmus / "twoport_binaries")
+    return path, twoport_script(Interface.of(path)), binaries_of({2: path}, tmp_path_factory.mktemp("twoport_binaries"))
 
 
 @pytest.mark.parametrize("name", [t.name for t in targets.TARGETS])
