@@ -27,6 +27,7 @@ from tdpa.build.native import (
     build_description_xml,
     build_native,
     build_when_stale,
+    compile_binaries,
     compile_library,
     compiler_parts,
     compilers_here,
@@ -80,7 +81,8 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
         "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
         "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
         "providesAdjointDerivatives": "false", "providesPerElementDependencies": "false",
-        "canHandleVariableCommunicationStepSize": "true", "fixedInternalStepSize": repr(float(model.fixed_step)),
+        "canHandleVariableCommunicationStepSize": "true",
+        **({"fixedInternalStepSize": repr(float(model.fixed_step))} if model.fixed_step > 0 else {}),
         "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false",
         "mightReturnEarlyFromDoStep": "false", "canReturnEarlyAfterIntermediateUpdate": "false",
         "hasEventMode": "false", "providesEvaluateDiscreteStates": "false"})
@@ -104,9 +106,11 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
             attrs["variability"] = "fixed"
         elif causality == "output":
             attrs["variability"] = "continuous" if kind == "Real" else "discrete"
-            attrs["initial"] = "exact"
+            # set at initialisation from parameters (the plant's start position): calculated
+            attrs["initial"] = "calculated" if name in model.calculated else "exact"
             outputs.append(vr)
-        attrs["start"] = " ".join(start_text(kind, starts.get(c, 0.0)) for c in components)
+        if attrs.get("initial") != "calculated":
+            attrs["start"] = " ".join(start_text(kind, starts.get(c, 0.0)) for c in components)
         if kind == "Real" and unit != "1":
             attrs["unit"] = unit
         lo, hi = ranges.get(name, (None, None)) if causality == "parameter" else (None, None)
@@ -120,6 +124,10 @@ def model_description3_xml(model: NativeModel | None = None) -> bytes:
     ms = ET.SubElement(root, "ModelStructure")
     for vr in outputs:
         ET.SubElement(ms, "Output", valueReference=str(vr), dependencies="")  # computed in fmi3DoStep only
+    vr_of = {name: vr for vr, (name, *_) in enumerate(variables)}  # scalars: the table's names
+    for name in sorted(model.calculated, key=vr_of.get):
+        ET.SubElement(ms, "InitialUnknown", valueReference=str(vr_of[name]),
+                      dependencies=" ".join(str(vr_of[p]) for p in sorted(model.calculated[name], key=vr_of.get)))
     return xml_bytes(root)
 
 
@@ -131,11 +139,20 @@ FMI3_NOTES = (
     "no event mode, clocks or Scheduled Execution.")
 
 
+FMI3_NOTES_ANY_STEP = (
+    "FMI 3.0 build: the same model.c, generated header and variables (Real as Float64, Integer as Int32, "
+    "plus the independent variable `time`) as the FMI 2.0 FMU described below. No `fixedInternalStepSize`: "
+    "each communication step is one step of the model over its whole length, refused or warned about as in "
+    "FMI 2.0; no event mode, clocks or Scheduled Execution.")
+
+
 def documentation3(model: NativeModel) -> bytes:
-    """``documentation/index.html`` of the FMI 3.0 FMU: what differs from FMI 2.0, then the FMI 2.0
-    FMU's readme (the controller's; another model's: its description)."""
+    """``documentation/index.html`` of the FMI 3.0 FMU: what differs from FMI 2.0 (for a sampled
+    model or one that takes any step), then the FMI 2.0 FMU's readme (the controller's; another
+    model's: its description)."""
     body = native_readme_text() if model.identifier_fmi3 == NATIVE_FMI3_NAME else model.description
-    return markdown_html(f"# {model.identifier_fmi3}\n\n{FMI3_NOTES}\n\n{body}\n",
+    notes = FMI3_NOTES if model.fixed_step > 0 else FMI3_NOTES_ANY_STEP
+    return markdown_html(f"# {model.identifier_fmi3}\n\n{notes}\n\n{body}\n",
                          f"{model.identifier_fmi3}: model documentation").encode("utf-8")
 
 
@@ -170,12 +187,8 @@ def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
         src.mkdir()
         for name, data in sources:
             (src / name).write_bytes(data)
-        binaries = {}
-        for target, compiler in compilers_here(cc, FMI3_TARGETS):
-            binary = Path(tmp) / target.name / f"{model.identifier_fmi3}{target.library_suffix}"
-            binary.parent.mkdir()
-            compile_library([src / n for n in c_files(model, 3)], [src], binary, target=target.name, cc=compiler)
-            binaries[f"binaries/{target.name}/{binary.name}"] = binary.read_bytes()
+        binaries = compile_binaries([src / n for n in c_files(model, 3)], src, Path(tmp), model.identifier_fmi3,
+                                    compilers_here(cc, FMI3_TARGETS), lambda t: t.name)
         with atomic_output(dest) as partial:
             with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
                 zf.writestr(zip_entry("modelDescription.xml"), model_description3_xml(model))
@@ -191,7 +204,8 @@ def _write_fmu3(cc: str, model: NativeModel, dest: Path, digest: str) -> None:
                 raise FmuBuildError(f"{dest.name} failed validation:\n  " + "\n  ".join(problems))
 
 
-_FMU_SHAPING3 = (fmu_sources, compilers_here, compiler_parts, compile_library, zip_entry, _write_fmu3)
+_FMU_SHAPING3 = (fmu_sources, compilers_here, compiler_parts, compile_library, compile_binaries, zip_entry,
+                 _write_fmu3)
 
 
 def build_native_model3(model: NativeModel, out_dir: Path | str, *, force: bool = False, say=print,

@@ -8,11 +8,14 @@
  *   scalar or an array of consecutive fields (MODEL_VARIABLE_COUNT_TABLE), and nValues must be
  *   the number of values the value references hold;
  * - the instantiationToken is MODEL_TOKEN; a saved state carries it;
- * - fixedInternalStepSize = MODEL_FIXED_STEP: the model takes samples of exactly that length. A
- *   communication step of n whole samples (n >= 1, to 1e-9 relative) runs n samples with the
- *   inputs held, all or nothing (a sample the model refuses: fmi3Discard, nothing changed),
- *   with one warning for the first step of n > 1; any other step size is refused with
- *   fmi3Error and nothing changed;
+ * - a sampled model (MODEL_FIXED_STEP > 0, the controller) declares fixedInternalStepSize =
+ *   MODEL_FIXED_STEP and takes samples of exactly that length. A communication step of n whole
+ *   samples (n >= 1, to 1e-9 relative) runs n samples with the inputs held, all or nothing (a
+ *   sample the model refuses: fmi3Discard, nothing changed), with one warning for the first step
+ *   of n > 1; any other step size is refused with fmi3Error and nothing changed;
+ * - a model that integrates over the step itself (MODEL_FIXED_STEP = 0, the plant) takes any
+ *   communication step as one model_step, as in FMI 2.0: a step it refuses is fmi3Discard with
+ *   nothing changed, and MODEL_NOMINAL_STEP's one-time warning is the FMI 2.0 glue's;
  * - no event mode, clocks, early return or intermediate update (Scheduled Execution and Model
  *   Exchange instantiation are refused).
  * Rules as in fmi2_glue.c: no mutable globals, no allocation in fmi3DoStep, a refused call
@@ -678,22 +681,30 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     ModelState next;
     ModelOutputs out;
     ModelError err;
-    char why[512], t_given[48], t_own[48], h_text[48], fixed_text[48];
-    double t = currentCommunicationPoint, h = communicationStepSize, scale, samples;
+    char why[512], message[1024], t_given[48], h_text[48], fixed_text[48];
+    double t = currentCommunicationPoint, h = communicationStepSize, samples;
     long n, j;
+    int taken;
     BEGIN_FUNCTION(fmi3DoStep);
     (void)noSetFMUStatePriorToCurrentPoint;
     if (eventHandlingNeeded != NULL) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation != NULL) *terminateSimulation = fmi3False;
     if (earlyReturn != NULL) *earlyReturn = fmi3False;
     if (lastSuccessfulTime != NULL) *lastSuccessfulTime = inst->s.time;
-    scale = fabs(inst->s.time) > 1.0 ? fabs(inst->s.time) : 1.0;
-    if (!(fabs(t - inst->s.time) <= 1e-9 * scale)) {
-        glue_repr(t, t_given, sizeof t_given);
-        glue_repr(inst->s.time, t_own, sizeof t_own);
-        CALL(refuse(inst, "%s: fmi3DoStep refused: currentCommunicationPoint = %s s but the instance's time is "
-                          "%s s (its start time plus the steps taken); nothing was changed",
-                    MODEL_IDENTIFIER, t_given, t_own));
+    if (glue_step_time_differs(&inst->s, "fmi3DoStep", t, message, sizeof message))
+        CALL(refuse(inst, "%s", message));
+    if (!(MODEL_FIXED_STEP > 0.0)) { /* no fixed internal step: one model_step over h, as in FMI 2.0 */
+        taken = glue_step_whole(&inst->s, &inst->warned_step, t, h, message, sizeof message);
+        if (taken == GLUE_STEP_REFUSED) {
+            log_message(inst, fmi3Discard, LOG_DISCARD, "%s", message);
+            CALL(fmi3Discard);
+        }
+        if (lastSuccessfulTime != NULL) *lastSuccessfulTime = inst->s.time;
+        if (taken == GLUE_STEP_WARNED) {
+            log_message(inst, fmi3Warning, LOG_WARNING, "%s", message);
+            CALL(fmi3Warning);
+        }
+        goto END_FUNCTION;
     }
     /* n whole fixed internal steps, to 1e-9 relative */
     samples = h / MODEL_FIXED_STEP;
