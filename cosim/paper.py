@@ -144,7 +144,10 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
         "sensitivity": str, "readings": str or None, "paths": [...], "maps": {...} or None}``
     """
     say = progress or (lambda m: None)
-    out_dir = Path(out_dir)
+    # absolute before any thread starts: fmpy changes the process's working directory while it
+    # loads an FMU's library, so a relative path taken meanwhile in another thread (the sweeps
+    # run beside the main runs) would point into that FMU's binaries folder
+    out_dir, models_dir = Path(out_dir).resolve(), Path(models_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     from tdpa.sweep import dask_available
 
