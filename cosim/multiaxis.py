@@ -24,6 +24,8 @@ __all__ = [
     "AXES",
     "PLANT_FMU",
     "CONTROLLER_FMU",
+    "CONTROLLER_FMUS",
+    "PLANT_FMUS",
     "CONNECTIONS",
     "ORDER",
     "GEOMETRIES",
@@ -41,6 +43,8 @@ PLANT_FMU = "ExcaliburBlocks.fmu"
 CONTROLLER_FMU = "PassivityController3.fmu"
 # the controller FMU of each kind: pythonfmu, or the native C twin (same numbers bit for bit)
 CONTROLLER_FMUS = {"python": CONTROLLER_FMU, "native": "PassivityController3Native.fmu"}
+# the plant FMU of each kind: pythonfmu, or the native C twin (same numbers bit for bit)
+PLANT_FMUS = {"python": PLANT_FMU, "native": "ExcaliburBlocksNative.fmu"}
 # per axis, the one-axis loop's wiring: the PO observes VE + HC + PC on every axis
 CONNECTIONS: tuple[str, ...] = tuple(
     c for a in AXES for c in (f"plant.v_{a} -> controller.v_{a}", f"plant.f_ve_{a} -> controller.f_ve_{a}",
@@ -113,12 +117,15 @@ def _per_instance(start_values: Mapping[str, object] | None) -> dict[str, dict]:
 
 
 def system(models_dir: Path | str = "models", start_values: Mapping[str, object] | None = None, *,
-           controller: str = "python") -> System:
+           controller: str = "python", plant: str = "python") -> System:
     """The 3-axis loop on the FMUs in ``models_dir`` with ``{"instance.variable": value}`` start
-    values, instances in coupling order; ``controller`` is a key of :data:`CONTROLLER_FMUS`."""
+    values, instances in coupling order; ``controller`` is a key of :data:`CONTROLLER_FMUS`,
+    ``plant`` one of :data:`PLANT_FMUS`."""
     if controller not in CONTROLLER_FMUS:
         raise KeyError(f"unknown controller {controller!r}; known: {', '.join(CONTROLLER_FMUS)}")
-    files = {"plant": PLANT_FMU, "controller": CONTROLLER_FMUS[controller]}
+    if plant not in PLANT_FMUS:
+        raise KeyError(f"unknown plant {plant!r}; known: {', '.join(PLANT_FMUS)}")
+    files = {"plant": PLANT_FMUS[plant], "controller": CONTROLLER_FMUS[controller]}
     per = _per_instance(start_values)
     return System(fmus=[FmuSpec(Path(models_dir) / files[n], n, per[n]) for n in ORDER],
                   connections=[connect(c) for c in CONNECTIONS])

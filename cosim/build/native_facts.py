@@ -93,6 +93,7 @@ def fmu_sources(model: NativeModel, fmi_version: int = 2) -> list[tuple[str, byt
     """``(name, bytes)`` of the FMU's ``sources/``: the glue, the model's files and its generated
     header, in one flat folder (the C files include each other by name)."""
     files = [(p.name, p.read_bytes()) for p in [*glue_files(fmi_version), *model.c_sources()]]
+    files += list(model.included)
     names = [n for n, _ in files]
     if len(set(names)) != len(names) or GENERATED_HEADER in names:
         raise NativeBuildError(f"{model.identifier}: a model file has the name of a glue file: {names}")
@@ -101,7 +102,8 @@ def fmu_sources(model: NativeModel, fmi_version: int = 2) -> list[tuple[str, byt
 
 def c_files(model: NativeModel, fmi_version: int = 2) -> list[str]:
     """The C files compiled into the binary (sources/ order)."""
-    return [n for n, _ in fmu_sources(model, fmi_version) if n.endswith(".c")]
+    included = {n for n, _ in model.included}
+    return [n for n, _ in fmu_sources(model, fmi_version) if n.endswith(".c") and n not in included]
 
 
 def start_text(kind: str, value) -> str:

@@ -1,4 +1,4 @@
-"""The 3-axis FMUs (the pythonfmu ones and the native C controller) in the C hosts, run from a
+"""The 3-axis FMUs (the pythonfmu ones, the native C controller and plant) in the C hosts, run from a
 clean environment: the FMU Compliance Checker passes them with 0 warnings and 0 errors, and it and
 fmusim give the cores' numbers."""
 from __future__ import annotations
@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from multiaxis_cases import AXES, PLANT_F_CMD, N, controller_core_rows, controller_inputs, plant_core_rows
 from tdpa.build.common import MULTIAXIS_FMU_NAMES
-from tdpa.build.multiaxis import MULTIAXIS_NATIVE_NAME
+from tdpa.build.multiaxis import BLOCKS_NATIVE_NAME, MULTIAXIS_NATIVE_NAME
 from test_c_hosts import FMUCHECK, FMUSIM, H, needs_fmucheck, needs_fmusim, read_csv, run_clean, write_inputs
 
-NAMES = (*MULTIAXIS_FMU_NAMES, MULTIAXIS_NATIVE_NAME)
+NAMES = (*MULTIAXIS_FMU_NAMES, MULTIAXIS_NATIVE_NAME, BLOCKS_NATIVE_NAME)
+PLANTS = ("ExcaliburBlocks", BLOCKS_NATIVE_NAME)
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +40,7 @@ def assert_host_equals(host: dict, core: dict) -> None:
 @needs_fmucheck
 @pytest.mark.parametrize("name", NAMES)
 def test_fmucheck_passes_and_gives_the_cores_numbers(models, name, tmp_path):
-    if name != "ExcaliburBlocks":
+    if name not in PLANTS:
         inputs, core, steps = controller_inputs(), controller_core_rows({}), N
     else:
         inputs, core, steps = {f"f_cmd_{a}": PLANT_F_CMD[a] for a in AXES}, plant_core_rows({}), 300
@@ -57,9 +58,10 @@ def test_fmucheck_passes_and_gives_the_cores_numbers(models, name, tmp_path):
 @pytest.mark.parametrize("name, start", [("PassivityController3", {"po_mode": 1, "reset_enabled": True}),
                                          (MULTIAXIS_NATIVE_NAME, {"po_mode": 1, "reset_enabled": True}),
                                          (MULTIAXIS_NATIVE_NAME, {"reset_enabled": True, "f_max": 3.0}),
-                                         ("ExcaliburBlocks", {"k_wall": 70e3, "x0_z": 0.001})])
+                                         ("ExcaliburBlocks", {"k_wall": 70e3, "x0_z": 0.001}),
+                                         (BLOCKS_NATIVE_NAME, {"k_wall": 70e3, "x0_z": 0.001})])
 def test_fmusim_from_a_clean_environment_gives_the_cores_numbers(models, name, start, tmp_path):
-    if name != "ExcaliburBlocks":
+    if name not in PLANTS:
         inputs, core, steps = controller_inputs(), controller_core_rows(start), N
     else:
         inputs, core, steps = {f"f_cmd_{a}": PLANT_F_CMD[a] for a in AXES}, plant_core_rows(start), 300
@@ -71,5 +73,5 @@ def test_fmusim_from_a_clean_environment_gives_the_cores_numbers(models, name, s
     assert done.returncode == 0 and not done.stderr.strip(), done.stdout + done.stderr
     host = read_csv(tmp_path / "sim.csv")
     assert_host_equals(host, core)
-    defaults = controller_core_rows({}) if name != "ExcaliburBlocks" else plant_core_rows({})
+    defaults = controller_core_rows({}) if name not in PLANTS else plant_core_rows({})
     assert any(not np.array_equal(core[k], defaults[k]) for k in core)  # the start values reached the FMU
