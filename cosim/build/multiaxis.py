@@ -16,9 +16,9 @@ from pathlib import Path
 
 from tdpa.build.common import MULTIAXIS_FMU_NAMES, load_adapter
 from tdpa.build.fmus import build_pythonfmu
+from tdpa.build.model_structure import initial_dependencies
 from tdpa.build.multiaxis_readmes import MULTIAXIS_NATIVE_NAME, multiaxis_readme_text
 from tdpa.build.native import build_native_model
-from tdpa.build.model_structure import initial_dependencies
 from tdpa.build.native_facts import LOG_CATEGORIES, NATIVE_DIR, PLANT_LOG_CATEGORIES, plant_model
 from tdpa.build.native_fmi3 import build_native_model3
 from tdpa.build.native_model import Field, NativeModel, structs_text

@@ -151,18 +151,18 @@ int glue_step_time_differs(const Snapshot *s, const char *function, double t, ch
 }
 
 int glue_step_whole(Snapshot *s, int *warned, double t, double h, char *message, size_t size) {
-    ModelState next;
     ModelOutputs out;
     ModelError err;
     char why[512], text[48];
-    if (model_step(&s->active, &s->d.state, &s->d.in, h, &next, &out, &err)) {
+    /* in place: a model writes next only once the step is accepted, after reading all of s (so no
+     * copy of a state that may hold long delay lines) */
+    if (model_step(&s->active, &s->d.state, &s->d.in, h, &s->d.state, &out, &err)) {
         /* a discard: the state is untouched and the host may retry with good inputs */
         glue_format_error(&err, why, sizeof why);
         glue_repr(t, text, sizeof text);
         snprintf(message, size, "%s step at t = %s s refused: %s", MODEL_IDENTIFIER, text, why);
         return GLUE_STEP_REFUSED;
     }
-    s->d.state = next;
     s->d.out = out;
     s->time = t + h;
     if (MODEL_NOMINAL_STEP > 0.0 && !*warned &&
