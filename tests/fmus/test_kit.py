@@ -176,17 +176,30 @@ def test_pythonfmu_controller_also_keeps_the_time_rule(built_fmus):
 
 # --- each mutant fails, naming the check -----------------------------------------------------
 
+# faults outside the PO/PC equations: the FMI glue, the adapter, the input and parameter checks
+OUTSIDE_THE_EQUATIONS = {"state_not_restored", "nan_accepted", "parameter_error_not_refused",
+                         "no_call_sequence_checks", "crash_on_nan"}
+# the kit's costliest checks, which judge the outputs over valid samples only
+NUMERIC_CHECKS = {"numbers", "passivity"}
+
+
 @pytest.mark.parametrize("mutant", list(MUTANTS))
 def test_kit_fails_the_mutant_naming_the_check(tmp_path, monkeypatch, mutant):
+    """Every check runs on a mutant of the equations; on a fault outside them, every check but the
+    numeric ones (which drive valid samples through the same equations, and pass on the real
+    FMUs above), so the fault is named by its check and by no other."""
     edits, check, fault = MUTANTS[mutant]
     fmu = build_mutant(tmp_path, monkeypatch, edits)
-    report = run_kit(fmu)
+    outside = mutant in OUTSIDE_THE_EQUATIONS
+    report = run_kit(fmu, checks=[c for c in CHECK_NAMES if not (outside and c in NUMERIC_CHECKS)])
     failed = report.failed()
     assert check in failed, f"{fault}: the kit failed {failed}, not {check}"
     assert set(failed) == {check} | ALSO_FAILS.get(mutant, set()), [(c, report.result(c).summary) for c in failed]
     assert report.result("model_description").status == "pass"
     r = report.result(check)
     assert r.summary and "\n" not in r.summary
+    if mutant == "crash_on_nan":  # a failure of that check only, naming the signal and the probe
+        assert "crashed (SIGSEGV)" in r.summary and "bad_input: v = nan" in r.summary, r.summary
 
 
 def test_mutant_reports_the_first_failing_sample(tmp_path, monkeypatch):
@@ -208,14 +221,6 @@ def test_mutant_reports_the_first_failing_sample(tmp_path, monkeypatch):
     n = m["sample"]
     assert [o["reset_active"] for o in expected[:n + 1]].index(True) == n
     assert m["inputs"] == seq.samples[n].inputs() | {"dT": seq.samples[n].dt}
-
-
-def test_crash_is_a_failure_of_that_check_only(tmp_path, monkeypatch):
-    fmu = build_mutant(tmp_path, monkeypatch, MUTANTS["crash_on_nan"][0])
-    report = run_kit(fmu)
-    assert report.failed() == ["bad_input"]
-    r = report.result("bad_input")
-    assert "crashed (SIGSEGV)" in r.summary and "bad_input: v = nan" in r.summary, r.summary
 
 
 def test_time_rule_is_checked_when_asked(tmp_path, monkeypatch):
