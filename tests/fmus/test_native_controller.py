@@ -884,16 +884,6 @@ def test_closed_loop_trajectories_are_identical(native, scenario):
     assert py["controller.reset_count"][-1] == nat["controller.reset_count"][-1]
 
 
-def test_tdpa_run_fig6_native_equals_the_default(native, tmp_path, capsys):
-    from tdpa.cli import main
-
-    models = str(native.parent)
-    assert main(["--models", models, "run", "fig6", "--out", str(tmp_path / "py")]) == 0
-    assert main(["--models", models, "run", "fig6", "--controller", "native", "--out", str(tmp_path / "c")]) == 0
-    a, b = (tmp_path / "py" / "fig6.csv").read_bytes(), (tmp_path / "c" / "fig6.csv").read_bytes()
-    assert a == b and len(a) > 100_000
-
-
 def test_the_paper_job_passes_the_controller_choice_on(native, tmp_path, monkeypatch):
     """tdpa paper --controller native reaches the scenario runs and the map sweeps (the runs
     themselves are the ones the tests above show identical)."""

@@ -236,11 +236,14 @@ def test_closed_loop_trajectories_equal_fmi2_and_python(fmi3, scenario):
 
 
 def test_tdpa_run_fig6_fmi3_equals_fmi2_and_the_default(fmi3, tmp_path):
+    # the three controller choices of `tdpa run` write the same CSV, byte for byte, over the
+    # contact transient (bounces, PC activity and resets: fig6 is stable from 0.72 s)
     from tdpa.cli import main
 
     models = str(fmi3.parent)
     for c in ("python", "native", "fmi3"):
-        assert main(["--models", models, "run", "fig6", "--controller", c, "--out", str(tmp_path / c)]) == 0
+        assert main(["--models", models, "run", "fig6", "--controller", c, "--stop-time", "1.2",
+                     "--out", str(tmp_path / c)]) == 0
     runs = {c: (tmp_path / c / "fig6.csv").read_bytes() for c in ("python", "native", "fmi3")}
     assert runs["fmi3"] == runs["native"] == runs["python"] and len(runs["fmi3"]) > 100_000
 
