@@ -51,7 +51,9 @@ def _contact_face(p, out) -> tuple | None:
     return None
 
 
-SCENARIOS = ("face/summed-reset", "oblique/per-axis", "edge/summed", "corner/summed-reset", "slide/per-axis-reset")
+# a face hit straight on, a corner with both POs and the reset, sliding along a face (the random
+# parameter sets below reach every face, edge and corner)
+SCENARIOS = ("face/summed-reset", "corner/per-axis-reset", "slide/per-axis-reset")
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)

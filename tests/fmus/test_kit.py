@@ -279,7 +279,10 @@ def test_map_lets_the_kit_drive_an_fmu_with_other_names(built_fmus, tmp_path):
     assert md.status == "fail" and md.summary == "required variable v is missing"
     assert "required variable f_ve is missing" in md.details
     assert all(unmapped.result(c).status == "skip" for c in CHECK_NAMES[1:])
-    mapped = run_kit(fmu, names=parse_map("v=velocity, f_ve=F_env, f_hc=F_hc, f_out=F_cmd"))
+    # the checks that drive the FMU through every mapped name: numbers, refusals, state, lifecycle
+    driven = ["model_description", "numbers", "bad_input", "state", "lifecycle"]
+    mapped = run_kit(fmu, names=parse_map("v=velocity, f_ve=F_env, f_hc=F_hc, f_out=F_cmd"), checks=driven)
+    assert [r.check for r in mapped.results] == driven
     assert mapped.passed and all(r.status == "pass" for r in mapped.results), mapped.to_dict()
 
 
