@@ -2,18 +2,15 @@
 and table as the FMI 2.0 one: the FMI 2.0 interface in FMI 3 types, the reference case and every
 scenario's closed loop equal to the Python core bit for bit, any communication step taken as one
 step of the plant (a warning once above 10 ms, a step too long for the RK4 sub-steps refused with
-nothing changed, both boundaries from both sides), fmusim from a clean environment. The plant FMU
+nothing changed, both boundaries from both sides). fmusim runs it from a clean environment in
+tests/loop/test_native_loop.py, with the FMI 2.0 plant. The plant FMU
 tests (tests/fmus/test_fmu_plant.py: validation, equality step by step, state, reset, refused
 inputs and parameters) run on it too."""
 from __future__ import annotations
 
 import math
-import os
-import shutil
-import subprocess
 from pathlib import Path
 
-import numpy as np
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi3 import fmi3Discard, fmi3Error, fmi3OK, fmi3Warning
@@ -28,7 +25,6 @@ from tdpa.scenarios import SCENARIOS
 
 FMI3 = "ExcaliburWallFMI3"
 FMI2 = "ExcaliburWallNative"
-CLEAN_ENV = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/tmp")}
 H0 = 1e-3
 OUTPUTS = ("x", "v", "f_ve", "f_hc", "x_true", "v_true", "f_applied", "E_actuator", "in_contact", "W_hand",
            "D_damping", "D_friction", "E_kinetic", "f_reset_noise")
@@ -162,38 +158,3 @@ def test_a_step_too_long_for_the_substeps_is_refused_and_changes_nothing(fmi3, o
     assert status in (fmi3OK, fmi3Warning)
     s, want = core_step(p, s, 20.0, h_max)
     assert inst.get(OUTPUTS) == want
-
-
-# --- a C host -------------------------------------------------------------------------------------
-
-def test_fmusim_runs_it_as_the_core_does(fmi3, tmp_path):
-    """fmusim (FMI 3.0, clean environment): f_cmd from an input file, its CSV (%.16g) is the
-    core's run on fmusim's grid digit for digit."""
-    fmusim = os.environ.get("FMUSIM") or shutil.which("fmusim")
-    if not fmusim:
-        pytest.skip("fmusim not found (set FMUSIM or put it on PATH, e.g. ../shared/tools/fmi-hosts/bin)")
-    n, h = 300, 1e-3
-    f_cmd = [float(30.0 * np.sin(0.05 * k)) + (250.0 if 150 <= k < 170 else 0.0) for k in range(n + 1)]
-    inputs = tmp_path / "inputs.csv"
-    inputs.write_text('"time","f_cmd"\n' + "".join(f"{k * h!r},{f!r}\n" for k, f in enumerate(f_cmd)))
-    out = tmp_path / "out.csv"
-    done = subprocess.run([fmusim, "--interface-type", "cs", "--output-interval", "0.001", "--stop-time", repr(n * h),
-                           "--log-level", "warning", "--start-value", "k_wall", "50000", "--start-value",
-                           "delay_samples", "2", "--input-file", str(inputs), "--output-file", str(out), str(fmi3)],
-                          env=CLEAN_ENV, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and done.stdout + done.stderr == "", done.stdout + done.stderr
-    rows = [line.split(",") for line in out.read_text().splitlines()]
-    names = [c.strip('"') for c in rows[0]]
-    assert names == ["time", *OUTPUTS[:8], *OUTPUTS[9:], "in_contact"]
-    p = core.ExcaliburParams(k_wall=50000.0, delay_samples=2).validate()
-    s = core.initial_state(p, h)
-    expected = [core.outputs_of(p, s)]
-    for k in range(n):
-        s, o = core.plant_step(p, s, f_cmd=f_cmd[k], h=(k + 1) * h - k * h)
-        expected.append(o)
-    assert len(rows) - 1 == len(expected)
-    for k, (row, o) in enumerate(zip(rows[1:], expected, strict=True)):
-        want = [str(int(getattr(o, c))) if isinstance(getattr(o, c), bool) else "%.16g" % getattr(o, c)
-                for c in names[1:]]
-        assert row[1:] == want, k
-    assert any(o.in_contact for o in expected) and any(abs(o.f_applied) == 200.0 for o in expected)

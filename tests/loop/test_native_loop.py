@@ -58,12 +58,15 @@ def test_fmucheck_is_clean_in_a_clean_environment(models, tmp_path):
     assert header.startswith('"time","x","v","f_ve"'), header
 
 
-def test_fmusim_runs_the_plant_as_the_core_does(models, tmp_path):
-    """fmusim, no Python in the process: f_cmd from an input file; its CSV (%.16g) is the core's
-    run on fmusim's grid (step t_(k+1) - t_k) digit for digit."""
+@pytest.mark.parametrize("plant", [PLANT, "ExcaliburWallFMI3"])
+def test_fmusim_runs_the_plant_as_the_core_does(models, tmp_path, plant):
+    """fmusim, no Python in the process, the FMI 2.0 and the FMI 3.0 plant: f_cmd from an input
+    file; its CSV (%.16g) is the core's run on fmusim's grid (step t_(k+1) - t_k) digit for digit,
+    every output a column (the Booleans after the Reals)."""
     from tdpa.fmu_src import tdpa_excalibur_core as core
 
     fmusim = host_tool("FMUSIM", "fmusim")
+    fmu = models / f"{plant}.fmu"
     n, h = 300, 1e-3
     f_cmd = [float(30.0 * np.sin(0.05 * k)) + (250.0 if 150 <= k < 170 else 0.0) for k in range(n + 1)]
     inputs = tmp_path / "inputs.csv"
@@ -72,10 +75,13 @@ def test_fmusim_runs_the_plant_as_the_core_does(models, tmp_path):
     done = subprocess.run([fmusim, "--interface-type", "cs", "--output-interval", "0.001", "--stop-time", repr(n * h),
                            "--log-level", "warning", "--start-value", "k_wall", "50000", "--start-value",
                            "delay_samples", "2", "--input-file", str(inputs), "--output-file", str(out),
-                           str(models / f"{PLANT}.fmu")], env=CLEAN_ENV, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stdout + done.stderr
+                           str(fmu)], env=CLEAN_ENV, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout + done.stderr == "", done.stdout + done.stderr
     rows = [line.split(",") for line in out.read_text().splitlines()]
     names = [c.strip('"') for c in rows[0]]
+    outputs = [v for v in read_model_description(str(fmu)).modelVariables if v.causality == "output"]
+    assert names[1:] == [v.name for v in outputs if v.type != "Boolean"] + \
+        [v.name for v in outputs if v.type == "Boolean"]
     p = core.ExcaliburParams(k_wall=50000.0, delay_samples=2).validate()
     s = core.initial_state(p, h)
     expected = [core.outputs_of(p, s)]
