@@ -25,7 +25,7 @@ from tdpa.build.fmu_docs import DOC_ENTRY, markdown_html
 from tdpa.build.model_structure import PROJECT_VERSION
 from tdpa.build.native import (
     build_description_xml,
-    build_native,
+    build_native_model,
     build_when_stale,
     compile_binaries,
     compile_library,
@@ -42,7 +42,6 @@ from tdpa.build.native_facts import (
     FMI3_TARGETS,
     LOG_CATEGORIES,
     NATIVE_FMI3_NAME,
-    NATIVE_NAME,
     c_files,
     controller_model,
     fmu_sources,
@@ -53,7 +52,7 @@ from tdpa.build.native_model import NativeModel, fmi_ranges, model_token
 from tdpa.build.readmes import native_readme_text
 
 __all__ = ["FMI3_PLATFORM", "FMI3_TARGETS", "model_description3_xml", "hash_inputs3", "build_native_model3",
-           "build_native3", "build_native_controllers"]
+           "build_native3", "build_native_pair", "build_native_controllers"]
 
 FMI3_PLATFORM = targets.HOST.name  # the machine's own platform tuple
 _FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
@@ -230,14 +229,20 @@ def build_native3(out_dir: Path | str = "models", *, force: bool = False, say=pr
     return build_native_model3(controller_model(), out_dir, force=force, say=say, say_skipped=say_skipped)
 
 
-def build_native_controllers(out_dir: Path | str = "models", *, force: bool = False, say=print) -> list[Path]:
-    """Build both native controller FMUs (FMI 2.0 and 3.0) for every platform with a compiler
-    here; ``say`` gets one line naming the platforms skipped (and why), or one line when there
-    is no C compiler at all. Returns the paths built."""
-    fmi2 = build_native(out_dir, force=force, say=say, say_skipped=False)
+def build_native_pair(model: NativeModel, out_dir: Path | str = "models", *, force: bool = False,
+                      say=print) -> list[Path]:
+    """Build ``model``'s FMI 2.0 and FMI 3.0 FMUs (each unless up to date) for every platform
+    with a compiler here; ``say`` gets one line naming the platforms skipped (and why), or one
+    line when there is no C compiler at all. Returns the paths built."""
+    fmi2 = build_native_model(model, out_dir, force=force, say=say, say_skipped=False)
     if fmi2 is None:
         return []
-    line = skipped_platforms_line(f"{NATIVE_NAME} and {NATIVE_FMI3_NAME}", FMI3_TARGETS)
+    line = skipped_platforms_line(f"{model.identifier} and {model.identifier_fmi3}", FMI3_TARGETS)
     if line:
         say(line)
-    return [fmi2, build_native3(out_dir, force=force, say=say, say_skipped=False)]
+    return [fmi2, build_native_model3(model, out_dir, force=force, say=say, say_skipped=False)]
+
+
+def build_native_controllers(out_dir: Path | str = "models", *, force: bool = False, say=print) -> list[Path]:
+    """Build both native controller FMUs (FMI 2.0 and 3.0): :func:`build_native_pair`."""
+    return build_native_pair(controller_model(), out_dir, force=force, say=say)

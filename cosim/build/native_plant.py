@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tdpa.build.native import build_native_model, skipped_platforms_line
-from tdpa.build.native_facts import FMI3_TARGETS, PLANT_NATIVE_FMI3_NAME, PLANT_NATIVE_NAME, plant_model
-from tdpa.build.native_fmi3 import build_native_model3
+from tdpa.build.native import build_native_model
+from tdpa.build.native_facts import PLANT_NATIVE_FMI3_NAME, PLANT_NATIVE_NAME, plant_model
+from tdpa.build.native_fmi3 import build_native_model3, build_native_pair
 
 __all__ = ["PLANT_NATIVE_NAME", "PLANT_NATIVE_FMI3_NAME", "plant_model", "build_native_plant",
            "build_native_plant3", "build_native_plants"]
@@ -34,13 +34,5 @@ def build_native_plant3(out_dir: Path | str = "models", *, force: bool = False, 
 
 
 def build_native_plants(out_dir: Path | str = "models", *, force: bool = False, say=print) -> list[Path]:
-    """Build both native plant FMUs (FMI 2.0 and 3.0) for every platform with a compiler here;
-    ``say`` gets one line naming the platforms skipped (and why), or one line when there is no C
-    compiler at all. Returns the paths built."""
-    fmi2 = build_native_plant(out_dir, force=force, say=say, say_skipped=False)
-    if fmi2 is None:
-        return []
-    line = skipped_platforms_line(f"{PLANT_NATIVE_NAME} and {PLANT_NATIVE_FMI3_NAME}", FMI3_TARGETS)
-    if line:
-        say(line)
-    return [fmi2, build_native_plant3(out_dir, force=force, say=say, say_skipped=False)]
+    """Build both native plant FMUs (FMI 2.0 and 3.0): :func:`tdpa.build.native_fmi3.build_native_pair`."""
+    return build_native_pair(plant_model(), out_dir, force=force, say=say)
