@@ -50,14 +50,20 @@ CASES = [(fmi, t.name) for fmi in (2, 3) for t in targets.TARGETS]
 CASE_IDS = [f"fmi{fmi}-{name}" for fmi, name in CASES]
 
 
+def native_pair(built_fmus, names: dict, what: str) -> dict:
+    """``{2: path, 3: path}`` of the native FMUs ``names`` in the session's build; skips when
+    ``tdpa build`` had no C compiler for ``what``."""
+    folder = built_fmus["PassivityController"].parent
+    paths = {fmi: folder / f"{name}.fmu" for fmi, name in names.items()}
+    if not all(p.exists() for p in paths.values()):
+        pytest.skip(f"no C compiler on this machine: tdpa build did not build the native {what}")
+    return paths
+
+
 @pytest.fixture(scope="module")
 def fmus(built_fmus) -> dict:
     """``{2: PassivityControllerNative.fmu, 3: PassivityControllerFMI3.fmu}`` of the session's build."""
-    folder = built_fmus["PassivityController"].parent
-    paths = {fmi: folder / f"{name}.fmu" for fmi, name in NAMES.items()}
-    if not all(p.exists() for p in paths.values()):
-        pytest.skip("no C compiler on this machine: tdpa build did not build the native controllers")
-    return paths
+    return native_pair(built_fmus, NAMES, "controllers")
 
 
 def need(t: targets.Target) -> list[str]:
@@ -233,11 +239,7 @@ def test_a_state_saved_on_linux_continues_on_every_platform(fmus, host_blobs, bi
 @pytest.fixture(scope="module")
 def plant_fmus(built_fmus) -> dict:
     """``{2: ExcaliburWallNative.fmu, 3: ExcaliburWallFMI3.fmu}`` of the session's build."""
-    folder = built_fmus["ExcaliburWall"].parent
-    paths = {fmi: folder / f"{name}.fmu" for fmi, name in PLANT_NAMES.items()}
-    if not all(p.exists() for p in paths.values()):
-        pytest.skip("no C compiler on this machine: tdpa build did not build the native plants")
-    return paths
+    return native_pair(built_fmus, PLANT_NAMES, "plants")
 
 
 @pytest.fixture(scope="module")
