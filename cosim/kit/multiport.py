@@ -40,7 +40,7 @@ from tdpa.fmu_src import tdpa_passivity_core as one_port
 
 from .checks import FAIL, PASS, SKIP, Result
 from .driver import FmuFacts, Instance, status_name
-from .probe import run_probe
+from .probe import check_in_probe
 from .runner import Report
 
 
@@ -296,19 +296,6 @@ def bad_input(kit: _Kit) -> Result:
 _RUNS = {"mport_numbers": numbers, "mport_passivity": passivity, "mport_bad_input": bad_input}
 
 
-def _run_isolated(check: str, facts: FmuFacts, axes, samples: int, timeout_s: float) -> Result:
-    """One check in a probe process of its own (:mod:`tdpa.kit.probe`)."""
-    job = {"check": check, "facts": dataclasses.asdict(facts), "axes": list(axes), "samples": samples}
-    done = run_probe("tdpa.kit.multiport:_worker", job, timeout_s)
-    if done.exitcode is None:
-        return Result(check, FAIL, f"no answer within {timeout_s:g} s", duration_s=done.elapsed_s)
-    if done.result is not None:
-        return Result(**{**done.result, "duration_s": done.elapsed_s})
-    tail = [ln for ln in done.log if ln.strip()][-3:]
-    return Result(check, FAIL, f"the probe process ended with status {done.exitcode} without a result",
-                  details=tail, duration_s=done.elapsed_s)
-
-
 def _facts(unzip_dir: str, md, found: dict, outputs: tuple) -> FmuFacts:
     """What the driver needs of the FMU; the kit's names are the FMU's own."""
     cs = md.coSimulation
@@ -345,7 +332,8 @@ def run_multiport_kit(fmu_path, *, axes=AXES, checks=None, samples: int = 300, t
             if md_result.status == FAIL:
                 report.results.append(Result(check, SKIP, "the FMU cannot be driven: see mport_model_description"))
             else:
-                report.results.append(_run_isolated(check, facts, axes, samples, timeout_s))
+                job = {"check": check, "facts": dataclasses.asdict(facts), "axes": list(axes), "samples": samples}
+                report.results.append(check_in_probe("tdpa.kit.multiport:_worker", job, timeout_s))
     report.configs = list(_Kit(facts, axes).configs())
     report.duration_s = time.perf_counter() - t0
     return report

@@ -15,11 +15,14 @@ import importlib
 import json
 import multiprocessing
 import os
+import signal
 import tempfile
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from .checks import FAIL, Result
 
 # what every probe needs: imported once, in the server
 PRELOAD = ("tdpa.kit.runner", "tdpa.kit.registry", "tdpa.kit.multiport", "fmpy.fmi2", "fmpy.fmi3", "numpy")
@@ -82,3 +85,31 @@ def run_probe(worker: str, job: dict, timeout_s: float) -> Outcome:
         exitcode = None if timed_out else process.exitcode
         process.close()
     return Outcome(result=result, exitcode=exitcode, log=log, elapsed_s=elapsed)
+
+
+def _signal_name(code: int) -> str:
+    try:
+        return signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+
+
+def check_in_probe(worker: str, job: dict, timeout_s: float) -> Result:
+    """The :class:`tdpa.kit.checks.Result` of the check ``job["check"]`` run by ``worker`` in a
+    probe process: what the check wrote, or a failure that says how the probe ended (no answer
+    within ``timeout_s``, a crash and its signal, an exit without a result) and the last probe it
+    announced."""
+    check = job["check"]
+    done = run_probe(worker, job, timeout_s)
+    probes = [ln[len("kit-probe:"):].strip() for ln in done.log if ln.startswith("kit-probe:")]
+    last = probes[-1] if probes else None
+    if done.exitcode is None:
+        return Result(check, FAIL, f"no answer within {timeout_s:g} s (last probe: {last or '?'})",
+                      duration_s=done.elapsed_s)
+    if done.result is not None:
+        return Result(**{**done.result, "duration_s": done.elapsed_s})
+    how = (f"crashed ({_signal_name(done.exitcode)})" if done.exitcode < 0
+           else f"exited with status {done.exitcode} without a result")
+    tail = [ln for ln in done.log if ln.strip() and not ln.startswith("kit-probe:")][-3:]
+    return Result(check, FAIL, f"the probe process {how} during: {last or 'before the first probe'}",
+                  details=tail, duration_s=done.elapsed_s)

@@ -10,7 +10,6 @@ import concurrent.futures
 import dataclasses
 import json
 import os
-import signal
 import sys
 import tempfile
 import time
@@ -20,7 +19,7 @@ from pathlib import Path
 from . import cases
 from .checks import FAIL, PASS, SKIP, Kit, Options, Result
 from .interface import covered_groups, model_description, select_configs
-from .probe import run_probe
+from .probe import check_in_probe
 from .registry import CHECK_NAMES
 
 __all__ = ["Report", "Prepared", "run_kit", "parse_map", "parse_configs", "parse_assume"]
@@ -131,30 +130,6 @@ def _facts(fmu_path: str, unzip_dir: str, md, found: dict):
         fixed_step=float(cs.fixedInternalStepSize) if md.fmiVersion == "3.0" and cs.fixedInternalStepSize else None)
 
 
-def _signal_name(code: int) -> str:
-    try:
-        return signal.Signals(-code).name
-    except ValueError:
-        return f"signal {-code}"
-
-
-def _run_isolated(job: dict, timeout_s: float) -> Result:
-    """One check in a probe process of its own (:mod:`tdpa.kit.probe`)."""
-    done = run_probe("tdpa.kit.runner:_worker", job, timeout_s)
-    probes = [ln[len("kit-probe:"):].strip() for ln in done.log if ln.startswith("kit-probe:")]
-    last = probes[-1] if probes else None
-    if done.exitcode is None:
-        return Result(job["check"], FAIL, f"no answer within {timeout_s:g} s (last probe: {last or '?'})",
-                      duration_s=done.elapsed_s)
-    if done.result is not None:
-        return Result(**{**done.result, "duration_s": done.elapsed_s})
-    how = (f"crashed ({_signal_name(done.exitcode)})" if done.exitcode < 0
-           else f"exited with status {done.exitcode} without a result")
-    tail = [ln for ln in done.log if ln.strip() and not ln.startswith("kit-probe:")][-3:]
-    return Result(job["check"], FAIL, f"the probe process {how} during: {last or 'before the first probe'}",
-                  details=tail, duration_s=done.elapsed_s)
-
-
 class Prepared:
     """One FMU made ready for the checks: its model description judged, its variables found,
     the configurations chosen, the FMU extracted once for all probe processes. ``close()``
@@ -204,7 +179,7 @@ class Prepared:
             return Result(check, SKIP, "the FMU cannot be driven: see model_description")
         job = {"check": check, "facts": dataclasses.asdict(self.facts), "options": dataclasses.asdict(self.options),
                "configs": self.configs, "groups": sorted(self.groups)}
-        return _run_isolated(job, self.timeout_s)
+        return check_in_probe("tdpa.kit.runner:_worker", job, self.timeout_s)
 
     def close(self) -> None:
         if self._tmp is not None:
