@@ -2,14 +2,13 @@
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 EPILOG = """examples:
-  tdpa build                          build models/PassivityController.fmu and models/ExcaliburWall.fmu
+  tdpa build                          build every FMU into models/ (paper, run, sweep build only their loop's two)
   tdpa paper                          the main job: all experiments, figures and the comparison table in results/
   tdpa paper --out /tmp/paper         the same into another folder
   tdpa paper --quick                  a smoke run: every table, small parameter maps
@@ -50,43 +49,49 @@ def _writable_dir(option: str, path: Path | str) -> Path:
     return path
 
 
-def _ensure_built(models_dir: Path, force: bool = False, names=None, teleop: bool = False,
-                  multiaxis: bool = False, native_only: bool = False) -> None:
+def _ensure_built(models_dir: Path, *, loop: dict | None = None, files=(), force: bool = False,
+                  everything: bool = False, teleop: bool = False, multiaxis: bool = False) -> None:
+    """Build what a command needs into ``models_dir`` (each FMU unless up to date): the closed
+    loop's FMUs for ``loop`` (``{"controller": choice, "plant": choice}``) and the loop FMU
+    ``files``, the teleoperation or 3-axis FMUs, or with ``everything`` all that ``tdpa build``
+    writes."""
     from tdpa.build import build_fmus
     from tdpa.build.multiaxis import build_multiaxis_fmus
+    from tdpa.build.project import build_loop_fmus
+    from tdpa.loop import fmu_files
     from tdpa.teleop_models import build_teleop_fmus
 
     try:
-        if native_only:  # --native: the loop needs the C FMUs only
-            from tdpa.build.native import NATIVE_NAME, build_native
-            from tdpa.build.native_plant import PLANT_NATIVE_NAME, build_native_plant
-            from tdpa.build.readmes import write_readmes
-
-            built = {}
-            write_readmes(models_dir, names=(NATIVE_NAME, PLANT_NATIVE_NAME))
-            with concurrent.futures.ThreadPoolExecutor(2) as pool:  # side by side: mostly compiler processes
-                paths = list(pool.map(lambda build_one: build_one(models_dir, force=force),
-                                      (build_native, build_native_plant)))
-            if None in paths:
-                raise UsageError("--native: there is no C compiler to build the native FMUs (set CC)")
-        else:
-            built = build_fmus(models_dir, force=force, names=names)
+        built = build_fmus(models_dir, force=force) if everything else {}
+        wanted = [*(fmu_files(**loop).values() if loop is not None else ()), *files]
+        if wanted:
+            for file, path in build_loop_fmus(models_dir, wanted, force=force).items():
+                if path is not None:  # None: no C compiler (one line said so; _fmus names the option)
+                    built[file[:-4]] = path
         if teleop:
             built.update(build_teleop_fmus(models_dir, force=force))
-        if multiaxis:
+        if multiaxis or everything:
             built.update(build_multiaxis_fmus(models_dir, force=force))
     except OSError as err:
         raise UsageError(f"--models {models_dir}: cannot build the FMUs there ({err.strerror or err})") from None
     for name, path in built.items():
         print(f"  {name}: {path}")
-    natives = ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu", "ExcaliburWallNative.fmu",
-               "ExcaliburWallFMI3.fmu")
-    for native in natives:  # built with a C compiler
-        if (models_dir / native).exists():
-            print(f"  {native[:-4]}: {models_dir / native}")
-    for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
-        if (models_dir / package).exists():
-            print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
+    if everything:
+        natives = ("PassivityControllerNative.fmu", "PassivityControllerFMI3.fmu", "ExcaliburWallNative.fmu",
+                   "ExcaliburWallFMI3.fmu")
+        for native in natives:  # built with a C compiler
+            if (models_dir / native).exists():
+                print(f"  {native[:-4]}: {models_dir / native}")
+        for package in ("HapticLoop.ssp", "HapticLoop.fmu"):  # written alongside by build_fmus
+            if (models_dir / package).exists():
+                print(f"  {package[:-4]} ({package[-3:]}): {models_dir / package}")
+
+
+def _chosen(args) -> dict[str, str]:
+    """``{"controller": .., "plant": ..}`` from --controller, --plant (and --native: both)."""
+    if getattr(args, "native", False):
+        return {"controller": "native", "plant": "native"}
+    return {"controller": args.controller, "plant": args.plant}
 
 
 def _fmus(args) -> dict[str, str]:
@@ -94,9 +99,7 @@ def _fmus(args) -> dict[str, str]:
     checked against the built FMUs (the native ones need a C compiler)."""
     from tdpa.loop import fmu_files
 
-    chosen = {"controller": args.controller, "plant": args.plant}
-    if getattr(args, "native", False):
-        chosen = {"controller": "native", "plant": "native"}
+    chosen = _chosen(args)
     files = fmu_files(**chosen)
     for role, choice in chosen.items():
         path = Path(args.models) / files[role]
@@ -117,7 +120,7 @@ def _add_controller_option(p) -> None:
 
 def cmd_build(args) -> int:
     print(f"building FMUs into {args.models}/")
-    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force, teleop=True, multiaxis=True)
+    _ensure_built(_writable_dir("--models", _models_dir(args)), force=args.force, everything=True, teleop=True)
     return 0
 
 
@@ -141,7 +144,7 @@ def cmd_paper(args) -> int:
             raise ValueError(f"--update-readme: no such file {args.update_readme!r}")
     t0 = time.perf_counter()
     _writable_dir("--out", args.out)
-    _ensure_built(_models_dir(args), native_only=args.native)
+    _ensure_built(_models_dir(args), loop=_chosen(args))
     try:
         out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args),
                         progress=lambda m: print("  " + m), quick=args.quick,
@@ -228,7 +231,7 @@ def cmd_run(args) -> int:
     # the FMUs' own checks, before anything is built
     check_start_values({**sc.start_values, **overrides}, option="--set", given=overrides)
     out_dir = _writable_dir("--out", args.out)
-    _ensure_built(_models_dir(args))
+    _ensure_built(_models_dir(args), loop=_chosen(args))
     csv_path = out_dir / f"{sc.name}.csv"
     run = run_scenario(sc, models_dir=_models_dir(args), overrides=overrides, coupling=args.coupling,
                        stop_time=args.stop_time, output_file=csv_path, **_fmus(args))
@@ -293,7 +296,7 @@ def cmd_sweep(args) -> int:
         values = {n: v for n, v in point.items() if n != "scenario"}
         check_start_values({**sc.start_values, **values}, option="--set" if set(fixed) & set(values) else "point",
                            given=values)
-    _ensure_built(_models_dir(args))
+    _ensure_built(_models_dir(args), loop=_chosen(args))
     # a folder gets DIR/sweep-SCENARIO.csv (run_sweep)
     out = args.out if args.out else Path("results") / f"sweep-{sc.name}.csv"
     res = run_sweep(points, out=out, scenario=sc, models_dir=_models_dir(args), workers=args.workers,
@@ -385,7 +388,7 @@ def cmd_teleop(args) -> int:
     models_dir = _writable_dir("--models", _models_dir(args))
     out = _writable_dir("--out", args.out)
     print(f"building FMUs into {models_dir}/")
-    _ensure_built(models_dir, names=("ExcaliburWall",), teleop=True)
+    _ensure_built(models_dir, files=("ExcaliburWall.fmu",), teleop=True)  # the master side
     print(f"running the teleoperation study into {out}/")
     path = models_dir / teleop_files(args.controller)["master_pc"]
     if not path.exists():

@@ -10,7 +10,8 @@
 - :mod:`tdpa.build.readmes`, :mod:`tdpa.build.reference_results`: each model's readme and
   reference results (the cores alone on fixed input sequences);
 - :mod:`tdpa.build.reference`: the closed loop on the cores with no FMI in between;
-- :mod:`tdpa.build.project`: :func:`build_fmus`, everything ``tdpa build`` writes.
+- :mod:`tdpa.build.project`: :func:`build_fmus`, everything ``tdpa build`` writes;
+  :func:`build_loop_fmus`, only the FMUs one closed loop uses.
 
 Names are imported on first use, so ``import tdpa.build.common`` costs nothing else.
 """
@@ -18,9 +19,9 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["build_fmus", "build_loop_packages", "FmuBuildError", "FMU_NAMES", "write_reference_results"]
+__all__ = ["build_fmus", "build_loop_fmus", "build_loop_packages", "FmuBuildError", "FMU_NAMES", "write_reference_results"]
 
-_WHERE = {"build_fmus": "project", "build_loop_packages": "project", "FmuBuildError": "common",
+_WHERE = {"build_fmus": "project", "build_loop_fmus": "project", "build_loop_packages": "project", "FmuBuildError": "common",
           "FMU_NAMES": "common", "write_reference_results": "reference_results"}
 
 

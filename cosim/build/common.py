@@ -14,6 +14,7 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 import types
 import zipfile
 from contextlib import contextmanager
@@ -69,7 +70,17 @@ def isolated_imports(*module_names: str) -> Iterator[None]:
     its module name; the pythonfmu wrapper later instantiates whatever module of that name is in
     ``sys.modules``. Without this, an FMU loaded in the building process would run the source
     tree's adapter instead of its bundled copy, and a second build would reuse a stale module.
+    One thread at a time: ``sys.path`` and ``sys.modules`` belong to the whole process (builds
+    run side by side in threads).
     """
+    with _IMPORTS_LOCK:
+        yield from _isolated(module_names)
+
+
+_IMPORTS_LOCK = threading.RLock()
+
+
+def _isolated(module_names) -> Iterator[None]:
     saved_path = list(sys.path)
     saved = {n: sys.modules.pop(n) for n in module_names if n in sys.modules}
     # compile the sources as they are now: a .pyc written within the same second for a file of

@@ -125,15 +125,21 @@ class Instance:
         return errors[-1] if errors else ""
 
     def set(self, values: dict) -> int:
-        """Set variables by kit name; the first non-OK status, or fmi2OK."""
+        """Set variables by kit name, one fmi2Set call per type (as a host sets a step's inputs);
+        the first non-OK status, or fmi2OK."""
+        vr, ty = self.facts.value_references, self.facts.types
+        by_type: dict[str, tuple[list, list]] = {}
         for name, value in values.items():
-            vr, kind = [self.facts.value_references[name]], self.facts.types[name]
+            vrs, vals = by_type.setdefault(ty[name], ([], []))
+            vrs.append(vr[name])
+            vals.append(value)
+        for kind, (vrs, vals) in by_type.items():
             if kind == "Real":
-                status = self.call(self.fmu.setReal, vr, [float(value)])
+                status = self.call(self.fmu.setReal, vrs, [float(v) for v in vals])
             elif kind == "Integer":
-                status = self.call(self.fmu.setInteger, vr, [int(value)])
+                status = self.call(self.fmu.setInteger, vrs, [int(v) for v in vals])
             else:
-                status = self.call(self.fmu.setBoolean, vr, [bool(value)])
+                status = self.call(self.fmu.setBoolean, vrs, [bool(v) for v in vals])
             if status != fmi2OK:
                 return status
         return fmi2OK

@@ -351,6 +351,18 @@ def test_up_to_date_fmus_are_not_rebuilt(built_fmus):
     assert {n: p.stat().st_mtime_ns for n, p in built_fmus.items()} == stamps
 
 
+def test_a_loops_build_names_its_fmus_and_keeps_up_to_date_ones(built_fmus):
+    from tdpa.loop import CONTROLLER_FILES, PLANT_FILES
+
+    out_dir = built_fmus[NAME].parent
+    files = [*CONTROLLER_FILES.values(), *PLANT_FILES.values()]
+    stamps = {f: (out_dir / f).stat().st_mtime_ns for f in files}
+    assert project.build_loop_fmus(out_dir, files) == {f: out_dir / f for f in files}
+    assert {f: (out_dir / f).stat().st_mtime_ns for f in files} == stamps
+    with pytest.raises(ValueError, match=r"^no loop FMU named 'HapticLoop.fmu'; known: PassivityController.fmu"):
+        project.build_loop_fmus(out_dir, ["HapticLoop.fmu"])
+
+
 def test_stale_check_reads_the_stored_source_hash(built_fmus, tmp_path):
     assert build.is_stale(tmp_path, NAME)  # missing
     copy = tmp_path / f"{NAME}.fmu"

@@ -81,26 +81,34 @@ def need(t: targets.Target) -> list[str]:
 def wine_env(tmp_path_factory):
     """Environment for Wine: no display, no debug output, no Mono or Gecko installers (so it runs
     as root in CI without a desktop or a question), and a prefix: ``$WINEPREFIX`` if set, else
-    a fresh one made here with ``wineboot`` (about 15 s, 0.7 GB) and removed after the session."""
+    a fresh one made here with ``wineboot`` (about 4 s, 0.7 GB) and removed after the session.
+    The fresh prefix gets a persistent wineserver for the session: without one, the server
+    exits a few seconds after each program and the next program waits about 2 s for a new one."""
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
     env.update(WINEDEBUG="-all", WINEDLLOVERRIDES="mscoree,mshtml=")
     own = "WINEPREFIX" not in os.environ
     if own:
         env["WINEPREFIX"] = str(tmp_path_factory.mktemp("wineprefix"))
-    made = False
+    server = None
 
     def prepared() -> dict:
-        nonlocal made
-        if own and not made and shutil.which("wineboot"):
-            proc = subprocess.run(["wineboot", "--init"], env=env, capture_output=True, text=True, timeout=600,
-                                  stdin=subprocess.DEVNULL)
-            assert proc.returncode == 0, f"wineboot --init failed: {proc.stderr[-2000:]}"
-            made = True
+        nonlocal server
+        if own and server is None and shutil.which("wineboot"):
+            server = subprocess.Popen(["wineserver", "--foreground", "--persistent"], env=env,
+                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            # to a file, not a pipe: the services wineboot starts live on with the server and keep
+            # a pipe open, so reading one to its end would never return
+            log = Path(env["WINEPREFIX"]) / "wineboot.log"
+            with open(log, "w") as out:
+                proc = subprocess.run(["wineboot", "--init"], env=env, stdout=out, stderr=out, timeout=600,
+                                      stdin=subprocess.DEVNULL)
+            assert proc.returncode == 0, f"wineboot --init failed: {log.read_text()[-2000:]}"
         return env
 
     yield prepared
-    if made:
+    if server is not None:
         subprocess.run(["wineserver", "-k"], env=env, capture_output=True, timeout=60)
+        server.wait(timeout=60)
         shutil.rmtree(env["WINEPREFIX"], ignore_errors=True)
 
 

@@ -32,8 +32,10 @@ def main_job(tmp_path_factory):
     return work, proc.stdout
 
 
-def test_builds_missing_fmus_and_writes_figures(main_job):
+def test_builds_the_loops_missing_fmus_and_writes_figures(main_job):
+    """It builds the two FMUs of its loop, and only those (``tdpa build`` builds the rest)."""
     work, _ = main_job
+    assert sorted(p.name for p in (work / "models").glob("*.fmu")) == ["ExcaliburWall.fmu", "PassivityController.fmu"]
     for name in ("PassivityController", "ExcaliburWall"):
         assert (work / "models" / f"{name}.fmu").stat().st_size > 10_000
     for fig in ("fig4", "fig5", "fig6", "fig5_vs_fig6", "eps_tau_map-bounces",
