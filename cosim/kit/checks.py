@@ -34,7 +34,8 @@ DESCRIPTIONS = {
                  "debt since the last reset up to what f_max/a_max let through; reported values agree with it",
     "bad_input": "NaN, inf and overflowing inputs are refused (non-OK) and a good retry continues undisturbed",
     "bad_parameters": "invalid parameters are refused at initialisation; the valid limits are accepted",
-    "state": "get/set and serialise/deserialise FMU state reproduce the continuation bit for bit",
+    "state": "get/set and serialise/deserialise FMU state reproduce the continuation bit for bit, also in a "
+             "second instance of other parameters",
     "lifecycle": "fmi2Reset gives a fresh run, two instances do not interact, illegal calls give non-OK",
     "step_sizes": "at dT = 1 ms and 2 ms the reset waits round(tau/dT) samples, and outputs equal the core "
                   "(FMI 3 with a fixedInternalStepSize: whole fixed steps with the inputs held)",
@@ -329,11 +330,11 @@ def _all_ok(outs, inst: Instance, what: str) -> None:
 
 # value candidates per parameter, valid and invalid; which is which the core decides
 _PARAMETER_PROBES = {
-    "eps": (-0.1, -1e-300, math.nan, math.inf, 0.0),
-    "tau": (-0.001, math.nan, math.inf, 0.0),
-    "f_max": (0.0, -5.0, math.nan, math.inf, 1e-9),
-    "v_min": (-1.0, math.nan, 0.0),
-    "a_max": (-1.0, math.nan, 0.0),
+    "eps": (-0.1, -1e-300, math.nan, math.inf, -math.inf, 0.0),
+    "tau": (-0.001, math.nan, math.inf, -math.inf, 0.0),
+    "f_max": (0.0, -5.0, math.nan, math.inf, -math.inf, 1e-9),
+    "v_min": (-1.0, math.nan, math.inf, -math.inf, 0.0),
+    "a_max": (-1.0, math.nan, math.inf, -math.inf, 0.0),
     "pairing": (2, -1, 7),
     "reset_mode": (2, -1),
     "reset_signal": (2, -1),
@@ -414,8 +415,11 @@ def state(kit: Kit) -> Result:
     if f.can_serialize_state:
         probe("state: serialise, deserialise into this and a fresh instance")
         blob = inst.fmu.serializeFMUstate(snap)
+        # the second instance runs another configuration: the state must bring the parameters
+        other = next((c for c in kit.configs if c.name != cfg.name), cfg)
         for target, what in ((inst, "fmi2DeSerializeFMUstate into the same instance"),
-                             (kit.start(cfg, "other"), "fmi2DeSerializeFMUstate into a second instance")):
+                             (kit.start(other, "other"), f"fmi2DeSerializeFMUstate into a second instance "
+                                                         f"initialised with {other.name}")):
             restored = target.fmu.deSerializeFMUstate(blob)
             status = target.call(target.fmu.setFMUstate, restored)
             if status != fmi2OK:
@@ -423,7 +427,7 @@ def state(kit: Kit) -> Result:
                                f"{target.last_error() or 'no message'}")
             again(target, what)
             target.fmu.freeFMUstate(restored)
-        done.append("serialise/deserialise into the same and a second instance")
+        done.append(f"serialise/deserialise into the same and a second instance ({other.name})")
     inst.fmu.freeFMUstate(snap)
     return Result("state", PASS, f"state saved at sample 80 of {len(samples)} ({cfg.name}); "
                   f"{' and '.join(done)} reproduce the {len(tail)}-sample continuation bit for bit")

@@ -1,5 +1,8 @@
-"""Each FMU driven directly through ``fmpy.fmi2.FMU2Slave`` along the FMI 2.0 call sequences a
-general importer uses.
+"""The pythonfmu FMI glue (``fmu_src/tdpa_fmi_glue.py``), which both pythonfmu FMUs share, driven
+through the plant ``ExcaliburWall`` with ``fmpy.fmi2.FMU2Slave`` along the FMI 2.0 call sequences a
+general importer uses. The controller's FMI behaviour (state, reset, instances, refusals and
+their status codes) is the conformance kit's, which ``tests/fmus/test_kit.py`` runs on every
+controller FMU; the last two tests here load both pythonfmu FMUs.
 
 Legal sequences (parameters set before or in initialisation mode, get/set FMU state with a
 rollback and re-step, serialised state restored into another instance, reset and rerun,
@@ -8,14 +11,14 @@ outputs read after terminate) give results identical to a plain run, with no err
 Illegal ones never crash the process and always give a non-OK status with a logged error:
 
 - ``fmi2DoStep`` before ``fmi2ExitInitializationMode`` or after ``fmi2Terminate``:
-  ``fmi2Error`` (an illegal call sequence, as the native controller answers it); nothing
-  happened, so the same instance can then be initialised and runs exactly like a fresh one.
+  ``fmi2Error`` (an illegal call sequence); nothing happened, so the same instance can then be
+  initialised and runs exactly like a fresh one.
 - ``fmi2Set<T>`` of a fixed parameter after ``fmi2ExitInitializationMode``, or of an unknown
-  value reference: the adapters refuse it by raising, the only way a pythonfmu 0.7.0 setter can
+  value reference: the glue refuses it by raising, the only way a pythonfmu 0.7.0 setter can
   fail; the loader in front of pythonfmu returns the ``fmi2Error`` the glue names (pythonfmu
-  alone would say ``fmi2Fatal``) and the adapter's error message. The adapters offset
-  pythonfmu's reference miscount, so freeing the refused instance is safe. They run in a
-  subprocess all the same, so a regression there could never take the test process down.
+  alone would say ``fmi2Fatal``) and the glue's error message. The glue offsets pythonfmu's
+  reference miscount, so freeing the refused instance is safe. They run in a subprocess all the
+  same, so a fault there could never take the test process down.
 """
 from __future__ import annotations
 
@@ -36,20 +39,14 @@ REPO = TESTS.parent
 H = 1e-3
 ROLLBACK_AT, RESTORE_AT = 120, 150
 
-# per FMU: non-default parameters of every type, one fixed parameter per type to misuse, inputs
+# per FMU (the plant, for the glue every pythonfmu FMU has): non-default parameters of every type,
+# one fixed parameter per type to misuse, inputs
 CASES = {
     "ExcaliburWall": {
         "parameters": {"k_wall": 50e3, "delay_samples": 1, "obj_enabled": True, "obj_x_start": -0.004,
                        "obj_x_end": -0.001},
         "fixed": {"k_wall": 70e3, "n_substeps": 4, "obj_enabled": False},
         "inputs": [{"f_cmd": f} for f in reference_results.plant_reference_case()["f_cmd"]],
-    },
-    "PassivityController": {
-        "parameters": {"reset_enabled": True, "f_max": 30.0, "pairing": 1, "eps": 0.3},
-        "fixed": {"eps": 0.1, "pairing": 0, "reset_enabled": False},
-        "inputs": [{"v": v, "f_ve": fv, "f_hc": fh} for v, fv, fh in
-                   zip(*(reference_results.controller_reference_case()[k] for k in ("v", "f_ve", "f_hc")),
-                       strict=False)],
     },
 }
 
@@ -333,9 +330,11 @@ print(json.dumps(results))
 def test_repeated_simulate_fmu_in_one_process(built_fmus):
     """fmpy's simulate_fmu extracts the FMU, runs it, unloads it and deletes the extraction; the
     next run re-instantiates in the same interpreter, where pythonfmu re-executes the adapter's
-    source with ``__file__`` in the deleted folder (this crashed before the adapters kept their
-    core). Includes the container, whose nested FMUs go the same way."""
-    paths = [str(built_fmus[name]) for name in CASES] + [str(built_fmus["ExcaliburWall"].parent / "HapticLoop.fmu")]
+    source with ``__file__`` in the deleted folder, and each adapter keeps the core it bundled so
+    that it runs on. Both pythonfmu FMUs, each with its own adapter, and the container, whose
+    nested FMUs go the same way."""
+    paths = [str(built_fmus[name]) for name in ("ExcaliburWall", "PassivityController")] + \
+        [str(built_fmus["ExcaliburWall"].parent / "HapticLoop.fmu")]
     done = subprocess.run([sys.executable, "-c", REPEATED_SIMULATE, json.dumps(paths)], capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
@@ -353,8 +352,8 @@ print(len(result), *(len(sys.modules[f"_{n}_glue"]._FINALIZED_BINARIES) for n in
 
 def test_processes_using_the_fmus_exit_cleanly(built_fmus, tmp_path):
     """pythonfmu 0.7.0 frees its interpreter handle twice at process exit (a C++ static
-    destructor, then an ELF destructor writing to the freed block), which corrupted the heap
-    and aborted about one exit in five of this fmpy SSP run, after its work was done ("corrupted
+    destructor, then an ELF destructor writing to the freed block), which, left alone, corrupts the heap
+    and aborts about one exit in five of this fmpy SSP run, after its work is done ("corrupted
     double-linked list"). The FMUs release the handle from a Python exit handler first (one
     per loaded FMU binary, registered by each FMU's own copy of the glue). A statistical check:
     16 exits, all clean."""

@@ -1,5 +1,8 @@
-"""The PassivityController FMU through fmpy: interface, equality with the core, state, reset,
-bad inputs and parameters, fmpy simulate, the reference result, and the build itself."""
+"""The PassivityController FMU through fmpy: its interface, its bundled core, equality with the
+core at variable steps, refused instances freed or reset safely, fmpy simulate, the reference
+result, and the build itself. Its FMI behaviour (numbers at fixed steps, state, reset,
+instances, bad inputs and parameters, call order, status codes) is the conformance kit's, which
+tests/fmus/test_kit.py runs on every controller FMU."""
 from __future__ import annotations
 
 import ast
@@ -201,20 +204,9 @@ def test_fmu_equals_core_sample_by_sample_at_variable_steps(fmu, open_fmu, index
 
 # --- refusals ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("name, value", [
-    ("eps", -0.1), ("tau", -0.001), ("f_max", 0.0), ("f_max", -5.0), ("pairing", 7),
-    ("reset_mode", 2), ("v_min", -1.0), ("a_max", -1.0),
-])
-def test_bad_parameter_fails_initialisation_with_a_message(fmu, open_fmu, name, value):
-    inst = open_fmu(fmu)
-    status = inst.initialize({name: value})
-    assert status == fmi2Error
-    assert any(f"parameter {name} = {value!r} is invalid" in m for m in inst.error_messages()), inst.messages
-
-
 def test_refused_instances_can_be_freed_or_reset(fmu, open_fmu):
-    # pythonfmu 0.7.0 mis-counts references after an exception; without the adapter's offset,
-    # freeing refused instances crashes the process (a few of these were enough)
+    # pythonfmu 0.7.0 mis-counts references after an exception; without the glue's offset,
+    # freeing refused instances crashes the process (a few of these are enough)
     for k in range(10):
         inst = open_fmu(fmu, f"refused{k}")
         assert inst.initialize({"eps": -1.0}) >= fmi2Error

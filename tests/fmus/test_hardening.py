@@ -1,20 +1,25 @@
 """Every probe of the hostile-user table, each in its own process (a crash shows as a
-non-zero exit code), through ``fmpy.fmi2.FMU2Slave`` and both pythonfmu FMUs.
+non-zero exit code), through ``fmpy.fmi2.FMU2Slave`` and the pythonfmu FMUs.
 
 Each probe below is a function of ``paths`` (``{name: fmu path}``) returning JSON-able facts; the
 test runs it in a fresh interpreter, asserts exit code 0 (no segfault, no abort at a free or at
-exit) and then the facts. The rows:
+exit) and then the facts. What the pythonfmu FMI glue (``fmu_src/tdpa_fmi_glue.py``) does for
+every model is probed on the plant ``ExcaliburWall``; the controller's refusals, state and
+communication-time rule are the conformance kit's (``tests/fmus/test_kit.py``). The rows:
 
-- deserialising a corrupt blob twice on one instance (was: fatal, then SIGSEGV);
-- fmi2SetFMUstate failing twice, and an exception escaping ``do_step`` (OverflowError,
-  MemoryError, KeyboardInterrupt; was: SIGSEGV later in the process);
-- an exception while the instance stores a result: fatal exactly once, then every call refused;
-- controller inputs of +-1e308 (was: NaN or inf for good);
-- plant ``delay_samples`` / ``n_substeps`` of 1e9 (was: 95 s and 7.8 GB, then SIGSEGV; a hang);
-- a plant step of h = 100 s (was: 1.3e70 N with status OK, then overflow, fatal, SIGSEGV);
-- ``currentCommunicationPoint`` backwards, NaN or 1e9 (was: accepted silently);
-- fmi2SetFMUstate with the other FMU's state (was: fatal after part of the state was written);
-- instantiate/free 500 times (was: 18 KB a cycle, controller; 12 KB, plant).
+- deserialising a corrupt blob twice on one instance: refused by fmi2SetFMUstate, no crash;
+- fmi2SetFMUstate failing twice, with another model's state or one bad field: refused whole;
+- an exception escaping ``do_step`` (OverflowError, MemoryError, KeyboardInterrupt): discarded,
+  nothing changed;
+- an exception while the instance stores a result, or while it is instantiated: fatal exactly
+  once, then every call refused, and fmi2Reset gives a working instance;
+- controller inputs of +-1e308: fmi2Discard naming the input, the state kept;
+- plant ``delay_samples`` / ``n_substeps`` of 1e9, and a plant step of h = 100 s: refused at
+  once, naming the value;
+- ``currentCommunicationPoint`` backwards, NaN or 1e9: refused, with the time of a restored
+  state and of fmi2SetupExperiment honoured;
+- the step sizes each FMU warns about, once;
+- instantiate/free 500 times: one model class alive, no growth per cycle (both FMUs).
 """
 from __future__ import annotations
 
@@ -79,6 +84,11 @@ def _plain(path, model):
     return rows
 
 
+def _glue_models(paths):
+    """The FMUs the glue's own behaviour is probed on: the plant."""
+    return [(PLANT, paths[PLANT])]
+
+
 def _last_error(inst):
     """The errors logged since the last call, without pythonfmu's own line that follows ours when
     a call fails by raising ("Fatal py exception encountered: ..."; ours always comes first)."""
@@ -94,7 +104,7 @@ def _last_error(inst):
 
 def probe_corrupt_blob_twice(paths):
     out = {}
-    for model, path in paths.items():
+    for model, path in _glue_models(paths):
         plain = _plain(path, model)
         inst = _started(path)
         first = _run(inst, model, 0, 10)
@@ -114,15 +124,14 @@ def probe_corrupt_blob_twice(paths):
 def probe_set_state_fails_twice_and_foreign_state(paths):
     # one live instance at a time: fmpy's logger proxy (conftest) sends every message to the
     # logger of the instance instantiated last
-    out, blobs = {}, {}
-    plains = {model: _plain(path, model) for model, path in paths.items()}
-    for model, path in paths.items():
-        inst = _started(path, name=model)
-        _run(inst, model, 0, 10)
-        blobs[model] = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
-        inst.free()
-    foreign = {CONTROLLER: blobs[PLANT], PLANT: blobs[CONTROLLER]}
-    for model, path in paths.items():
+    out = {}
+    # the controller's state, foreign to the plant
+    inst = _started(paths[CONTROLLER], name=CONTROLLER)
+    _run(inst, CONTROLLER, 0, 10)
+    foreign = {PLANT: inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())}
+    inst.free()
+    plains = {model: _plain(path, model) for model, path in _glue_models(paths)}
+    for model, path in _glue_models(paths):
         inst = _started(path, name=model)
         _run(inst, model, 0, 10)
         before = inst.get(list(inst.variables))
@@ -152,7 +161,7 @@ def probe_exceptions_escaping_the_core(paths):
     """The core raises OverflowError, MemoryError, KeyboardInterrupt: fmi2Discard naming the
     exception, nothing changed, the instance runs on exactly as a plain run."""
     out = {}
-    for model, path in paths.items():
+    for model, path in _glue_models(paths):
         plain = _plain(path, model)
         inst = _started(path)
         core = sys.modules[f"_{model}_core"]
@@ -178,7 +187,7 @@ def probe_exception_while_storing_a_result(paths):
     """An exception while the instance writes a step's result: fatal exactly once, every later
     call refused, the instance freed or reset safely (and then as good as new)."""
     out = {}
-    for model, path in paths.items():
+    for model, path in _glue_models(paths):
         plain = _plain(path, model)
         inst = _started(path)
         core = sys.modules[f"_{model}_core"]
@@ -220,7 +229,7 @@ def probe_exception_while_instantiating(paths):
     exists, reports fatal once and refuses every call; fmi2Reset (once the cause is gone) and
     fmi2FreeInstance are safe."""
     out = {}
-    for model, path in paths.items():
+    for model, path in _glue_models(paths):
         plain = _plain(path, model)
         core = sys.modules[f"_{model}_core"]
         real = core.initial_state
@@ -301,7 +310,7 @@ def probe_absurd_plant_step(paths):
 
 def probe_communication_time(paths):
     out = {}
-    for model, path in paths.items():
+    for model, path in _glue_models(paths):
         plain = _plain(path, model)
         inst = _started(path)
         rows = _run(inst, model, 0, 10)
@@ -402,8 +411,8 @@ def probe(built_fmus):
     return run
 
 
-@pytest.mark.parametrize("model", [CONTROLLER, PLANT])
-def test_corrupt_blob_deserialised_twice_is_refused_when_set_and_never_crashes(probe, model):
+def test_corrupt_blob_deserialised_twice_is_refused_when_set_and_never_crashes(probe):
+    model = PLANT
     r = probe("corrupt_blob_twice")[model]
     # the deserialiser runs on the class, where pythonfmu cannot fail a call safely: the blob is
     # refused by fmi2SetFMUstate, naming why, and the instance runs on as if nothing happened
@@ -414,10 +423,10 @@ def test_corrupt_blob_deserialised_twice_is_refused_when_set_and_never_crashes(p
     assert r["same"] is True
 
 
-@pytest.mark.parametrize("model", [CONTROLLER, PLANT])
-def test_a_foreign_or_bad_state_is_refused_whole_and_twice_safely(probe, model):
+def test_a_foreign_or_bad_state_is_refused_whole_and_twice_safely(probe):
+    model = PLANT
     r = probe("set_state_fails_twice_and_foreign_state")[model]
-    other = PLANT if model == CONTROLLER else CONTROLLER
+    other = CONTROLLER
     assert r["statuses"] == [fmi2Error] * 3
     assert r["errors"][:2] == [f"{model}: fmi2SetFMUstate refused: the state is of kind {other!r}, not "
                                f"{model!r}; nothing was changed"] * 2
@@ -425,8 +434,8 @@ def test_a_foreign_or_bad_state_is_refused_whole_and_twice_safely(probe, model):
     assert r["unchanged"] is True and r["same"] is True
 
 
-@pytest.mark.parametrize("model", [CONTROLLER, PLANT])
-def test_exceptions_escaping_the_core_are_discarded_and_change_nothing(probe, model):
+def test_exceptions_escaping_the_core_are_discarded_and_change_nothing(probe):
+    model = PLANT
     r = probe("exceptions_escaping_the_core")[model]
     names = ("OverflowError", "MemoryError", "KeyboardInterrupt")
     for (status, errors), name in zip(r["results"], names, strict=False):
@@ -436,8 +445,8 @@ def test_exceptions_escaping_the_core_are_discarded_and_change_nothing(probe, mo
     assert r["same"] is True
 
 
-@pytest.mark.parametrize("model", [CONTROLLER, PLANT])
-def test_an_exception_while_storing_is_fatal_once_then_everything_is_refused(probe, model):
+def test_an_exception_while_storing_is_fatal_once_then_everything_is_refused(probe):
+    model = PLANT
     r = probe("exception_while_storing_a_result")[model]
     assert r["first"] == fmi2Fatal
     assert len(r["fatal"]) == 1 and "RuntimeError: output" in r["fatal"][0]
@@ -448,8 +457,8 @@ def test_an_exception_while_storing_is_fatal_once_then_everything_is_refused(pro
     assert r["after_reset"] is True
 
 
-@pytest.mark.parametrize("model", [CONTROLLER, PLANT])
-def test_an_exception_while_instantiating_is_fatal_once_and_reset_is_safe(probe, model):
+def test_an_exception_while_instantiating_is_fatal_once_and_reset_is_safe(probe):
+    model = PLANT
     r = probe("exception_while_instantiating")[model]
     assert r["statuses"] == [fmi2Error, fmi2Error]
     assert r["fatal"][0] == (f"{model}: fmi2Instantiate failed: MemoryError: no memory for the initial state; "
@@ -489,8 +498,8 @@ def test_a_100_s_plant_step_is_discarded_by_name_with_the_state_kept(probe):
     assert r["unchanged"] is True and r["same"] is True
 
 
-@pytest.mark.parametrize("model", [CONTROLLER, PLANT])
-def test_the_communication_time_is_checked(probe, model):
+def test_the_communication_time_is_checked(probe):
+    model = PLANT
     r = probe("communication_time")[model]
     for t, status, errors in r["results"]:
         assert status == fmi2Error, t

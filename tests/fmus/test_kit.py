@@ -50,6 +50,10 @@ MUTANTS = {
           (GLUE, "self._params, self._state, self._time = params, core_state, time",
            "self._params, self._time = params, time  # mutant: the core's state not restored")]],
         "state", "the core's state not restored by fmi2SetFMUstate"),
+    "state_parameters_not_restored": (
+        [(GLUE, "self._params, self._state, self._time = params, core_state, time",
+          "self._state, self._time = core_state, time  # mutant: the parameters not restored")],
+        "state", "fmi2SetFMUstate restoring the variables and the core's state but not the parameters"),
     "nan_accepted": (
         [(CORE, "    if not math.isfinite(x):\n        raise PassivityInputError(name, value)\n",
           "    if False:  # mutant: non-finite inputs pass\n        raise PassivityInputError(name, value)\n"),
@@ -177,8 +181,8 @@ def test_pythonfmu_controller_also_keeps_the_time_rule(built_fmus):
 # --- each mutant fails, naming the check -----------------------------------------------------
 
 # faults outside the PO/PC equations: the FMI glue, the adapter, the input and parameter checks
-OUTSIDE_THE_EQUATIONS = {"state_not_restored", "nan_accepted", "parameter_error_not_refused",
-                         "no_call_sequence_checks", "crash_on_nan"}
+OUTSIDE_THE_EQUATIONS = {"state_not_restored", "state_parameters_not_restored", "nan_accepted",
+                         "parameter_error_not_refused", "no_call_sequence_checks", "crash_on_nan"}
 # the kit's costliest checks, which judge the outputs over valid samples only
 NUMERIC_CHECKS = {"numbers", "passivity"}
 

@@ -1,18 +1,19 @@
-"""The native C PassivityController FMU: same interface as the pythonfmu controller,
-the same doubles as the Python core, the FMI 2.0 behaviour a C host relies on, and that it
-loads and runs without Python (fmuCheck, fmusim, a recompiled source FMU, the closed loop)."""
+"""The native C PassivityController FMU: the same interface as the pythonfmu controller, the
+declared parameter ranges as the core's boundaries from both sides, the same doubles as the Python
+core (every switch combination, extreme inputs, variable steps), the refusals of the controller's
+state blob, no allocation in fmi2DoStep and no mutable global state, and that it loads and runs
+without Python (fmuCheck, fmusim, a recompiled source FMU, the closed loop, the CLI). Its FMI
+behaviour as every controller must have it is the conformance kit's (tests/fmus/test_kit.py)."""
 from __future__ import annotations
 
 import csv
 import ctypes
 import dataclasses
-import json
 import math
 import os
 import re
 import shutil
 import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -235,17 +236,6 @@ def test_integer_parameter_max_from_both_sides(native, open_fmu, name, highest, 
     assert inst.error_messages()[-1] == f"{NATIVE} refused its parameters: {err.value}"
 
 
-@pytest.mark.parametrize("name", ["eps", "tau", "f_max", "v_min", "a_max"])
-@pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf")], ids=["nan", "inf", "-inf"])
-def test_non_finite_parameters_are_refused_naming_them(native, open_fmu, name, value):
-    with pytest.raises(core.PassivityParameterError) as err:
-        core.PassivityParams(**{name: value}).validate()
-    inst = open_fmu(native)
-    assert inst.initialize({name: value}) == fmi2Error
-    assert inst.error_messages()[-1] == f"{NATIVE} refused its parameters: {err.value}"
-    assert f"parameter {name} = " in inst.error_messages()[-1]
-
-
 def test_fmpy_validation_is_clean(native):
     assert validate_fmu(str(native)) == []
 
@@ -339,10 +329,13 @@ def test_variable_step_warns_once_and_follows_the_step(native, open_fmu):
     assert drv.inst.messages[0][1] == "logStatusWarning"
 
 
-# --- FMU state, reset, instances -------------------------------------------------------------
+# --- FMU state, instances -----------------------------------------------------------------------
 
-# The state round trip, reset and two instances of every controller FMU are the conformance
-# kit's (tests/fmus/test_kit.py); here: what only the native FMU's blob format and glue claim.
+# The state round trip, reset, two instances, refusals, call order, the communication time and
+# logging with logging off of every controller FMU are the conformance kit's
+# (tests/fmus/test_kit.py); the native glue's own answers to each illegal call, its time check and
+# its log categories are tested on a second model (tests/fmus/test_native_glue.py). Here: what
+# the controller's blob layout claims, and the two controllers in one process.
 
 def _fnv1a(data: bytes) -> int:
     h = 14695981039346656037
@@ -407,195 +400,17 @@ def test_foreign_truncated_and_corrupt_blobs_are_refused_and_change_nothing(nati
     assert len(outs) == len(tail)
 
 
-def test_set_state_refuses_a_pointer_that_is_not_a_state(native, open_fmu):
-    drv = open_native(open_fmu, native, {})
-    junk = ctypes.create_string_buffer(512)
-    assert drv.raw("fmi2SetFMUstate", ctypes.cast(junk, ctypes.c_void_p)) == fmi2Error
-    assert "not a state of this FMU" in drv.last_message()
-    ptr = ctypes.c_void_p(ctypes.addressof(junk))
-    assert drv.raw("fmi2FreeFMUstate", ctypes.byref(ptr)) == fmi2Error
-
-
-def test_time_mismatch_is_an_error_with_both_times(native, open_fmu):
-    config = {"reset_enabled": True}
-    seq = random_inputs(seed=41, n=60)
-    drv = open_native(open_fmu, native, config, start_time=0.5)
-    assert drv.step(0.0, DT) == fmi2Error
-    assert "currentCommunicationPoint = 0.0 s but the instance's time is 0.5 s" in drv.last_message()
-    state, _, _ = run_both(drv, config, seq[:30], t0=0.5)
-    t_own = 0.5 + 29 * DT + DT
-    assert drv.step(0.5 + 29 * DT, DT) == fmi2Error  # the last step's time again
-    assert f"currentCommunicationPoint = {0.5 + 29 * DT!r} s but the instance's time is {t_own!r} s" in \
-        drv.last_message()
-    assert drv.step(float("nan"), DT) == fmi2Error
-    # within 1e-9 relative the step is taken; the run continues as if never disturbed
-    run_both(drv, config, seq[30:], t0=0.5 + 30 * DT + 1e-13, state=state)
-
-
 def test_native_and_pythonfmu_controllers_in_one_process(native, built_fmus, open_fmu):
+    """Both controllers loaded in one process, stepped in turn: the same outputs at every step."""
     config = CONFIGS[61]
     seq = random_inputs(seed=61, n=200, noise=0.02)
-    a, b = open_native(open_fmu, native, config, name="n1"), open_native(open_fmu, native, CONFIGS[2], name="n2")
+    a = open_native(open_fmu, native, config, name="n1")
     py = open_native(open_fmu, built_fmus[PYTHON], config, name="py")
     for k, (v, f_ve, f_hc, noise) in enumerate(seq):
-        for d in (a, b, py):
+        for d in (a, py):
             d.set_inputs(v, f_ve, f_hc, noise)
             assert d.step(k * DT, DT) == fmi2OK
         assert a.outputs() == py.outputs(), k
-    # the second native instance, interleaved, is its own run
-    c = open_native(open_fmu, native, CONFIGS[2], name="n3")
-    for k, sample in enumerate(seq):
-        c.set_inputs(*sample)
-        assert c.step(k * DT, DT) == fmi2OK
-    assert c.outputs() == b.outputs()
-
-
-def test_refusals_are_logged_with_logging_off(native, open_fmu):
-    drv = open_native(open_fmu, native, {}, logging_on=False)
-    drv.set_inputs(float("nan"), 0.0, 0.0, 0.0)
-    assert drv.step(0.0, DT) == fmi2Discard
-    assert drv.step(1.0, DT) == fmi2Error
-    # errors, discards and warnings reach the host whatever fmi2SetDebugLogging says
-    assert [(s, c, m.split(":")[0]) for s, c, m in drv.inst.messages] == [
-        (fmi2Discard, "logStatusDiscard", f"{NATIVE} step at t = 0.0 s refused"),
-        (fmi2Error, "logStatusError", f"{NATIVE}")]
-    assert "input v = nan is not a finite number" in drv.inst.messages[0][2]
-    assert "currentCommunicationPoint = 1.0 s" in drv.last_message()
-    cats = (ctypes.c_char_p * 1)(b"logStatusDiscard")
-    assert drv.raw("fmi2SetDebugLogging", 0, 1, cats) == fmi2OK
-    assert drv.step(0.0, DT) == fmi2Discard
-    assert len(drv.inst.messages) == 3
-    bad = (ctypes.c_char_p * 1)(b"logNoSuchThing")
-    assert drv.raw("fmi2SetDebugLogging", 1, 0, None) == fmi2OK
-    assert drv.raw("fmi2SetDebugLogging", 1, 1, bad) == fmi2Error
-    assert "unknown log category logNoSuchThing" in drv.last_message()
-
-
-# --- illegal call sequences, in a subprocess --------------------------------------------------
-
-ILLEGAL = r"""
-import ctypes, json, sys
-sys.path.insert(0, sys.argv[1])
-from conftest import FmuInstance
-from fmpy.fmi2 import fmi2OK
-
-out = {}
-inst = FmuInstance(sys.argv[2], "probe")
-fmu, f = inst.fmu, inst.fmu._functions
-c = fmu.component
-vr = {v.name: v.valueReference for v in inst.md.modelVariables}
-R, I, B = ctypes.c_double, ctypes.c_int, ctypes.c_int
-def arr(t, *xs): return (t * len(xs))(*xs)
-def vrs(*xs): return arr(ctypes.c_uint, *xs)
-def probe(name, call):
-    n = len(inst.messages)
-    status = call()
-    out[name] = [status, [m for _, _, m in inst.messages[n:]]]
-
-probe("doStep before init", lambda: f["fmi2DoStep"](c, 0.0, 0.001, 1))
-probe("exit without enter", lambda: f["fmi2ExitInitializationMode"](c))
-probe("terminate before init", lambda: f["fmi2Terminate"](c))
-probe("set output", lambda: f["fmi2SetReal"](c, vrs(vr["f_out"]), 1, arr(R, 1.0)))
-probe("unknown vr", lambda: f["fmi2GetReal"](c, vrs(99), 1, arr(R, 0.0)))
-probe("wrong type", lambda: f["fmi2GetInteger"](c, vrs(vr["v"]), 1, arr(I, 0)))
-probe("null arrays", lambda: f["fmi2GetReal"](c, None, 2, None))
-probe("null component", lambda: f["fmi2DoStep"](None, 0.0, 0.001, 1))
-probe("null component get", lambda: f["fmi2GetReal"](None, vrs(0), 1, arr(R, 0.0)))
-probe("bad start time", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, float("inf"), 0, 0.0))
-probe("stop before start", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, 1.0, 1, 0.5))
-assert f["fmi2EnterInitializationMode"](c) == fmi2OK
-probe("enter twice", lambda: f["fmi2EnterInitializationMode"](c))
-probe("setup after enter", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, 0.0, 0, 0.0))
-assert f["fmi2ExitInitializationMode"](c) == fmi2OK
-probe("exit twice", lambda: f["fmi2ExitInitializationMode"](c))
-probe("parameter after init", lambda: f["fmi2SetReal"](c, vrs(vr["eps"]), 1, arr(R, 0.5)))
-probe("integer parameter after init", lambda: f["fmi2SetInteger"](c, vrs(vr["pairing"]), 1, arr(I, 1)))
-probe("boolean parameter after init", lambda: f["fmi2SetBoolean"](c, vrs(vr["pc_enabled"]), 1, arr(B, 0)))
-probe("cancel step", lambda: f["fmi2CancelStep"](c))
-probe("derivatives", lambda: f["fmi2GetDirectionalDerivative"](c, vrs(4), 1, vrs(0), 1, arr(R, 1.0), arr(R, 0.0)))
-probe("string", lambda: f["fmi2GetString"](c, vrs(0), 1, (ctypes.c_char_p * 1)()))
-# the refusals changed nothing: the instance steps from time 0 with its parameters
-ok = f["fmi2SetReal"](c, vrs(vr["v"], vr["f_ve"], vr["f_hc"]), 3, arr(R, 0.2, 0.0, -1.0))
-out["step after refusals"] = [f["fmi2DoStep"](c, 0.0, 0.001, 1), ok]
-value = arr(R, 0.0)
-f["fmi2GetReal"](c, vrs(vr["E_obs"]), 1, value)
-out["E_obs"] = value[0]
-assert f["fmi2Terminate"](c) == fmi2OK
-probe("doStep after terminate", lambda: f["fmi2DoStep"](c, 0.001, 0.001, 1))
-probe("terminate twice", lambda: f["fmi2Terminate"](c))
-probe("set input after terminate", lambda: f["fmi2SetReal"](c, vrs(vr["v"]), 1, arr(R, 1.0)))
-# instantiate refusals: NULL, with the reason logged
-from fmpy.fmi2 import fmi2CoSimulation, fmi2ModelExchange
-n = len(inst.messages)
-bad_guid = f["fmi2Instantiate"](b"x", fmi2CoSimulation, b"{not-the-guid}", b"", ctypes.byref(inst._callbacks), 0, 1)
-me = f["fmi2Instantiate"](b"x", fmi2ModelExchange, inst.md.guid.encode(), b"", ctypes.byref(inst._callbacks), 0, 1)
-empty = f["fmi2Instantiate"](b"", fmi2CoSimulation, inst.md.guid.encode(), b"", ctypes.byref(inst._callbacks), 0, 1)
-out["instantiate"] = [[bad_guid, me, empty], [m for _, _, m in inst.messages[n:]]]
-f["fmi2FreeInstance"](c)
-f["fmi2FreeInstance"](None)
-print("RESULT " + json.dumps(out))
-"""
-
-
-@pytest.fixture(scope="module")
-def illegal(native):
-    done = subprocess.run([sys.executable, "-c", ILLEGAL, str(TESTS), str(native)], capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 0, done.stderr[-3000:]
-    line = next(x for x in done.stdout.splitlines() if x.startswith("RESULT "))
-    return json.loads(line[len("RESULT "):])
-
-
-EXPECTED_REFUSALS = {
-    "doStep before init": "fmi2DoStep refused: the instance is in instantiated mode",
-    "exit without enter": "fmi2ExitInitializationMode refused: the instance is in instantiated mode",
-    "terminate before init": "fmi2Terminate refused",
-    "set output": "f_out is an output",
-    "unknown vr": "unknown value reference 99",
-    "wrong type": "v (value reference 0) is not of type Integer",
-    "null arrays": "2 value references but a NULL array",
-    "bad start time": "startTime = inf s is not a finite number",
-    "stop before start": "stopTime = 0.5 s is before startTime = 1.0 s",
-    "enter twice": "fmi2EnterInitializationMode refused: the instance is in initialization mode",
-    "setup after enter": "fmi2SetupExperiment refused",
-    "exit twice": "fmi2ExitInitializationMode refused: the instance is in step mode",
-    "parameter after init": "eps cannot be set after fmi2ExitInitializationMode",
-    "integer parameter after init": "pairing cannot be set after fmi2ExitInitializationMode",
-    "boolean parameter after init": "pc_enabled cannot be set after fmi2ExitInitializationMode",
-    "cancel step": "fmi2CancelStep refused",
-    "derivatives": "providesDirectionalDerivative is false",
-    "string": "is not of type String",
-    "doStep after terminate": "fmi2DoStep refused: the instance is in terminated mode",
-    "terminate twice": "fmi2Terminate refused: the instance is in terminated mode",
-    "set input after terminate": "fmi2SetReal refused: the instance is in terminated mode",
-}
-
-
-@pytest.mark.parametrize("case", sorted(EXPECTED_REFUSALS))
-def test_illegal_calls_are_errors_with_a_message(illegal, case):
-    status, messages = illegal[case]
-    assert status == fmi2Error
-    assert len(messages) == 1 and EXPECTED_REFUSALS[case] in messages[0], messages
-
-
-def test_calls_on_a_null_instance_are_errors_without_a_crash(illegal):
-    assert illegal["null component"] == [fmi2Error, []]
-    assert illegal["null component get"] == [fmi2Error, []]
-
-
-def test_refusals_leave_the_instance_as_it_was(illegal):
-    assert illegal["step after refusals"] == [fmi2OK, fmi2OK]
-    p = core.PassivityParams()
-    _, o = core.passivity_step(p, core.initial_state(), v=0.2, f_ve=0.0, f_hc=-1.0, dt=0.001)
-    assert illegal["E_obs"] == o.E_obs
-
-
-def test_instantiate_refuses_a_wrong_guid_model_exchange_and_no_name(illegal):
-    handles, messages = illegal["instantiate"]
-    assert handles == [None, None, None]
-    assert "GUID {not-the-guid} is not this FMU's" in messages[0]
-    assert "co-simulation only" in messages[1]
-    assert "instance name is empty" in messages[2]
 
 
 # --- a C library that loads anywhere ---------------------------------------------------------

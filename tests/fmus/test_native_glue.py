@@ -1,12 +1,16 @@
 """The model-independent native FMI glue (fmu_src/native/): a second model, the gain of
 tests/fmus/native_gain/, built by the same build code from its own table and model.c, behaves as its
-Python reference through fmpy and fmuCheck and keeps its FMU state; and one parameter table per
-core drives everything: a default and a range changed in the controller core's PARAMETER_SPECS
-reach the core's validation, both model descriptions, the generated C header, the native
-instance and the readme."""
+Python reference through fmpy and fmuCheck, keeps its FMU state, checks the communication time,
+logs its refusals with logging off, and refuses every illegal call with a message and no change
+(the glue's own facts, here for every native model; the controllers' FMI behaviour is the
+conformance kit's, tests/fmus/test_kit.py); and one parameter table per core drives everything: a
+default and a range changed in the controller core's PARAMETER_SPECS reach the core's validation,
+both model descriptions, the generated C header, the native instance and the readme."""
 from __future__ import annotations
 
+import ctypes
 import importlib.util
+import json
 import os
 import shutil
 import subprocess
@@ -143,6 +147,181 @@ def test_gain_state_round_trip_and_refused_blobs(gain, open_fmu, built_fmus):
             b.fmu.deSerializeFMUstate(data)
         assert reason in b.error_messages()[-1] and "nothing was changed" in b.error_messages()[-1]
     assert outputs(b) == end
+
+
+def test_set_state_refuses_a_pointer_that_is_not_a_state(gain, open_fmu):
+    inst = open_fmu(gain)
+    assert inst.initialize({}) == fmi2OK
+    raw = inst.fmu._functions
+    junk = ctypes.create_string_buffer(512)
+    assert raw["fmi2SetFMUstate"](inst.fmu.component, ctypes.cast(junk, ctypes.c_void_p)) == fmi2Error
+    assert "not a state of this FMU" in inst.messages[-1][2]
+    ptr = ctypes.c_void_p(ctypes.addressof(junk))
+    assert raw["fmi2FreeFMUstate"](inst.fmu.component, ctypes.byref(ptr)) == fmi2Error
+
+
+def test_the_communication_time_is_the_instances_own_with_both_times_in_the_message(gain, open_fmu):
+    us = list(np.random.default_rng(41).normal(0.0, 2.0, 60))
+    inst = open_fmu(gain)
+    assert inst.initialize({}, start_time=0.5) == fmi2OK
+    assert inst.step(0.0, 0.01) == fmi2Error
+    assert "currentCommunicationPoint = 0.0 s but the instance's time is 0.5 s" in inst.messages[-1][2]
+    state = run_both(inst, {}, us[:30], t0=0.5)
+    t_last, t_own = 0.5 + 29 * 0.01, 0.5 + 29 * 0.01 + 0.01
+    assert inst.step(t_last, 0.01) == fmi2Error  # the last step's time again
+    assert f"currentCommunicationPoint = {t_last!r} s but the instance's time is {t_own!r} s" in inst.messages[-1][2]
+    assert inst.step(float("nan"), 0.01) == fmi2Error
+    # within 1e-9 relative the step is taken; the run continues as if never disturbed
+    run_both(inst, {}, us[30:], t0=0.5 + 30 * 0.01 + 1e-13, state=state)
+
+
+def test_refusals_are_logged_with_logging_off_and_categories_filter_the_rest(gain, open_fmu):
+    inst = open_fmu(gain, logging_on=False)
+    assert inst.initialize({}) == fmi2OK
+    raw = inst.fmu._functions
+    inst.set({"u": float("nan")})
+    assert inst.step(0.0, 0.01) == fmi2Discard
+    assert inst.step(1.0, 0.01) == fmi2Error
+    # errors, discards and warnings reach the host whatever fmi2SetDebugLogging says
+    assert [(s, c, m.split(":")[0]) for s, c, m in inst.messages] == [
+        (fmi2Discard, "logStatusDiscard", "NativeGain step at t = 0.0 s refused"),
+        (fmi2Error, "logStatusError", "NativeGain")]
+    assert "input u = nan is not a finite number" in inst.messages[0][2]
+    assert "currentCommunicationPoint = 1.0 s" in inst.messages[-1][2]
+    cats = (ctypes.c_char_p * 1)(b"logStatusDiscard")
+    assert raw["fmi2SetDebugLogging"](inst.fmu.component, 0, 1, cats) == fmi2OK
+    assert inst.step(0.0, 0.01) == fmi2Discard
+    assert len(inst.messages) == 3
+    bad = (ctypes.c_char_p * 1)(b"logNoSuchThing")
+    assert raw["fmi2SetDebugLogging"](inst.fmu.component, 1, 0, None) == fmi2OK
+    assert raw["fmi2SetDebugLogging"](inst.fmu.component, 1, 1, bad) == fmi2Error
+    assert "unknown log category logNoSuchThing" in inst.messages[-1][2]
+
+
+# --- illegal call sequences, in a subprocess --------------------------------------------------
+
+ILLEGAL = r"""
+import ctypes, json, sys
+sys.path.insert(0, sys.argv[1])
+from conftest import FmuInstance
+from fmpy.fmi2 import fmi2OK
+
+out = {}
+inst = FmuInstance(sys.argv[2], "probe")
+fmu, f = inst.fmu, inst.fmu._functions
+c = fmu.component
+vr = {v.name: v.valueReference for v in inst.md.modelVariables}
+R, I, B = ctypes.c_double, ctypes.c_int, ctypes.c_int
+def arr(t, *xs): return (t * len(xs))(*xs)
+def vrs(*xs): return arr(ctypes.c_uint, *xs)
+def probe(name, call):
+    n = len(inst.messages)
+    status = call()
+    out[name] = [status, [m for _, _, m in inst.messages[n:]]]
+
+probe("doStep before init", lambda: f["fmi2DoStep"](c, 0.0, 0.01, 1))
+probe("exit without enter", lambda: f["fmi2ExitInitializationMode"](c))
+probe("terminate before init", lambda: f["fmi2Terminate"](c))
+probe("set output", lambda: f["fmi2SetReal"](c, vrs(vr["y"]), 1, arr(R, 1.0)))
+probe("unknown vr", lambda: f["fmi2GetReal"](c, vrs(99), 1, arr(R, 0.0)))
+probe("wrong type", lambda: f["fmi2GetInteger"](c, vrs(vr["u"]), 1, arr(I, 0)))
+probe("null arrays", lambda: f["fmi2GetReal"](c, None, 2, None))
+probe("null component", lambda: f["fmi2DoStep"](None, 0.0, 0.01, 1))
+probe("null component get", lambda: f["fmi2GetReal"](None, vrs(0), 1, arr(R, 0.0)))
+probe("bad start time", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, float("inf"), 0, 0.0))
+probe("stop before start", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, 1.0, 1, 0.5))
+assert f["fmi2EnterInitializationMode"](c) == fmi2OK
+probe("enter twice", lambda: f["fmi2EnterInitializationMode"](c))
+probe("setup after enter", lambda: f["fmi2SetupExperiment"](c, 0, 0.0, 0.0, 0, 0.0))
+assert f["fmi2ExitInitializationMode"](c) == fmi2OK
+probe("exit twice", lambda: f["fmi2ExitInitializationMode"](c))
+probe("parameter after init", lambda: f["fmi2SetReal"](c, vrs(vr["k"]), 1, arr(R, 0.5)))
+probe("integer parameter after init", lambda: f["fmi2SetInteger"](c, vrs(vr["exponent"]), 1, arr(I, 1)))
+probe("boolean parameter after init", lambda: f["fmi2SetBoolean"](c, vrs(vr["invert"]), 1, arr(B, 1)))
+probe("cancel step", lambda: f["fmi2CancelStep"](c))
+probe("derivatives", lambda: f["fmi2GetDirectionalDerivative"](c, vrs(1), 1, vrs(0), 1, arr(R, 1.0), arr(R, 0.0)))
+probe("string", lambda: f["fmi2GetString"](c, vrs(0), 1, (ctypes.c_char_p * 1)()))
+# the refusals changed nothing: the instance steps from time 0 with its parameters
+ok = f["fmi2SetReal"](c, vrs(vr["u"]), 1, arr(R, 0.2))
+out["step after refusals"] = [f["fmi2DoStep"](c, 0.0, 0.01, 1), ok]
+value = arr(R, 0.0)
+f["fmi2GetReal"](c, vrs(vr["y"]), 1, value)
+out["y"] = value[0]
+assert f["fmi2Terminate"](c) == fmi2OK
+probe("doStep after terminate", lambda: f["fmi2DoStep"](c, 0.01, 0.01, 1))
+probe("terminate twice", lambda: f["fmi2Terminate"](c))
+probe("set input after terminate", lambda: f["fmi2SetReal"](c, vrs(vr["u"]), 1, arr(R, 1.0)))
+# instantiate refusals: NULL, with the reason logged
+from fmpy.fmi2 import fmi2CoSimulation, fmi2ModelExchange
+n = len(inst.messages)
+bad_guid = f["fmi2Instantiate"](b"x", fmi2CoSimulation, b"{not-the-guid}", b"", ctypes.byref(inst._callbacks), 0, 1)
+me = f["fmi2Instantiate"](b"x", fmi2ModelExchange, inst.md.guid.encode(), b"", ctypes.byref(inst._callbacks), 0, 1)
+empty = f["fmi2Instantiate"](b"", fmi2CoSimulation, inst.md.guid.encode(), b"", ctypes.byref(inst._callbacks), 0, 1)
+out["instantiate"] = [[bad_guid, me, empty], [m for _, _, m in inst.messages[n:]]]
+f["fmi2FreeInstance"](c)
+f["fmi2FreeInstance"](None)
+print("RESULT " + json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def illegal(gain):
+    done = subprocess.run([sys.executable, "-c", ILLEGAL, str(TESTS.parent), str(gain)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    line = next(x for x in done.stdout.splitlines() if x.startswith("RESULT "))
+    return json.loads(line[len("RESULT "):])
+
+
+EXPECTED_REFUSALS = {
+    "doStep before init": "fmi2DoStep refused: the instance is in instantiated mode",
+    "exit without enter": "fmi2ExitInitializationMode refused: the instance is in instantiated mode",
+    "terminate before init": "fmi2Terminate refused",
+    "set output": "y is an output",
+    "unknown vr": "unknown value reference 99",
+    "wrong type": "u (value reference 0) is not of type Integer",
+    "null arrays": "2 value references but a NULL array",
+    "bad start time": "startTime = inf s is not a finite number",
+    "stop before start": "stopTime = 0.5 s is before startTime = 1.0 s",
+    "enter twice": "fmi2EnterInitializationMode refused: the instance is in initialization mode",
+    "setup after enter": "fmi2SetupExperiment refused",
+    "exit twice": "fmi2ExitInitializationMode refused: the instance is in step mode",
+    "parameter after init": "k cannot be set after fmi2ExitInitializationMode",
+    "integer parameter after init": "exponent cannot be set after fmi2ExitInitializationMode",
+    "boolean parameter after init": "invert cannot be set after fmi2ExitInitializationMode",
+    "cancel step": "fmi2CancelStep refused",
+    "derivatives": "providesDirectionalDerivative is false",
+    "string": "is not of type String",
+    "doStep after terminate": "fmi2DoStep refused: the instance is in terminated mode",
+    "terminate twice": "fmi2Terminate refused: the instance is in terminated mode",
+    "set input after terminate": "fmi2SetReal refused: the instance is in terminated mode",
+}
+
+
+@pytest.mark.parametrize("case", sorted(EXPECTED_REFUSALS))
+def test_illegal_calls_are_errors_with_a_message(illegal, case):
+    status, messages = illegal[case]
+    assert status == fmi2Error
+    assert len(messages) == 1 and EXPECTED_REFUSALS[case] in messages[0], messages
+
+
+def test_calls_on_a_null_instance_are_errors_without_a_crash(illegal):
+    assert illegal["null component"] == [fmi2Error, []]
+    assert illegal["null component get"] == [fmi2Error, []]
+
+
+def test_refusals_leave_the_instance_as_it_was(illegal):
+    assert illegal["step after refusals"] == [fmi2OK, fmi2OK]
+    _, want = gain_table.gain_step({}, {"y_integral": 0.0, "steps": 0, "saturated": False}, 0.2, 0.01)
+    assert illegal["y"] == want["y"]
+
+
+def test_instantiate_refuses_a_wrong_guid_model_exchange_and_no_name(illegal):
+    handles, messages = illegal["instantiate"]
+    assert handles == [None, None, None]
+    assert "GUID {not-the-guid} is not this FMU's" in messages[0]
+    assert "co-simulation only" in messages[1]
+    assert "instance name is empty" in messages[2]
 
 
 def test_the_gain_passes_fmucheck_in_a_clean_environment(gain, tmp_path):

@@ -4,14 +4,18 @@
   path: fmpy, the container and fmuCheck (clean environment) run the pythonfmu FMUs there, and
   the loader (``tdpa/build/pyhost_shim.c``) refuses a resource location it cannot use with a message;
   every crash probe runs in a subprocess;
-- the model structure: no output has direct feedthrough, and the plant's outputs computed from
-  parameters are ``initial="calculated"``, in ``InitialUnknowns``, and follow the parameters in
-  Initialization Mode;
-- status codes: another FMU's GUID refused, every single-bit flip of a serialised state refused;
+- the model structure: no output has direct feedthrough, the plant's outputs do not move when an
+  input is set without a step, and its outputs computed from parameters are
+  ``initial="calculated"``, in ``InitialUnknowns``, and follow the parameters in Initialization Mode;
+- status codes of the loader and the glue both pythonfmu FMUs share, on the plant: another FMU's
+  GUID refused with a message, every single-bit flip of a serialised state refused;
 - errors reach the user with logging off (fmusim prints the reason, exit status 3 alone is not
   enough);
 - the default run of each 1 ms FMU communicates at 1 ms;
 - every numeric attribute of every model description reads back in C.
+
+On the controller FMUs, inputs set without a step and the status codes are the conformance kit's
+``structure`` and ``status_codes`` checks (``tests/fmus/test_kit.py``).
 """
 from __future__ import annotations
 
@@ -230,7 +234,7 @@ def test_plant_outputs_follow_the_parameters_in_initialization_mode(fmus, open_f
     assert inst.get(["x"])["x"] == -0.005
 
 
-@pytest.mark.parametrize("name", [CONTROLLER, PLANT])
+@pytest.mark.parametrize("name", [PLANT])
 def test_setting_an_input_without_a_step_changes_no_output(fmus, open_fmu, name):
     inst = open_fmu(fmus[name])
     assert inst.initialize() == fmi2OK
@@ -247,7 +251,7 @@ def test_setting_an_input_without_a_step_changes_no_output(fmus, open_fmu, name)
 
 # --- status codes ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", [CONTROLLER, PLANT])
+@pytest.mark.parametrize("name", [PLANT])
 def test_another_guid_is_refused_with_a_message(fmus, name):
     from tdpa.kit.driver import instantiate_logged
 
@@ -262,7 +266,7 @@ def test_another_guid_is_refused_with_a_message(fmus, name):
                          f"modelDescription.xml of another build?)")]
 
 
-@pytest.mark.parametrize("name", [CONTROLLER, PLANT])
+@pytest.mark.parametrize("name", [PLANT])
 def test_every_single_bit_flip_of_a_serialised_state_is_refused(fmus, open_fmu, name):
     inst = open_fmu(fmus[name])
     assert inst.initialize() == fmi2OK
