@@ -1,6 +1,8 @@
-"""The 3-axis FMUs: through the generic master they are the cores' loop bit for bit; bad input
-on one axis is refused naming that axis's variable, and the instance goes on as if the sample
-never happened; a serialised state restores the continuation; bad parameters are named."""
+"""The 3-axis FMUs: through the generic master they are the cores' loop bit for bit; a bad plant
+command on one axis is refused naming that axis's variable, and the plant goes on as if the sample
+never happened; a serialised state restores the continuation in an instance of other parameters;
+bad parameters are named. The controller's bad inputs on each axis are the M-port kit's
+``mport_bad_input`` check (tests/fmus/test_multiaxis_kit.py)."""
 from __future__ import annotations
 
 import math
@@ -8,7 +10,7 @@ import math
 import numpy as np
 import pytest
 from fmpy.fmi2 import fmi2Discard, fmi2OK
-from multiaxis_cases import AXES, PLANT_F_CMD, H, controller_core_rows, controller_inputs
+from multiaxis_cases import AXES, PLANT_F_CMD, H, controller_inputs
 from tdpa import multiaxis
 from tdpa.master import simulate_system
 
@@ -27,29 +29,6 @@ def test_the_master_runs_the_fmus_as_the_cores_bit_for_bit(models, scenario):
     for name in ref.dtype.names:
         assert np.array_equal(result[name], ref[name]), name
     assert np.count_nonzero(ref["controller.f_pc_y"]) > 0 or scenario.startswith("slide")
-
-
-@pytest.mark.parametrize("axis", AXES)
-def test_bad_input_on_one_axis_is_refused_naming_it(models, open_fmu, axis):
-    inst = open_fmu(models / "PassivityController3.fmu")
-    assert inst.initialize({"reset_enabled": True}) == fmi2OK
-    cols = controller_inputs()
-    outputs = [v.name for v in inst.md.modelVariables if v.causality == "output"]
-    for n in range(40):
-        inst.set({k: cols[k][n] for k in cols})
-        assert inst.step(n * H, H) == fmi2OK
-    before = inst.get(outputs)
-    inst.set({k: cols[k][40] for k in cols} | {f"v_{axis}": math.nan})
-    assert inst.step(40 * H, H) == fmi2Discard
-    errors = inst.error_messages()
-    assert len(errors) == 1 and f"input v_{axis} = nan" in errors[0], inst.messages
-    assert inst.get(outputs) == before
-    core = controller_core_rows({"reset_enabled": True})
-    for n in range(40, 60):  # retried with good inputs: as if the bad sample never happened
-        inst.set({k: cols[k][n] for k in cols})
-        assert inst.step(n * H, H) == fmi2OK
-        got = inst.get(outputs)
-        assert all(float(got[k]) == core[k][n + 1] for k in outputs)
 
 
 def test_bad_plant_command_on_one_axis_is_refused_naming_it(models, open_fmu):

@@ -1,7 +1,8 @@
 """The native C 3-axis controller equals the M-port core bit for bit (summed and per-axis PO,
-reset, clipping, both pairings, floating-point edges, refused samples), refuses what the core
-refuses with the core's words, restores a serialised state, and passes the kit's M-port checks,
-which fail a native mutant whose PO leaves out the z axis."""
+reset, clipping, both pairings, floating-point edges, refused samples), refuses the parameters
+the core refuses with the core's words, restores a serialised state, and passes the kit's M-port
+checks (bad inputs on each axis among them), which fail a native mutant whose PO leaves out the
+z axis."""
 from __future__ import annotations
 
 import dataclasses
@@ -131,22 +132,6 @@ def test_native_refuses_parameters_with_the_cores_words(native, open_fmu, name, 
     with pytest.raises(ma.PassivityParameterError) as err:
         ma.MultiAxisParams(**{name: value}).validate()
     assert any(str(err.value) in m for m in fmu.error_messages()), (str(err.value), fmu.error_messages())
-
-
-@pytest.mark.parametrize("name, value, requirement", [("f_ve_y", math.nan, "is not a finite number"),
-                                                      ("f_reset_noise_z", -1e101, "is beyond the input limit")])
-def test_a_bad_input_is_refused_naming_the_axis_and_changes_nothing(native, open_fmu, name, value, requirement):
-    fmu = open_fmu(native)
-    assert fmu.initialize({"po_mode": 1}) == fmi2OK
-    samples = list(random_samples(3, 40))
-    for k, sample in enumerate(samples[:20]):
-        fmu.set({n: (x if math.isfinite(x) and abs(x) <= 1e100 else 0.0) for n, x in sample.items()})
-        assert fmu.step(k * H, H) == fmi2OK
-    before = fmu.get(_outputs(fmu))
-    fmu.set({name: value})
-    assert fmu.step(20 * H, H) == fmi2Discard
-    assert f"input {name} = {value!r} {requirement}" in fmu.error_messages()[-1]
-    assert fmu.get(_outputs(fmu)) == before
 
 
 def test_a_serialised_state_restores_the_continuation_bit_for_bit(native, open_fmu):

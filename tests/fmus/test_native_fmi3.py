@@ -1,8 +1,11 @@
 """The native controller as an FMI 3.0 co-simulation FMU (PassivityControllerFMI3.fmu), from the
 same model.c as the FMI 2.0 one: the same interface in FMI 3 types, the same doubles as the Python
-core, the stated semantics of communication steps other than the fixed internal step, FMU state,
-the closed loop and the CLI equal to FMI 2.0 bit for bit, fmusim and fmpy's validation clean, the
-kit's checks (and a broken step rule caught by them)."""
+core, the stated semantics of communication steps other than the fixed internal step, a
+serialised state restored into an instance that was only instantiated, another FMU's state and
+the FMI 3.0 glue's refusals with their words, the closed loop and the CLI equal to FMI 2.0 bit for
+bit, fmusim and fmpy's validation clean, the pytest plugin, and a broken step rule caught by the
+kit. Its FMI behaviour as every controller must have it is the conformance kit's
+(tests/fmus/test_kit.py runs every check on it)."""
 from __future__ import annotations
 
 import csv
@@ -179,7 +182,7 @@ def test_the_boundary_of_whole_fixed_steps_from_both_sides(fmi3, open_fmu):
     assert "not a whole number of fixed internal steps" in inst.error_messages()[-1]
 
 
-# --- FMU state and instances ------------------------------------------------------------------
+# --- FMU state and refusals --------------------------------------------------------------------
 
 def test_serialised_state_continues_in_a_fresh_instance_and_fmi2_blobs_are_refused(fmi3, open_fmu):
     config = CONFIGS[2]
@@ -204,7 +207,9 @@ def test_serialised_state_continues_in_a_fresh_instance_and_fmi2_blobs_are_refus
     assert "another GUID" in b.error_messages()[-1]
 
 
-def test_illegal_calls_are_errors_and_change_nothing(fmi3, open_fmu):
+def test_refusals_carry_the_fmi3_glues_messages(fmi3, open_fmu):
+    """The refusals' status codes, and that they change nothing, are the kit's (lifecycle,
+    status_codes, bad_parameters); here the words of the FMI 3.0 glue, and an output refused."""
     inst = open_fmu(fmi3)
     assert inst.step(0.0, DT) == fmi3Error  # before initialisation
     assert "fmi3DoStep refused: the instance is in instantiated mode" in inst.error_messages()[-1]
@@ -214,11 +219,7 @@ def test_illegal_calls_are_errors_and_change_nothing(fmi3, open_fmu):
     inst.set({"eps": 0.2})
     assert inst.call(inst.fmu.exitInitializationMode) == fmi3OK
     with pytest.raises(FMICallException):
-        inst.set({"tau": 0.02})  # a fixed parameter after initialisation
-    with pytest.raises(FMICallException):
         inst.set({"f_out": 1.0})
-    assert inst.step(0.5, DT) == fmi3Error  # not the instance's time
-    assert inst.step(0.0, DT) == fmi3OK
 
 
 # --- the closed loop, the CLI, the hosts --------------------------------------------------------
