@@ -177,7 +177,10 @@ class Kit:
                 bitwise: bool = False, inst: Instance | None = None) -> None:
         """Raise :class:`_Failure` at the first sample where ``actual`` differs from ``expected``."""
         same = _bits_equal if bitwise else self.equal
+        exact = not bitwise and not (self.options.rtol or self.options.atol)
         for n, (e, a, s) in enumerate(zip(expected, actual, samples, strict=True), start=first):
+            if exact and type(e) is dict and type(a) is dict and all(e[k] == v for k, v in a.items()):
+                continue  # the common case, without building the report of a difference
             where = dict(config=_describe(config), sequence=sequence, sample=n, inputs=self.inputs(s) | {"dT": s.dt})
             if isinstance(e, Exception):
                 if isinstance(a, int):

@@ -13,11 +13,15 @@ from dataclasses import dataclass
 from fmpy.fmi1 import FMICallException, calloc, free
 from fmpy.fmi2 import (
     FMU2Slave,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Integer,
     fmi2OK,
+    fmi2Real,
+    fmi2ValueReference,
 )
 from fmpy.logging import addLoggerProxy
 
@@ -111,9 +115,20 @@ class Instance:
         self._freed = False
         self.time = 0.0
         vr, ty = facts.value_references, facts.types
-        self._order = facts.outputs
-        self._out = {k: [n for n in self._order if n in vr and ty[n] == k] for k in ("Real", "Integer", "Boolean")}
+        self._order = tuple(n for n in facts.outputs if n in vr)
+        self._out = {k: [n for n in self._order if ty[n] == k] for k in ("Real", "Integer", "Boolean")}
         self._out_vrs = {k: [vr[n] for n in names] for k, names in self._out.items()}
+        # FMI 2.0: the value-reference and value arrays of the outputs made once, not per sample
+        # (the kit reads them after every step)
+        self._getters = []
+        if facts.fmi_version != "3.0":
+            for kind, c_type, get in (("Real", fmi2Real, self.fmu.fmi2GetReal),
+                                      ("Integer", fmi2Integer, self.fmu.fmi2GetInteger),
+                                      ("Boolean", fmi2Boolean, self.fmu.fmi2GetBoolean)):
+                vrs = self._out_vrs[kind]
+                if vrs:
+                    self._getters.append((kind == "Boolean", self._out[kind], get,
+                                          (fmi2ValueReference * len(vrs))(*vrs), len(vrs), (c_type * len(vrs))()))
 
     # ------------------------------------------------------------------ calls with a status
 
@@ -145,8 +160,14 @@ class Instance:
         return fmi2OK
 
     def outputs(self) -> dict:
-        """The controller outputs the FMU has, by kit name."""
+        """The controller outputs the FMU has, by kit name, in the core's order."""
         out = {}
+        if self._getters:
+            component = self.fmu.component
+            for boolean, names, get, vrs, n, values in self._getters:
+                get(component, vrs, n, values)  # raises on a status worse than warning, as getReal
+                out.update(zip(names, (bool(b) for b in values) if boolean else values, strict=True))
+            return {n: out[n] for n in self._order}
         names, vrs = self._out, self._out_vrs
         if vrs["Real"]:
             out.update(zip(names["Real"], self.fmu.getReal(vrs["Real"]), strict=True))
@@ -154,7 +175,7 @@ class Instance:
             out.update(zip(names["Integer"], self.fmu.getInteger(vrs["Integer"]), strict=True))
         if vrs["Boolean"]:
             out.update(zip(names["Boolean"], (bool(b) for b in self.fmu.getBoolean(vrs["Boolean"])), strict=True))
-        return {n: out[n] for n in self._order if n in out}  # the core's order, for reports
+        return {n: out[n] for n in self._order}  # the core's order, for reports
 
     def initialize(self, parameters: dict, start_time: float = 0.0) -> tuple[int, str]:
         """setupExperiment, parameters, enter and exit initialisation mode.

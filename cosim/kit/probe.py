@@ -1,9 +1,10 @@
 """One check in a process of its own, the probe process: a crash, a hang or an FMU's exit
 handlers end that process, not the kit.
 
-Probe processes fork from a server that has already imported the kit and fmpy (the standard
-library's ``forkserver``): each costs a fork instead of a Python start and those imports, which
-took a third of a kit run. The server never loads an FMU, so every probe starts clean. Where
+Probe processes fork from a server that has already imported the kit and fmpy and computed the
+closed-loop recordings the checks share (the standard library's ``forkserver``): each costs a
+fork instead of a Python start, those imports and those runs. The server never loads an FMU, so
+every probe starts clean. Where
 there is no fork (Windows), probes are spawned.
 
 A probe redirects its stdout and stderr to a file in its job folder; what a check announces on
@@ -24,8 +25,10 @@ from pathlib import Path
 
 from .checks import FAIL, Result
 
-# what every probe needs: imported once, in the server
-PRELOAD = ("tdpa.kit.runner", "tdpa.kit.registry", "tdpa.kit.multiport", "fmpy.fmi2", "fmpy.fmi3", "numpy")
+# what every probe needs: imported once, in the server (tdpa.kit.preload also computes the
+# closed-loop recordings the checks share)
+PRELOAD = ("tdpa.kit.runner", "tdpa.kit.registry", "tdpa.kit.multiport", "tdpa.kit.preload", "fmpy.fmi2",
+           "fmpy.fmi3", "numpy")
 
 _context_lock = threading.Lock()
 _context = None
