@@ -213,11 +213,11 @@ def test_a_changed_default_and_range_in_the_table_reach_every_place(tmp_path, mo
     assert str(err.value) == "parameter tau = 0.001 is invalid: must be >= 0.002 s"
     # both FMUs' model descriptions
     out = tmp_path / "models"
-    from tdpa.build.project import build_fmus
+    from tdpa.build.project import build_loop_fmus
 
-    paths = build_fmus(out, names=("PassivityController",), force=True)
-    native = out / "PassivityControllerNative.fmu"
-    for fmu in (paths["PassivityController"], native):
+    paths = build_loop_fmus(out, ["PassivityController.fmu", "PassivityControllerNative.fmu"], force=True)
+    native = paths["PassivityControllerNative.fmu"]
+    for fmu in (paths["PassivityController.fmu"], native):
         var = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
         assert (var["eps"].start, var["tau"].min, var["tau"].start) == ("0.35", "0.002", "0.01"), fmu.name
     # the generated C header, in the FMU's sources

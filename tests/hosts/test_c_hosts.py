@@ -272,9 +272,9 @@ def test_fmusim_runs_an_fmu_moved_to_a_machine_with_the_system_libpython(fmus, c
         pytest.skip(f"no system {real.soname} in the ld.so cache (apt install libpython{real.version})")
     elsewhere = dataclasses.replace(real, libpython="/nonexistent/" + real.soname)
     monkeypatch.setattr(pyhost, "build_python", lambda: elsewhere)
-    moved = project.build_fmus(tmp_path / "moved", names=["PassivityController"], force=True)
+    moved = project.build_loop_fmus(tmp_path / "moved", ["PassivityController.fmu"], force=True)
     monkeypatch.undo()
-    case, fmu = cases["PassivityController"], moved["PassivityController"]
+    case, fmu = cases["PassivityController"], moved["PassivityController.fmu"]
     stop = case["steps"] * H
     done = run_clean([FMUSIM, "--interface-type", "cs", "--output-interval", H, "--stop-time", repr(stop),
                       "--log-level", "warning", "--input-file", case["inputs"], "--output-file",
@@ -316,10 +316,10 @@ def no_libpython_fmu(tmp_path_factory):
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
-            paths = project.build_fmus(out, names=["PassivityController"], force=True)
+            paths = project.build_loop_fmus(out, ["PassivityController.fmu"], force=True)
     finally:
         mp.undo()
-    return paths["PassivityController"], err.getvalue()
+    return paths["PassivityController.fmu"], err.getvalue()
 
 
 EXPECTED = ("PassivityController.fmu needs the shared Python library libpython3.99.so.1.0 (Python 3.99) "
