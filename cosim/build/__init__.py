@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["build_fmus", "build_loop_fmus", "build_loop_packages", "FmuBuildError", "FMU_NAMES", "write_reference_results"]
+__all__ = ["build_fmus", "build_loop_fmus", "build_loop_packages", "FmuBuildError", "FMU_NAMES",
+           "write_reference_results"]
 
-_WHERE = {"build_fmus": "project", "build_loop_fmus": "project", "build_loop_packages": "project", "FmuBuildError": "common",
-          "FMU_NAMES": "common", "write_reference_results": "reference_results"}
+_WHERE = {"build_fmus": "project", "build_loop_fmus": "project", "build_loop_packages": "project",
+          "FmuBuildError": "common", "FMU_NAMES": "common", "write_reference_results": "reference_results"}
 
 
 def __getattr__(name: str):
