@@ -12,6 +12,7 @@ EPILOG = """examples:
   tdpa paper                          the main job: all experiments, figures and the comparison table in results/
   tdpa paper --out /tmp/paper         the same into another folder
   tdpa paper --quick                  a smoke run: every table, small parameter maps
+  tdpa paper --no-figures             every table and CSV, no figures
   tdpa paper --update-readme README.md   the main job, then README's generated tables and figures
   tdpa teleop                         two-port TDPA teleoperation study (table and figures in results/teleop)
   tdpa list                           the named scenarios
@@ -140,6 +141,8 @@ def cmd_paper(args) -> int:
     if args.update_readme is not None:
         if args.quick:
             raise ValueError("--update-readme needs the full maps: drop --quick")
+        if args.no_figures:
+            raise ValueError("--update-readme copies the figures: drop --no-figures")
         if not Path(args.update_readme).is_file():
             raise ValueError(f"--update-readme: no such file {args.update_readme!r}")
     t0 = time.perf_counter()
@@ -147,7 +150,7 @@ def cmd_paper(args) -> int:
     _ensure_built(_models_dir(args), loop=_chosen(args))
     try:
         out = run_paper(out_dir=Path(args.out), models_dir=_models_dir(args),
-                        progress=lambda m: print("  " + m), quick=args.quick,
+                        progress=lambda m: print("  " + m), quick=args.quick, figures=not args.no_figures,
                         **_fmus(args))
     except KeyboardInterrupt:
         print(f"tdpa paper: interrupted; the files written so far are in {args.out}/", file=sys.stderr)
@@ -432,6 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="both FMUs native C (--controller native --plant native): the same tables, faster")
     p.add_argument("--quick", action="store_true",
                    help="smoke run: the same runs and tables, the parameter maps on 3 x 3 and 2 x 1 grids")
+    p.add_argument("--no-figures", action="store_true",
+                   help="tables and CSVs only, no PNG or SVG figures: the same tables, faster")
     p.add_argument("--update-readme", metavar="README", default=None,
                    help="then paste the generated tables into README's generated blocks and copy its "
                         "figures into docs/figures/ (full runs only)")

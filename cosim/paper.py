@@ -124,11 +124,12 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             ``metrics.json``, ``comparison.md/.csv``, ``metric_sensitivity.md/.csv``; with
             ``readings`` also ``table1_readings.md/.csv`` (and the runs' ``table1_readings_runs.csv``);
             with ``maps`` also ``eps_tau_map.csv``, ``eps_tau_map-*.png``, ``approach_map.csv``,
-            ``approach_map-pc_onset_advance.png`` and ``maps.md``.
+            ``approach_map-pc_onset_advance.png`` and ``maps.md`` (no PNG or SVG without ``figures``).
         models_dir: folder with the built FMUs (build them first: :func:`tdpa.build.fmus.build_fmus`).
         runs: scenario names to run (the comparison needs fig4, fig5 and fig6; the readings need
             the Table 1 cells too).
-        figures: write the four-panel figures and the overlay.
+        figures: write the figures (the four-panel figures, the overlay, the maps' heat maps);
+            without them every table is the same.
         progress: called with a short message per finished run or sweep.
         maps: also run the eps x tau map and the approach-speed x gap map (see :func:`run_maps`).
         map_workers: Dask worker processes for the readings and maps (None: one per core, or
@@ -241,7 +242,7 @@ def run_paper(*, out_dir: Path | str = "results", models_dir: Path | str = "mode
             paths += [sweeps["readings"].table_path, r_md_path, r_csv_path]
         map_result = None
         if maps:
-            map_result = draw_maps(sweeps["eps_tau"], sweeps["approach"], out_dir, say, quick)
+            map_result = draw_maps(sweeps["eps_tau"], sweeps["approach"], out_dir, say, quick, figures)
             paths += map_result["paths"]
         paths = _drawn(paths)
     finally:

@@ -179,15 +179,15 @@ def map_grids(eps_rows: Sequence[Mapping], app_rows: Sequence[Mapping], eps_valu
     return eps_tau, approach
 
 
-def draw_maps(eps, app, out_dir: Path, say, quick: bool) -> dict:
-    """Heat maps and the summaries of the two map sweeps."""
+def draw_maps(eps, app, out_dir: Path, say, quick: bool, figures: bool = True) -> dict:
+    """Heat maps (with ``figures``) and the summaries of the two map sweeps."""
     from tdpa.sweep import grid_values
 
     eps_values, tau_values, v_values, gap_values = _map_axes(quick)
     paths: list[Path] = [eps.table_path, app.table_path]
     marks = [(eps_of(frac), n * SAMPLE_TIME_S, case) for case, frac, n, _ in TABLE1_CELLS]
     ok_rows = [r for r in eps.rows if not r.get("error")]
-    for metric, (stem, title, cbar, scale, fmt) in EPS_TAU_HEAT_MAPS.items():
+    for metric, (stem, title, cbar, scale, fmt) in EPS_TAU_HEAT_MAPS.items() if figures else ():
         vals = grid_values(ok_rows, "controller.eps", "controller.tau", metric, eps_values, tau_values)
         vals = vals * scale
         paths.append(heat_map(vals, eps_values, tau_values, out_dir / f"eps_tau_map-{stem}.png",
@@ -197,13 +197,13 @@ def draw_maps(eps, app, out_dir: Path, say, quick: bool) -> dict:
     eps_tau.update({"csv": eps.table_path, "marks": marks,
                     "png": [p for p in paths if p.name.startswith("eps_tau_map-")]})
     advance = np.array([[np.nan if a is None else a for a in row] for row in approach["pc_onset_advance_s"]])
-    png = heat_map(advance * 1e3, v_values, [g * 1e3 for g in gap_values],
+    png = None if not figures else heat_map(advance * 1e3, v_values, [g * 1e3 for g in gap_values],
                    out_dir / "approach_map-pc_onset_advance.png",
                    title="PC onset advance of fig6 (reset) over fig5 (no reset); red: the defaults",
                    x_label="plant.v_approach [m/s]", y_label="plant.gap (start gap) [mm]",
                    colorbar_label="PC onset advance [ms]", marks=[(0.2, 3.0, "default")],
                    log_x=False, log_y=False, fmt="{:.0f}")
-    paths.append(png)
+    paths += [png] if png else []
     approach.update({"csv": app.table_path, "png": png})
     n_ok = len(approach["cells_advance_ge_100ms"])
     say(f"approach map: PC onset advance >= {ADVANCE_CLAIM_S * 1e3:.0f} ms in {n_ok} of "

@@ -114,6 +114,9 @@ def test_run_refuses_unknown_variable_and_bad_value(models_dir, tmp_path, capsys
 # every user error is one line naming the argument and the value, exit status 2
 @pytest.mark.parametrize("argv, line", [
     (["paper", "--out", "/proc/x"], "tdpa paper: error: --out /proc/x: cannot create or write this folder"),
+    (["paper", "--update-readme", "README.md", "--quick"], "tdpa paper: error: --update-readme needs the full maps"),
+    (["paper", "--update-readme", "README.md", "--no-figures"],
+     "tdpa paper: error: --update-readme copies the figures: drop --no-figures"),
     (["run", "fig6", "--out", "/proc/x"], "tdpa run: error: --out /proc/x: cannot create or write this folder"),
     (["build", "--models", "/proc/m"], "tdpa build: error: --models /proc/m: cannot create or write this folder"),
     (["--models", "/proc/m", "build"], "tdpa build: error: --models /proc/m: cannot create or write this folder"),

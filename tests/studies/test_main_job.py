@@ -215,22 +215,24 @@ def test_update_readme_pastes_every_block_and_refuses_a_quick_run(main_job, tmp_
 
 
 def test_native_main_job_writes_the_same_tables(main_job, tmp_path):
-    """``tdpa paper --quick --native`` in another empty folder builds only the C FMUs and writes
-    every table of the pythonfmu run, byte for byte (but the sweeps' run time and worker)."""
+    """``tdpa paper --quick --native --no-figures`` in another empty folder builds only the C FMUs
+    and writes every table of the pythonfmu run, byte for byte (but the sweeps' run time and
+    worker), and no figure."""
     from tdpa.build.native import find_compiler
     from tdpa.results_compare import differing_tables
 
     if find_compiler() is None:
         pytest.skip("no C compiler on this machine: no native FMUs")
     work, _ = main_job
-    proc = subprocess.run(_tdpa() + ["paper", "--quick", "--native"], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=900)
+    proc = subprocess.run(_tdpa() + ["paper", "--quick", "--native", "--no-figures"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert sorted(p.name for p in (tmp_path / "models").glob("*.fmu")) == \
         ["ExcaliburWallNative.fmu", "PassivityControllerNative.fmu"]
     assert differing_tables(tmp_path / "results", work / "results") == []
-    tables = [p for p in (tmp_path / "results").iterdir() if p.suffix in (".csv", ".md", ".json")]
-    assert len(tables) >= 20
+    written = list((tmp_path / "results").iterdir())
+    assert len([p for p in written if p.suffix in (".csv", ".md", ".json")]) >= 20
+    assert [p.name for p in written if p.suffix in (".png", ".svg")] == []
 
 
 def test_table_comparison_finds_a_changed_cell_and_ignores_run_times(main_job, tmp_path):
