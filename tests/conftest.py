@@ -42,13 +42,27 @@ ONE_WORKER_MODULES = (
 )
 
 
+# The modules of the 3-axis FMUs run on one worker too, one after the other: they share one build
+# (built_multiaxis_fmus), which the other worker would otherwise wait for, idle.
+GROUPED_MODULES = {
+    "multiaxis": ("tests/fmus/test_blocks_native.py", "tests/fmus/test_multiaxis_native.py",
+                  "tests/fmus/test_multiaxis_fmi3.py", "tests/fmus/test_multiaxis_fmus.py",
+                  "tests/fmus/test_multiaxis_kit.py", "tests/hosts/test_multiaxis_hosts.py",
+                  "tests/hosts/test_multiaxis_platforms.py", "tests/studies/test_multiaxis_study.py"),
+}
+
+
 def pytest_collection_modifyitems(config, items) -> None:
+    group = {module: Path(module).stem for module in ONE_WORKER_MODULES}
+    group.update({module: name for name, modules in GROUPED_MODULES.items() for module in modules})
     rank = {module: i for i, module in enumerate(ONE_WORKER_MODULES)}
+    for i, modules in enumerate(GROUPED_MODULES.values(), start=len(rank)):
+        rank.update({module: i for module in modules})  # a group's modules together, in collection order
     for item in items:
         module = item.nodeid.split("::", 1)[0]
-        if module in rank:
-            item.add_marker(pytest.mark.xdist_group(Path(module).stem))
-    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))  # stable
+        if module in group:
+            item.add_marker(pytest.mark.xdist_group(group[module]))
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank) + 1))  # stable
 
 
 def _run_temp(tmp_path_factory) -> Path:
