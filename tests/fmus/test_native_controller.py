@@ -702,7 +702,7 @@ def test_closed_loop_trajectories_are_identical(native, scenario):
 def test_the_paper_job_passes_the_controller_choice_on(native, tmp_path, monkeypatch):
     """tdpa paper --controller native reaches the scenario runs and the map sweeps (the runs
     themselves are the ones the tests above show identical)."""
-    from tdpa import paper, paper_maps
+    from tdpa import paper, paper_maps, sweep
     from tdpa.cli import main
 
     seen = []
@@ -715,6 +715,7 @@ def test_the_paper_job_passes_the_controller_choice_on(native, tmp_path, monkeyp
         raise Stop
 
     monkeypatch.setattr(paper, "run_scenario", record)
+    monkeypatch.setattr(sweep, "dask_available", lambda: False)  # no cluster started for a run that stops
     monkeypatch.setattr(paper_maps, "sweep_robust", record)
     with pytest.raises(Stop):
         main(["--models", str(native.parent), "paper", "--controller", "native", "--out", str(tmp_path)])

@@ -250,7 +250,7 @@ def test_tdpa_run_fig6_fmi3_equals_fmi2_and_the_default(fmi3, tmp_path):
 
 
 def test_tdpa_sweep_and_paper_take_the_fmi3_choice(fmi3, tmp_path, monkeypatch):
-    from tdpa import paper
+    from tdpa import paper, sweep
     from tdpa.cli import main
     from tdpa.sweep import read_table
 
@@ -272,6 +272,7 @@ def test_tdpa_sweep_and_paper_take_the_fmi3_choice(fmi3, tmp_path, monkeypatch):
         raise Stop
 
     monkeypatch.setattr(paper, "run_scenario", record)
+    monkeypatch.setattr(sweep, "dask_available", lambda: False)  # no cluster started for a run that stops
     with pytest.raises(Stop):
         main(["--models", str(fmi3.parent), "paper", "--controller", "fmi3", "--out", str(tmp_path)])
     assert seen == ["fmi3"]
