@@ -850,13 +850,12 @@ def test_readme_is_the_documentation_the_fmu_carries(native, monkeypatch):
 
 
 def test_two_builds_give_byte_identical_fmus(native, tmp_path):
+    # this build and the session's, each from nothing (force) into its own folder
     a = native_build.build_native(tmp_path / "a", force=True)
-    b = native_build.build_native(tmp_path / "b", force=True)
-    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes() == native.read_bytes()
     with zipfile.ZipFile(a) as zf:
         assert {i.date_time for i in zf.infolist()} == {files.ZIP_DATE}
         assert zf.read(files.HASH_ENTRY).decode().strip() == native_build.native_source_hash()
-    assert files.stored_hash(a) == files.stored_hash(native)  # and the session build's is the same
 
 
 def test_readme_native_host_commands_run_as_written(native, tmp_path):
