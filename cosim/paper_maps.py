@@ -187,23 +187,26 @@ def draw_maps(eps, app, out_dir: Path, say, quick: bool, figures: bool = True) -
     paths: list[Path] = [eps.table_path, app.table_path]
     marks = [(eps_of(frac), n * SAMPLE_TIME_S, case) for case, frac, n, _ in TABLE1_CELLS]
     ok_rows = [r for r in eps.rows if not r.get("error")]
-    for metric, (stem, title, cbar, scale, fmt) in EPS_TAU_HEAT_MAPS.items() if figures else ():
-        vals = grid_values(ok_rows, "controller.eps", "controller.tau", metric, eps_values, tau_values)
-        vals = vals * scale
-        paths.append(heat_map(vals, eps_values, tau_values, out_dir / f"eps_tau_map-{stem}.png",
-                              title=f"fig6 (PC + reset), eps x tau: {title}", x_label="controller.eps [N]",
-                              y_label="controller.tau [s]", colorbar_label=cbar, marks=marks, fmt=fmt))
+    if figures:
+        for metric, (stem, title, cbar, scale, fmt) in EPS_TAU_HEAT_MAPS.items():
+            vals = grid_values(ok_rows, "controller.eps", "controller.tau", metric, eps_values, tau_values)
+            vals = vals * scale
+            paths.append(heat_map(vals, eps_values, tau_values, out_dir / f"eps_tau_map-{stem}.png",
+                                  title=f"fig6 (PC + reset), eps x tau: {title}", x_label="controller.eps [N]",
+                                  y_label="controller.tau [s]", colorbar_label=cbar, marks=marks, fmt=fmt))
     eps_tau, approach = map_grids(eps.rows, app.rows, eps_values, tau_values, v_values, gap_values)
     eps_tau.update({"csv": eps.table_path, "marks": marks,
                     "png": [p for p in paths if p.name.startswith("eps_tau_map-")]})
     advance = np.array([[np.nan if a is None else a for a in row] for row in approach["pc_onset_advance_s"]])
-    png = None if not figures else heat_map(advance * 1e3, v_values, [g * 1e3 for g in gap_values],
-                   out_dir / "approach_map-pc_onset_advance.png",
-                   title="PC onset advance of fig6 (reset) over fig5 (no reset); red: the defaults",
-                   x_label="plant.v_approach [m/s]", y_label="plant.gap (start gap) [mm]",
-                   colorbar_label="PC onset advance [ms]", marks=[(0.2, 3.0, "default")],
-                   log_x=False, log_y=False, fmt="{:.0f}")
-    paths += [png] if png else []
+    png = None
+    if figures:
+        png = heat_map(advance * 1e3, v_values, [g * 1e3 for g in gap_values],
+                       out_dir / "approach_map-pc_onset_advance.png",
+                       title="PC onset advance of fig6 (reset) over fig5 (no reset); red: the defaults",
+                       x_label="plant.v_approach [m/s]", y_label="plant.gap (start gap) [mm]",
+                       colorbar_label="PC onset advance [ms]", marks=[(0.2, 3.0, "default")],
+                       log_x=False, log_y=False, fmt="{:.0f}")
+        paths.append(png)
     approach.update({"csv": app.table_path, "png": png})
     n_ok = len(approach["cells_advance_ge_100ms"])
     say(f"approach map: PC onset advance >= {ADVANCE_CLAIM_S * 1e3:.0f} ms in {n_ok} of "

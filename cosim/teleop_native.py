@@ -13,7 +13,7 @@ from pathlib import Path
 from tdpa.build.common import load_adapter
 from tdpa.build.native import build_native_model
 from tdpa.build.native_facts import LOG_CATEGORIES, NATIVE_DIR
-from tdpa.build.native_model import Field, NativeModel
+from tdpa.build.native_model import Field, NativeModel, adapter_facts
 
 __all__ = ["TWOPORT_NATIVE_NAME", "twoport_model", "build_twoport_native"]
 
@@ -31,11 +31,9 @@ def twoport_model() -> NativeModel:
     adapter = load_adapter("TwoPortController")
     core = adapter.CORE
     cls = adapter.TwoPortController
-    exp = cls.default_experiment
     return NativeModel(
         identifier=TWOPORT_NATIVE_NAME, identifier_fmi3="TwoPortControllerFMI3", state_magic="TDPA2PN",
-        description=cls.description + " (native C99 implementation)", author=cls.author,
-        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
+        **adapter_facts(cls),
         variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
         state_fields=_c_fields(core.TwoPortState, wide=("n",)), output_fields=_c_fields(core.TwoPortOutputs),
         source_dir=NATIVE_DIR / "twoport", model_files=("model.c", "model.h"),

@@ -62,7 +62,7 @@ def pytest_collection_modifyitems(config, items) -> None:
         module = item.nodeid.split("::", 1)[0]
         if module in group:
             item.add_marker(pytest.mark.xdist_group(group[module]))
-    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank) + 1))  # stable
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))  # stable
 
 
 def _run_temp(tmp_path_factory) -> Path:

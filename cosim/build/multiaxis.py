@@ -21,7 +21,7 @@ from tdpa.build.multiaxis_readmes import MULTIAXIS_NATIVE_NAME, multiaxis_readme
 from tdpa.build.native import build_native_model
 from tdpa.build.native_facts import LOG_CATEGORIES, NATIVE_DIR, PLANT_LOG_CATEGORIES, plant_model
 from tdpa.build.native_fmi3 import build_native_model3
-from tdpa.build.native_model import Field, NativeModel, structs_text
+from tdpa.build.native_model import Field, NativeModel, adapter_facts, structs_text
 
 __all__ = ["MULTIAXIS_NATIVE_NAME", "MULTIAXIS_FMI3_NAME", "BLOCKS_NATIVE_NAME", "multiaxis_native_model",
            "blocks_native_model", "write_multiaxis_readmes",
@@ -40,7 +40,6 @@ def multiaxis_native_model() -> NativeModel:
     adapter = load_adapter("PassivityController3")
     core = adapter.CORE
     cls = adapter.PassivityController3
-    exp = cls.default_experiment
     n_axes = len(adapter.AXES)
     state_names = [f.name for f in dataclasses.fields(core.MultiAxisState)]
     if state_names != [*_STATE_KINDS, "n"]:
@@ -49,8 +48,7 @@ def multiaxis_native_model() -> NativeModel:
     params = core.MultiAxisParams()
     return NativeModel(
         identifier=MULTIAXIS_NATIVE_NAME, identifier_fmi3=MULTIAXIS_FMI3_NAME, state_magic="TDPAPC3",
-        description=cls.description + " (native C99 implementation)", author=cls.author,
-        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
+        **adapter_facts(cls),
         variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
         state_fields=(*(Field(n, k, n_axes) for n, k in _STATE_KINDS.items()), Field("n", "Int64")),
         output_fields=tuple(Field(n, k) for n, k in kinds.items()),
@@ -77,7 +75,6 @@ def blocks_native_model() -> NativeModel:
     adapter = load_adapter("ExcaliburBlocks")
     core = adapter.CORE
     cls = adapter.ExcaliburBlocks
-    exp = cls.default_experiment
     one_axis = plant_model()
     n_axes = len(adapter.AXES)
     axis_state = [f.name for f in one_axis.state_fields]
@@ -89,8 +86,7 @@ def blocks_native_model() -> NativeModel:
     plant_dir = one_axis.source_dir
     return NativeModel(
         identifier=BLOCKS_NATIVE_NAME, identifier_fmi3="ExcaliburBlocksFMI3", state_magic="TDPAEBN",
-        description=cls.description + " (native C99 implementation)", author=cls.author,
-        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
+        **adapter_facts(cls),
         variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
         state_fields=(*(Field(n, "Real", n_axes) for n in _AXIS_STATE_FIELDS), Field("n", "Int64"),
                       Field("n_pending", "Integer", n_axes), Field("oldest", "Integer", n_axes),

@@ -13,7 +13,7 @@ from tdpa import fmu_src
 from tdpa.build import targets
 from tdpa.build.common import load_adapter
 from tdpa.build.model_structure import initial_dependencies
-from tdpa.build.native_model import GENERATED_HEADER, Field, NativeModel, header_text
+from tdpa.build.native_model import GENERATED_HEADER, Field, NativeModel, adapter_facts, header_text
 
 __all__ = ["NATIVE_NAME", "NATIVE_FMI3_NAME", "NATIVE_DIR", "CFLAGS", "FMI2_TARGETS", "FMI3_TARGETS",
            "BUILD_DESCRIPTION_OPTIONS", "LOG_CATEGORIES",
@@ -68,11 +68,9 @@ def controller_model() -> NativeModel:
     adapter = controller_adapter()
     core = adapter.CORE
     cls = adapter.PassivityController
-    exp = cls.default_experiment
     return NativeModel(
         identifier=NATIVE_NAME, identifier_fmi3=NATIVE_FMI3_NAME, state_magic="TDPAPCN",
-        description=cls.description + " (native C99 implementation)", author=cls.author,
-        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
+        **adapter_facts(cls),
         variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
         state_fields=_fields(core.PassivityState, wide=("n",)), output_fields=_fields(core.PassivityOutputs),
         source_dir=NATIVE_DIR / "controller", model_files=("model.c", "model.h"),
@@ -139,14 +137,12 @@ def plant_model() -> NativeModel:
     adapter = load_adapter("ExcaliburWall")
     core = adapter.CORE
     cls = adapter.ExcaliburWall
-    exp = cls.default_experiment
     kinds = {"float": "Real", "bool": "Boolean"}
     p = core.ExcaliburParams()
     rule, h_warn = cls.STEP_WARNING
     return NativeModel(
         identifier=PLANT_NATIVE_NAME, identifier_fmi3=PLANT_NATIVE_FMI3_NAME, state_magic="TDPAEWN",
-        description=cls.description + " (native C99 implementation)", author=cls.author,
-        default_experiment=(exp.start_time, exp.stop_time, exp.step_size),
+        **adapter_facts(cls),
         variables=adapter.VARIABLES, parameters=core.PARAMETER_SPECS,
         state_fields=(*(Field(n, "Real") for n in _PLANT_STATE_REALS), Field("n", "Int64"),
                       Field("n_pending", "Integer"), Field("oldest", "Integer"),

@@ -18,8 +18,8 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Field", "NativeModel", "NativeModelError", "GENERATED_HEADER", "fmi_ranges", "header_text",
-           "model_token", "structs_text"]
+__all__ = ["Field", "NativeModel", "NativeModelError", "GENERATED_HEADER", "adapter_facts", "fmi_ranges",
+           "header_text", "model_token", "structs_text"]
 
 GENERATED_HEADER = "model_table.h"
 _C_TYPES = {"Real": "double", "Integer": "int", "Boolean": "int", "Int64": "long long"}
@@ -147,6 +147,15 @@ class NativeModel:
         if len(self.state_magic) != 7 or not self.state_magic.isascii():
             raise NativeModelError(f"{self.identifier}: state_magic {self.state_magic!r} is not 7 ASCII characters")
         return self
+
+
+def adapter_facts(cls) -> dict:
+    """The :class:`NativeModel` fields a native model takes from its pythonfmu adapter class
+    ``cls``: the description (marked as the native implementation), the author and the default
+    experiment."""
+    exp = cls.default_experiment
+    return {"description": cls.description + " (native C99 implementation)", "author": cls.author,
+            "default_experiment": (exp.start_time, exp.stop_time, exp.step_size)}
 
 
 def fmi_ranges(specs) -> dict[str, tuple]:

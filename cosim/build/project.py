@@ -9,6 +9,7 @@ from tdpa.build import container, ssp
 from tdpa.build.common import FMU_NAMES, check_name
 from tdpa.build.fmus import build_pythonfmu, fmu_paths
 from tdpa.build.native import NATIVE_NAME, build_native
+from tdpa.build.native_facts import NATIVE_FMI3_NAME, PLANT_NATIVE_FMI3_NAME
 from tdpa.build.native_fmi3 import build_native3, build_native_controllers
 from tdpa.build.native_plant import PLANT_NATIVE_NAME, build_native_plant, build_native_plant3, build_native_plants
 from tdpa.build.readmes import write_readmes
@@ -18,9 +19,9 @@ __all__ = ["build_fmus", "build_loop_fmus", "build_loop_packages"]
 # the C FMUs a closed loop can use: file -> (builder, the readme folder it shares)
 _NATIVE_BUILDERS = {
     f"{NATIVE_NAME}.fmu": (build_native, NATIVE_NAME),
-    "PassivityControllerFMI3.fmu": (build_native3, NATIVE_NAME),
+    f"{NATIVE_FMI3_NAME}.fmu": (build_native3, NATIVE_NAME),
     f"{PLANT_NATIVE_NAME}.fmu": (build_native_plant, PLANT_NATIVE_NAME),
-    "ExcaliburWallFMI3.fmu": (build_native_plant3, PLANT_NATIVE_NAME),
+    f"{PLANT_NATIVE_FMI3_NAME}.fmu": (build_native_plant3, PLANT_NATIVE_NAME),
 }
 
 

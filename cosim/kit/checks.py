@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 import struct
 import sys
 from dataclasses import dataclass, field
@@ -177,27 +178,28 @@ class Kit:
     def compare(self, expected: list, actual: list, samples, *, config, sequence: str, first: int = 0,
                 bitwise: bool = False, inst: Instance | None = None) -> None:
         """Raise :class:`_Failure` at the first sample where ``actual`` differs from ``expected``."""
-        same = _bits_equal if bitwise else self.equal
-        exact = not bitwise and not (self.options.rtol or self.options.atol)
+        tolerant = self.options.rtol or self.options.atol
+        same = _bits_equal if bitwise else self.equal if tolerant else operator.eq
+
+        def where(n: int, s) -> dict:  # the report of a difference, built only for one
+            return dict(config=_describe(config), sequence=sequence, sample=n, inputs=self.inputs(s) | {"dT": s.dt})
+
         for n, (e, a, s) in enumerate(zip(expected, actual, samples, strict=True), start=first):
-            if exact and type(e) is dict and type(a) is dict and all(e[k] == v for k, v in a.items()):
-                continue  # the common case, without building the report of a difference
-            where = dict(config=_describe(config), sequence=sequence, sample=n, inputs=self.inputs(s) | {"dT": s.dt})
             if isinstance(e, Exception):
                 if isinstance(a, int):
                     continue  # both refuse this sample
                 raise _Failure(f"{sequence}, sample {n}: the core refuses it ({e}) but the FMU accepted it",
-                               dict(where, expected=f"refused: {e}", actual=a))
+                               dict(where(n, s), expected=f"refused: {e}", actual=a))
             if isinstance(a, int):
                 msg = inst.last_error() if inst is not None else ""
                 raise _Failure(f"{sequence}, sample {n}: fmi2DoStep gave {status_name(a)}"
                                f"{': ' + msg if msg else ''} where the core accepts the sample",
-                               dict(where, expected=_subset(e, self.has), actual=status_name(a)))
+                               dict(where(n, s), expected=_subset(e, self.has), actual=status_name(a)))
             differs = [k for k in a if not same(e[k], a[k])]
             if differs:
                 shown = ", ".join(f"{k} = {_fmt(a[k])}, core {_fmt(e[k])}" for k in differs[:3])
                 raise _Failure(f"{sequence}, sample {n}: " + shown,
-                               dict(where, expected=_subset(e, a), actual=a, differs=differs))
+                               dict(where(n, s), expected=_subset(e, a), actual=a, differs=differs))
 
 
 def _subset(d: dict, keys) -> dict:

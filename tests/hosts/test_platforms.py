@@ -90,12 +90,15 @@ def wine_env(tmp_path_factory):
     if own:
         env["WINEPREFIX"] = str(tmp_path_factory.mktemp("wineprefix"))
     server = None
+    made = False
 
     def prepared() -> dict:
-        nonlocal server
-        if own and server is None and shutil.which("wineboot"):
-            server = subprocess.Popen(["wineserver", "--foreground", "--persistent"], env=env,
-                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        nonlocal server, made
+        if own and not made and shutil.which("wineboot"):
+            if server is None:
+                server = subprocess.Popen(["wineserver", "--foreground", "--persistent"], env=env,
+                                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL)
             # to a file, not a pipe: the services wineboot starts live on with the server and keep
             # a pipe open, so reading one to its end would never return
             log = Path(env["WINEPREFIX"]) / "wineboot.log"
@@ -103,6 +106,7 @@ def wine_env(tmp_path_factory):
                 proc = subprocess.run(["wineboot", "--init"], env=env, stdout=out, stderr=out, timeout=600,
                                       stdin=subprocess.DEVNULL)
             assert proc.returncode == 0, f"wineboot --init failed: {log.read_text()[-2000:]}"
+            made = True
         return env
 
     yield prepared
